@@ -52,9 +52,9 @@ class AeroCoefficients:
     C_Lds: float = 0.21
     #: Canopy zero-lift drag.  Snowflake's C_D0 = 0.25 is a whole-system value that already
     #: lumps lines and payload (PHYSICS.md section 2); the payload's share
-    #: (``ParafoilParams.payload_drag_area`` / S = 0.05) is taken out here and applied at the
+    #: (``ParafoilParams.payload_drag_area`` / S = 0.02) is taken out here and applied at the
     #: payload instead, so nothing is counted twice.
-    C_D0: float = 0.20
+    C_D0: float = 0.23
     C_Da2: float = 0.12
     C_Dds: float = 0.10
     C_Yb: float = -0.23
@@ -111,8 +111,8 @@ class ParafoilParams:
     #: depth of the payload CoM below C [m]; 0.15 puts the canopy 1.11 m above the system
     #: CoM, as in the Snowflake set
     payload_depth: float = 0.15
-    #: payload drag area C_D S [m^2] (PHYSICS.md section 1: typical 0.05)
-    payload_drag_area: float = 0.05
+    #: payload drag area C_D S [m^2] (PHYSICS.md section 1 gives 0.05 as typical; 0.02 keeps the published glide, see C_D0)
+    payload_drag_area: float = 0.02
     #: air density rho [kg/m^3] (sea-level ISA)
     air_density: float = 1.225
     #: gravitational acceleration [m/s^2]
