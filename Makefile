@@ -1,0 +1,32 @@
+# Quickstart: `make demo` runs the main job, `make test` runs the test suite.
+# Each creates .venv and installs the package (with the pinned CPU torch) on first use.
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+export MUJOCO_GL ?= egl
+
+.PHONY: demo test test-slow bench install clean
+
+$(BIN)/alhat: pyproject.toml constraints.txt
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install --quiet --upgrade pip
+	$(BIN)/pip install --quiet -c constraints.txt torch==2.13.0
+	$(BIN)/pip install --quiet -c constraints.txt -e '.[test]'
+	touch $(BIN)/alhat
+
+install: $(BIN)/alhat
+
+demo: install
+	$(BIN)/alhat demo
+
+test: install
+	$(BIN)/python -m pytest -q
+
+test-slow: install
+	$(BIN)/python -m pytest -q -m slow
+
+bench: install
+	$(BIN)/alhat bench
+
+clean:
+	rm -rf $(VENV) build *.egg-info

@@ -1,0 +1,156 @@
+"""The ``alhat`` command: ``glide``, ``demo``, ``bench``, ``trim``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+__all__ = ["main"]
+
+#: the schedule flown by ``alhat demo`` and the cross-engine test: (start [s], left, right)
+DEMO_SCHEDULE = ((0.0, 0.0, 0.0), (5.0, 0.0, 0.6), (15.0, 0.3, 0.3), (20.0, 1.0, 0.0),
+                 (30.0, 0.0, 0.0))
+
+
+def schedule_function(schedule=DEMO_SCHEDULE):
+    """(start, left, right) rows -> a function t -> (left, right)."""
+    def f(t):
+        left = right = 0.0
+        for start, lft, rgt in schedule:
+            if t >= start - 1e-9:
+                left, right = lft, rgt
+        return left, right
+    return f
+
+
+def _finite(name):
+    def parse(text):
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} must be a number, got {text!r}") from None
+        if not math.isfinite(value):
+            raise argparse.ArgumentTypeError(f"{name} must be finite, got {text!r}")
+        return value
+    return parse
+
+
+def _print_glide(result) -> None:
+    r = result
+    radius = "straight" if r.turn_radius is None else f"{r.turn_radius:8.2f} m"
+    print(f"engine {r.engine}, brakes L={r.brakes[0]:.2f} R={r.brakes[1]:.2f}, "
+          f"{r.duration:.0f} s, wind {r.wind} m/s")
+    print(f"  horizontal speed  {r.horizontal_speed:8.3f} m/s   (airspeed {r.horizontal_airspeed:.3f} m/s)")
+    print(f"  sink rate         {r.sink_rate:8.3f} m/s")
+    print(f"  glide ratio       {r.glide_ratio:8.3f}")
+    print(f"  turn rate         {r.turn_rate:8.3f} deg/s (positive = right turn)")
+    print(f"  turn radius       {radius}")
+    print(f"  angle of attack   {r.angle_of_attack:8.3f} deg")
+    print(f"  canopy roll       {r.canopy_roll:8.3f} deg")
+
+
+def cmd_glide(args) -> int:
+    from .glide import glide
+    result, _ = glide(brakes=tuple(args.brakes), duration=args.duration, engine=args.engine,
+                      wind=tuple(args.wind), timestep=args.timestep)
+    if args.json:
+        print(json.dumps(result.as_dict(), indent=2))
+    else:
+        _print_glide(result)
+    return 0
+
+
+def cmd_demo(args) -> int:
+    from .glide import fly, glide, make_engine
+    from .rendering import plot_glide_tracks
+    print("Steady glide of the Snowflake parafoil (60 s from trim, figures after 30 s):")
+    for brakes in ((0.0, 0.0), (0.0, 1.0), (1.0, 0.0), (0.5, 0.5)):
+        result, _ = glide(brakes=brakes, duration=60.0)
+        _print_glide(result)
+    print("\nBrake schedule (start s, left, right):", DEMO_SCHEDULE)
+    tracks = {}
+    for engine in ("mujoco", "reference"):
+        tracks[engine] = fly(make_engine(engine), 40.0, schedule_function())
+    gap = float(abs(tracks["mujoco"]["position"] - tracks["reference"]["position"]).max())
+    print(f"largest MuJoCo-reference gap in the position of C over 40 s: {gap:.3f} m")
+    out = Path(args.out)
+    plot_glide_tracks(tracks, DEMO_SCHEDULE, out)
+    print(f"ground track written to {out}")
+    return 0
+
+
+def cmd_bench(args) -> int:
+    from .bench import run
+    result = run(quick=args.quick)
+    if args.json:
+        print(json.dumps(result, indent=2))
+    else:
+        p = result["physics"]
+        print(f"physics ({p['integrator']}, dt = {p['timestep_s'] * 1e3:.1f} ms)")
+        print(f"  full model step          {p['full_step_us']:8.1f} us")
+        print(f"  bare mj_step, same MJCF  {p['bare_step_us']:8.1f} us")
+        print(f"  ratio full / bare        {p['full_over_bare']:8.2f}")
+        print(f"  physics s per wall s     {p['physics_seconds_per_wall_second']:8.1f}")
+        print(f"  reference engine step    {p['reference_step_us']:8.1f} us "
+              f"({p['reference_over_full']:.1f}x the MuJoCo model)")
+    return 0
+
+
+def cmd_trim(args) -> int:
+    from .trim import find_trim, write_keyframe
+    if args.write:
+        print(write_keyframe())
+    else:
+        qpos, qvel, act = find_trim()
+        print(json.dumps({"qpos": qpos.tolist(), "qvel": qvel.tolist(), "act": act.tolist()}))
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="alhat", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    g = sub.add_parser("glide", help="fly open-loop from trim and print steady-state figures")
+    g.add_argument("--brakes", nargs=2, type=_finite("brake"), default=[0.0, 0.0],
+                   metavar=("L", "R"), help="left and right brake deflection in [0, 1] (default 0 0)")
+    g.add_argument("--duration", type=_finite("duration"), default=60.0,
+                   help="flight time [s] (default 60; figures average the second half)")
+    g.add_argument("--engine", choices=("mujoco", "reference"), default="mujoco",
+                   help="MuJoCo model or the independent paper-eq.-4 reference (default mujoco)")
+    g.add_argument("--wind", nargs=3, type=_finite("wind"), default=[0.0, 0.0, 0.0],
+                   metavar=("WX", "WY", "WZ"), help="steady wind, world frame x y z-up [m/s]")
+    g.add_argument("--timestep", type=_finite("timestep"), default=None,
+                   help="physics timestep [s] (default 0.01)")
+    g.add_argument("--json", action="store_true", help="print the figures as JSON")
+    g.set_defaults(func=cmd_glide)
+
+    d = sub.add_parser("demo", help="glide demo: figures for four brake settings and a ground-track plot")
+    d.add_argument("--out", default="renders/glide_demo.png", help="plot file (default renders/glide_demo.png)")
+    d.set_defaults(func=cmd_demo)
+
+    b = sub.add_parser("bench", help="benchmark figures as ratios measured in one run")
+    b.add_argument("--json", action="store_true", help="print JSON")
+    b.add_argument("--quick", action="store_true", help="fewer repetitions (noisier)")
+    b.set_defaults(func=cmd_bench)
+
+    t = sub.add_parser("trim", help="compute the trim state; --write stores it as the MJCF keyframe")
+    t.add_argument("--write", action="store_true", help="rewrite the trim keyframe in models/parafoil/parafoil.xml")
+    t.set_defaults(func=cmd_trim)
+    return parser
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args)
+    except ValueError as exc:
+        print(f"alhat {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
