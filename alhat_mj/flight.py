@@ -368,11 +368,11 @@ class FlightModel:
                 mujoco.mj_step(m, d)
         warn1 = [d.warning[i].number for i in range(mujoco.mjtWarning.mjNWARNING)]
         if warn1 != warn0:
-            which = [mujoco.mjtWarning(i).name for i in range(len(warn0)) if warn1[i] != warn0[i]]
-            info = [int(d.warning[i].lastinfo) for i in range(len(warn0)) if warn1[i] != warn0[i]]
             raise SimulationDivergedError(
-                f"MuJoCo warned {which} (lastinfo, e.g. the DOF index: {info}) while stepping "
-                f"from t={t0:.3f} s; the state is no longer valid")
+                "; ".join(_describe_warning(i, int(d.warning[i].lastinfo))
+                          for i in range(len(warn0)) if warn1[i] != warn0[i])
+                + f", while stepping from t={t0:.3f} s (MuJoCo reset the state: it is no "
+                  f"longer valid)")
         s = float(d.qpos.sum() + d.qvel.sum())
         if not math.isfinite(s):
             raise SimulationDivergedError(
@@ -479,6 +479,28 @@ class FlightModel:
             energy += 0.5 * float(np.sum(np.asarray(am.mass) * v * v))
             energy += 0.5 * float(np.sum(np.asarray(am.inertia) * w * w))
         return energy
+
+
+#: what each degree of freedom is (qvel index), for error messages
+DOF_LABELS = ("velocity of C, world x [m/s]", "velocity of C, world y [m/s]",
+              "velocity of C, world z [m/s]", "canopy rate about its x [rad/s]",
+              "canopy rate about its y [rad/s]", "canopy rate about its z [rad/s]",
+              "payload relative rate about its x [rad/s]",
+              "payload relative rate about its y [rad/s]",
+              "payload relative rate about its z [rad/s]")
+QPOS_LABELS = ("position of C, world x [m]", "position of C, world y [m]",
+               "position of C, world z [m]") + tuple(f"canopy quaternion [{i}]" for i in range(4)) \
+    + tuple(f"payload quaternion [{i}]" for i in range(4))
+
+
+def _describe_warning(kind: int, info: int) -> str:
+    name = mujoco.mjtWarning(kind).name
+    if name in ("mjWARN_BADQVEL", "mjWARN_BADQACC") and 0 <= info < len(DOF_LABELS):
+        what = "qvel" if name == "mjWARN_BADQVEL" else "qacc"
+        return f"MuJoCo warned {name}: non-finite or huge {what}[{info}], {DOF_LABELS[info]}"
+    if name == "mjWARN_BADQPOS" and 0 <= info < len(QPOS_LABELS):
+        return f"MuJoCo warned {name}: non-finite or huge qpos[{info}], {QPOS_LABELS[info]}"
+    return f"MuJoCo warned {name} (info {info})"
 
 
 #: FLU (MuJoCo) <-> FRD / ENU-like world <-> NED: both are a rotation of pi about x

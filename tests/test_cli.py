@@ -1,0 +1,45 @@
+"""The `alhat` command line: glide figures as JSON, clear errors on bad input."""
+
+import json
+
+import pytest
+
+from alhat_mj.cli import main
+
+
+def test_glide_json(capsys):
+    assert main(["glide", "--brakes", "0", "0.5", "--duration", "30", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["engine"] == "mujoco" and out["brakes"] == [0.0, 0.5]
+    assert out["turn_rate"] > 0 and out["turn_radius"] > 0
+    for key in ("horizontal_speed", "sink_rate", "glide_ratio", "angle_of_attack"):
+        assert out[key] > 0
+
+
+def test_glide_text_with_wind(capsys):
+    assert main(["glide", "--duration", "20", "--wind", "2", "0", "0"]) == 0
+    out = capsys.readouterr().out
+    assert "glide ratio" in out and "turn radius" in out and "straight" in out
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["glide", "--brakes", "0", "1.5"], "right brake must be in [0, 1], got 1.5"),
+    (["glide", "--duration", "-3"], "duration must be finite and > 0"),
+    (["glide", "--duration", "5"], "fewer than 10 samples"),
+])
+def test_glide_bad_input(capsys, argv, message):
+    assert main(argv) == 2
+    assert message in capsys.readouterr().err
+
+
+def test_glide_non_finite_rejected_by_parser(capsys):
+    with pytest.raises(SystemExit):
+        main(["glide", "--brakes", "nan", "0"])
+    assert "brake must be finite" in capsys.readouterr().err
+
+
+def test_bench_quick_json(capsys):
+    assert main(["bench", "--quick", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)["physics"]
+    assert out["full_over_bare"] == pytest.approx(out["full_step_us"] / out["bare_step_us"])
+    assert out["physics_seconds_per_wall_second"] > 0

@@ -1,0 +1,247 @@
+"""The MuJoCo flight model: published glide figures, turns, apparent mass, energy, stability,
+bad input and divergence."""
+
+import math
+
+import mujoco
+import numpy as np
+import pytest
+
+from alhat_mj import callbacks, names
+from alhat_mj.aerodynamics import canopy_force_moment, payload_drag
+from alhat_mj.apparent_mass import of_params
+from alhat_mj.flight import FLIP, FlightConfig, FlightModel, SimulationDivergedError, build_model
+from alhat_mj.glide import glide
+from alhat_mj.params import ParafoilParams
+from alhat_mj.trim import find_trim
+
+
+@pytest.fixture(scope="module")
+def straight():
+    return glide((0.0, 0.0), duration=60.0)[0]
+
+
+def test_published_straight_glide(straight):
+    """Snowflake: 7.2 m/s, 3.66 m/s sink, glide 2:1 (PHYSICS.md section 2)."""
+    assert straight.horizontal_speed == pytest.approx(7.2, abs=0.7)
+    assert straight.sink_rate == pytest.approx(3.66, abs=0.4)
+    assert 1.7 <= straight.glide_ratio <= 2.3
+    assert abs(straight.turn_rate) < 0.01 and straight.turn_radius is None
+    # trim angle of attack near C_m0 / |C_ma| = 27.9 deg, canopy axis about horizontal
+    assert straight.angle_of_attack == pytest.approx(27.9, abs=2.0)
+
+
+def test_full_right_brake_turns_right_within_published_radius():
+    right = glide((0.0, 1.0), duration=60.0)[0]
+    left = glide((1.0, 0.0), duration=60.0)[0]
+    assert right.turn_rate > 0 > left.turn_rate
+    assert right.turn_radius == pytest.approx(15.2, rel=0.35)
+    assert right.turn_radius == pytest.approx(left.turn_radius, rel=1e-6)
+    # clockwise seen from above: the track curves to world -y (world y is to the left)
+    assert right.final_position[1] != left.final_position[1]
+
+
+def test_brakes_slow_the_glide(straight):
+    braked = glide((0.5, 0.5), duration=60.0)[0]
+    assert braked.horizontal_speed < straight.horizontal_speed
+    assert braked.turn_radius is None
+
+
+def test_wind_drifts_ground_track_not_airspeed(straight):
+    windy = glide((0.0, 0.0), duration=60.0, wind=(-3.0, 0.0, 0.0))[0]
+    assert windy.horizontal_airspeed == pytest.approx(straight.horizontal_airspeed, rel=1e-6)
+    assert windy.horizontal_speed == pytest.approx(straight.horizontal_speed - 3.0, rel=1e-3)
+
+
+def test_mjcf_defaults_match_params():
+    """The MJCF stands alone as the default preset: its masses equal ParafoilParams()."""
+    raw = mujoco.MjModel.from_xml_path(str(names.SCENE_XML))
+    built = build_model(ParafoilParams(), FlightConfig())
+    for field in ("body_mass", "body_inertia", "body_ipos", "site_pos", "actuator_dynprm",
+                  "key_qpos", "key_qvel"):
+        np.testing.assert_allclose(getattr(raw, field), getattr(built, field), atol=1e-9,
+                                   err_msg=field)
+    assert raw.opt.timestep == built.opt.timestep
+
+
+def test_trim_keyframe_is_current():
+    """The stored keyframe is the settled glide of the default parameters (`alhat trim --write`)."""
+    qpos, qvel, _ = find_trim()
+    m = mujoco.MjModel.from_xml_path(str(names.PARAFOIL_XML))
+    key = m.key(names.TRIM_KEY)
+    np.testing.assert_allclose(key.qvel, qvel, atol=1e-4)
+    np.testing.assert_allclose(key.qpos, qpos, atol=1e-5)
+
+
+def _random_state(sim, rng):
+    d = sim.data
+    q = rng.normal(size=4)
+    d.qpos[3:7] = q / np.linalg.norm(q)
+    q = rng.normal(size=4) * [1, 0.2, 0.2, 0.5]
+    d.qpos[7:11] = q / np.linalg.norm(q)
+    d.qvel[:] = rng.normal(size=9) * [4, 4, 2, 0.5, 0.5, 0.5, 0.5, 0.5, 0.5] + [6, 0, -3, 0, 0, 0, 0, 0, 0]
+    d.act[:] = rng.uniform(size=2)
+
+
+def test_implicit_apparent_mass_equals_jacobian_formula():
+    """d.M after the callback = rigid M + J^T A J, J the 6 x nv Jacobian of the apparent-mass
+    point in canopy axes (PHYSICS.md section 4)."""
+    rng = np.random.default_rng(1)
+    sim = FlightModel()
+    rigid = FlightModel(config=FlightConfig(apparent_mass=False))
+    m = sim.model
+    for _ in range(5):
+        _random_state(sim, rng)
+        rigid.data.qpos[:] = sim.data.qpos
+        rigid.data.qvel[:] = sim.data.qvel
+        sim._forward()
+        rigid._forward()
+        full_m = np.zeros((m.nv, m.nv))
+        full_r = np.zeros((m.nv, m.nv))
+        mujoco.mj_fullM(m, sim.data, full_m)
+        mujoco.mj_fullM(m, rigid.data, full_r)
+        jp, jr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
+        site = m.site(names.CANOPY_AC_SITE).id
+        mujoco.mj_jacSite(m, sim.data, jp, jr, site)
+        rot = sim.canopy_rotation
+        am = of_params(sim.params)
+        jl = rot.T @ jp
+        jw = rot.T @ jr
+        expected = full_r + jl.T @ np.diag(am.mass) @ jl + jw.T @ np.diag(am.inertia) @ jw
+        np.testing.assert_allclose(full_m, expected, atol=1e-12)
+        # and the factorisation was redone: qacc solves the modified system
+        rhs = sim.data.qfrc_smooth + sim.data.qfrc_constraint
+        np.testing.assert_allclose(full_m @ sim.data.qacc, rhs, atol=1e-9)
+
+
+def test_no_double_addition_when_passive_stage_reruns():
+    sim = FlightModel()
+    rng = np.random.default_rng(2)
+    _random_state(sim, rng)
+    sim._forward()
+    m_once = sim.data.M.copy()
+    qacc_once = sim.data.qacc.copy()
+    with callbacks.installed():
+        mujoco.mj_forwardSkip(sim.model, sim.data, mujoco.mjtStage.mjSTAGE_POS, 0)
+    np.testing.assert_array_equal(sim.data.M, m_once)
+    np.testing.assert_allclose(sim.data.qacc, qacc_once, rtol=1e-12, atol=1e-12)
+
+
+def test_generalised_forces_equal_mj_applyFT():
+    """Aerodynamic and payload forces mapped by hand equal MuJoCo's own mj_applyFT."""
+    rng = np.random.default_rng(3)
+    cfg = FlightConfig(apparent_mass=False, yaw_joint=False, gravity=False, wind=(1.5, -2.0, 0.3))
+    sim = FlightModel(config=cfg)
+    m, d = sim.model, sim.data
+    for _ in range(5):
+        _random_state(sim, rng)
+        sim._forward()
+        ours = d.qfrc_passive.copy()
+        # the same forces, computed from site velocities and applied with mj_applyFT
+        vel = np.zeros(6)
+        expected = np.zeros(m.nv)
+        wind = np.asarray(cfg.wind)
+        ac, pl = m.site(names.CANOPY_AC_SITE).id, m.site(names.PAYLOAD_CM_SITE).id
+        mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_SITE, ac, vel, 1)
+        rp = sim.canopy_rotation
+        v_air = vel[3:] - rp.T @ wind
+        f, mom = canopy_force_moment(tuple(FLIP @ v_air), tuple(FLIP @ vel[:3]),
+                                     d.act[0], d.act[1], sim.params)
+        mujoco.mj_applyFT(m, d, rp @ FLIP @ np.array(f), rp @ FLIP @ np.array(mom),
+                          d.site_xpos[ac], m.body(names.CANOPY).id, expected)
+        mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_SITE, pl, vel, 1)
+        rb = sim.payload_rotation
+        fb = np.array(payload_drag(tuple(vel[3:] - rb.T @ wind), sim.params))
+        mujoco.mj_applyFT(m, d, rb @ fb, np.zeros(3), d.site_xpos[pl], m.body(names.PAYLOAD).id,
+                          expected)
+        np.testing.assert_allclose(ours, expected, atol=1e-10)
+
+
+def test_energy_conserved_by_apparent_mass_scheme():
+    """No gravity, aerodynamics or joint spring/damper, initial rates given: kinetic energy of
+    bodies + apparent mass stays within 1e-5 over 10 s with RK4 (at dt = 5 ms; the error is
+    integration error: it falls at least 4x when dt halves)."""
+    def max_drift(dt):
+        cfg = FlightConfig(scene=False, gravity=False, aerodynamics=False, yaw_joint=False,
+                           timestep=dt, integrator="RK4")
+        sim = FlightModel(config=cfg)
+        sim.data.qvel[:] = [3, -1, 2, 0.8, -0.5, 1.2, 0.6, 0.9, -0.7]
+        sim._forward()
+        e0 = sim.kinetic_energy()
+        drift = 0.0
+        for _ in range(50):
+            sim.step(int(round(0.2 / dt)))
+            drift = max(drift, abs(sim.kinetic_energy() / e0 - 1.0))
+        return drift
+    d5 = max_drift(0.005)
+    assert d5 < 1e-5
+    assert max_drift(0.0025) < d5 / 4
+
+
+def test_energy_not_conserved_without_transport_term():
+    """The check above can fail: remove the transport term -A c and the energy drifts."""
+    cfg = FlightConfig(scene=False, gravity=False, aerodynamics=False, yaw_joint=False, timestep=0.005)
+    sim = FlightModel(config=cfg)
+    dyn = sim._dynamics
+
+    def without_transport(m, d):
+        dyn(m, d)
+        rot = d.xmat[dyn.canopy_id].reshape(3, 3)
+        v_c = rot.T @ d.qvel[0:3]                       # velocity of C, canopy axes
+        t = np.array(dyn.am.mass) * np.cross(d.qvel[3:6], v_c)   # the transport force
+        d.qfrc_passive[0:3] -= rot @ t
+        d.qfrc_passive[3:6] -= np.cross([0.0, 0.0, dyn.h], t)
+
+    callbacks.register(sim.data, without_transport)
+    sim.data.qvel[:] = [3, -1, 2, 0.8, -0.5, 1.2, 0.6, 0.9, -0.7]
+    sim._forward()
+    e0 = sim.kinetic_energy()
+    sim.step(2000)
+    assert abs(sim.kinetic_energy() / e0 - 1) > 1e-3
+
+
+@pytest.mark.parametrize("scale", [1.0, 2.0, 0.5])
+def test_random_brakes_60s_stable(scale):
+    dt = FlightConfig().timestep * scale
+    sim = FlightModel(config=FlightConfig(timestep=dt))
+    rng = np.random.default_rng(4)
+    per_cmd = int(round(0.5 / dt))
+    z0 = sim.confluence_position[2]
+    for _ in range(120):
+        sim.set_brakes(*rng.uniform(0, 1, size=2))
+        sim.step(per_cmd)          # raises on any MuJoCo warning or non-finite state
+        v = np.linalg.norm(sim.canopy_air_velocity())
+        assert 3.0 < v < 15.0
+    assert np.isfinite(sim.data.qpos).all() and np.isfinite(sim.data.qvel).all()
+    assert all(sim.data.warning[i].number == 0 for i in range(mujoco.mjtWarning.mjNWARNING))
+    assert z0 - sim.confluence_position[2] > 150.0
+
+
+def test_brake_commands_clipped_and_lagged():
+    sim = FlightModel()
+    sim.set_brakes(-3.0, 7.0)
+    np.testing.assert_array_equal(sim.brake_command, [0.0, 1.0])
+    tau = sim.params.brake_time_constant
+    sim.step(int(round(tau / sim.config.timestep)))
+    # first-order lag: 1 - e^-1 of the way after one time constant
+    assert sim.brake_deflection[1] == pytest.approx(1 - math.exp(-1), abs=0.01)
+    assert sim.brake_deflection[0] == 0.0
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf])
+def test_non_finite_brake_command_refused(bad):
+    sim = FlightModel()
+    with pytest.raises(ValueError, match="finite"):
+        sim.set_brakes(0.0, bad)
+
+
+def test_divergence_raises_with_time_and_quantity():
+    sim = FlightModel()
+    sim.step(20)
+    sim.data.qvel[4] = math.nan
+    with pytest.raises(SimulationDivergedError, match=r"BADQVEL.*qvel\[4\], canopy rate about its y.*t=0\.200"):
+        sim.step(1)
+    sim.reset()
+    sim.data.qpos[0] = math.nan
+    with pytest.raises(SimulationDivergedError, match=r"BADQPOS.*qpos\[0\], position of C, world x.*t=0\.000"):
+        sim.step(1)
