@@ -35,7 +35,9 @@ def test_positions_agree_after_brake_schedule():
 
 
 def test_reference_conserves_energy():
-    cfg = FlightConfig(scene=False, gravity=False, aerodynamics=False, yaw_joint=False, timestep=0.005)
+    """Same conservation check as for the MuJoCo model (its RK4 on Euler angles needs 2.5 ms
+    for 1e-5 at these rates: 3e-5 at 5 ms, 3e-8 at 2.5 ms)."""
+    cfg = FlightConfig(scene=False, gravity=False, aerodynamics=False, yaw_joint=False, timestep=0.0025)
     ref = make_engine("reference", config=cfg)
     sim = make_engine("mujoco", config=cfg)
     sim.data.qvel[:] = [3, -1, 2, 0.8, -0.5, 1.2, 0.6, 0.9, -0.7]
@@ -43,5 +45,5 @@ def test_reference_conserves_energy():
     ref.set_state_from_mujoco(sim.data.qpos, sim.data.qvel, sim.data.act)
     e0 = ref.kinetic_energy()
     assert e0 == pytest.approx(sim.kinetic_energy(), rel=1e-12)
-    ref.step(1000)
+    ref.step(4000)
     assert abs(ref.kinetic_energy() / e0 - 1) < 1e-5
