@@ -123,7 +123,7 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--wind", nargs=3, type=_finite("wind"), default=[0.0, 0.0, 0.0],
                    metavar=("WX", "WY", "WZ"), help="steady wind, world frame x y z-up [m/s]")
     g.add_argument("--timestep", type=_finite("timestep"), default=None,
-                   help="physics timestep [s] (default 0.01)")
+                   help="physics timestep [s] (default 0.02, RK4)")
     g.add_argument("--json", action="store_true", help="print the figures as JSON")
     g.set_defaults(func=cmd_glide)
 

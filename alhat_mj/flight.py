@@ -49,15 +49,15 @@ class SimulationDivergedError(RuntimeError):
 class FlightConfig:
     """Simulation settings of the MuJoCo flight model (validated on construction).
 
-    timestep:      physics step [s]; 0.01 s with RK4 is stable and within 0.1% of 2 ms
-                   (see ``alhat bench`` and the timestep tests).
+    timestep:      physics step [s]; 0.02 s with RK4: the steady figures equal those at 2.5 ms to 1e-8 and a 40 s manoeuvring flight ends 0.13 m from its 2.5 ms twin
+                   (tests/test_flight.py::test_timestep_convergence).
     integrator:    "RK4" (default), "Euler" or "implicitfast".
     wind:          steady wind velocity in the world frame (x, y, z up) [m/s].
     aerodynamics, apparent_mass, gravity, yaw_joint: switches for the energy and unit tests.
     scene:         build ``scene.xml`` (with a ground plane) instead of the bare parafoil.
     """
 
-    timestep: float = 0.01
+    timestep: float = 0.02
     integrator: str = "RK4"
     wind: tuple[float, float, float] = (0.0, 0.0, 0.0)
     aerodynamics: bool = True
@@ -99,6 +99,10 @@ def build_model(params: ParafoilParams, config: FlightConfig) -> mujoco.MjModel:
         prm = list(act.dynprm)
         prm[0] = params.brake_time_constant
         act.dynprm = prm
+        # first-order lag: RK4 integrates "filter" to 1e-7 over one time constant, while its
+        # "filterexact" lags half a step; for Euler-type integrators "filterexact" is exact
+        act.dyntype = (mujoco.mjtDyn.mjDYN_FILTER if config.integrator == "RK4"
+                       else mujoco.mjtDyn.mjDYN_FILTEREXACT)
     spec.option.timestep = config.timestep
     spec.option.integrator = INTEGRATORS[config.integrator]
     spec.option.gravity = [0.0, 0.0, -params.gravity if config.gravity else 0.0]

@@ -217,14 +217,15 @@ def test_random_brakes_60s_stable(scale):
     assert z0 - sim.confluence_position[2] > 150.0
 
 
-def test_brake_commands_clipped_and_lagged():
-    sim = FlightModel()
+@pytest.mark.parametrize("integrator", ["RK4", "Euler"])
+def test_brake_commands_clipped_and_lagged(integrator):
+    sim = FlightModel(config=FlightConfig(integrator=integrator))
     sim.set_brakes(-3.0, 7.0)
     np.testing.assert_array_equal(sim.brake_command, [0.0, 1.0])
     tau = sim.params.brake_time_constant
     sim.step(int(round(tau / sim.config.timestep)))
     # first-order lag: 1 - e^-1 of the way after one time constant
-    assert sim.brake_deflection[1] == pytest.approx(1 - math.exp(-1), abs=0.01)
+    assert sim.brake_deflection[1] == pytest.approx(1 - math.exp(-1), abs=1e-4)
     assert sim.brake_deflection[0] == 0.0
 
 
@@ -238,10 +239,25 @@ def test_non_finite_brake_command_refused(bad):
 def test_divergence_raises_with_time_and_quantity():
     sim = FlightModel()
     sim.step(20)
+    t = f"{sim.time:.3f}".replace(".", r"\.")
     sim.data.qvel[4] = math.nan
-    with pytest.raises(SimulationDivergedError, match=r"BADQVEL.*qvel\[4\], canopy rate about its y.*t=0\.200"):
+    with pytest.raises(SimulationDivergedError, match=rf"BADQVEL.*qvel\[4\], canopy rate about its y.*t={t}"):
         sim.step(1)
     sim.reset()
     sim.data.qpos[0] = math.nan
     with pytest.raises(SimulationDivergedError, match=r"BADQPOS.*qpos\[0\], position of C, world x.*t=0\.000"):
         sim.step(1)
+
+
+def test_timestep_convergence():
+    """The default RK4 step is accurate: a 40 s manoeuvring flight ends within 0.5 m of the
+    same flight at an eighth of the step, and the steady turn figures agree to 1e-6."""
+    from alhat_mj.cli import DEMO_SCHEDULE, schedule_function
+    from alhat_mj.glide import fly, make_engine
+    dt = FlightConfig().timestep
+    tracks = [fly(make_engine("mujoco", config=FlightConfig(scene=False, timestep=step)), 40.0,
+                  schedule_function(DEMO_SCHEDULE)) for step in (dt, dt / 8)]
+    assert np.linalg.norm(tracks[0]["position"][-1] - tracks[1]["position"][-1]) < 0.5
+    coarse, fine = (glide((0.0, 1.0), duration=30.0, timestep=step)[0] for step in (dt, dt / 8))
+    assert coarse.turn_rate == pytest.approx(fine.turn_rate, rel=1e-6)
+    assert coarse.sink_rate == pytest.approx(fine.sink_rate, rel=1e-6)

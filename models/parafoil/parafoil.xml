@@ -14,20 +14,22 @@
   relative-yaw spring-damper are applied from Python through mjcb_passive; MuJoCo's own fluid
   model is off (density = viscosity = 0).
 
-  Brakes: two actuators with first-order dynamics (dyntype filterexact, time constant dynprm
-  [s]); ctrl is the commanded deflection in [0, 1], act the actual deflection.  They transmit
-  no force (gain 0): the deflection enters the aerodynamics.
+  Brakes: two actuators with first-order dynamics (dyntype filter, time constant dynprm [s]);
+  ctrl is the commanded deflection in [0, 1], act the actual deflection.  They transmit no
+  force (gain 0): the deflection enters the aerodynamics.  "filter" is integrated exactly
+  enough by RK4 (the default); alhat_mj switches to "filterexact" for Euler-type integrators,
+  where it is exact (under RK4 filterexact lags by half a step).
 -->
 <mujoco model="parafoil">
   <compiler angle="radian" autolimits="true"/>
-  <option timestep="0.01" integrator="RK4" gravity="0 0 -9.81" density="0" viscosity="0"/>
+  <option timestep="0.02" integrator="RK4" gravity="0 0 -9.81" density="0" viscosity="0"/>
 
   <default>
     <default class="visual">
       <geom contype="0" conaffinity="0" group="1" mass="0"/>
     </default>
     <default class="brake">
-      <general dyntype="filterexact" dynprm="0.3" gaintype="fixed" gainprm="0" biastype="none"
+      <general dyntype="filter" dynprm="0.3" gaintype="fixed" gainprm="0" biastype="none"
                ctrlrange="0 1" gear="0 0 0 0 0 0"/>
     </default>
   </default>
