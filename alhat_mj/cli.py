@@ -1,4 +1,4 @@
-"""The ``alhat`` command: ``glide``, ``demo``, ``bench``, ``trim``."""
+"""The ``alhat`` command: ``glide``, ``demo``, ``bench``, ``validate``, ``trim``."""
 
 from __future__ import annotations
 
@@ -8,23 +8,9 @@ import math
 import sys
 from pathlib import Path
 
+from .glide import DEMO_SCHEDULE, schedule_function
+
 __all__ = ["main"]
-
-#: the schedule flown by ``alhat demo`` and the cross-engine test: (start [s], left, right)
-DEMO_SCHEDULE = ((0.0, 0.0, 0.0), (5.0, 0.0, 0.6), (15.0, 0.3, 0.3), (20.0, 1.0, 0.0),
-                 (30.0, 0.0, 0.0))
-
-
-def schedule_function(schedule=DEMO_SCHEDULE):
-    """(start, left, right) rows -> a function t -> (left, right)."""
-    def f(t):
-        left = right = 0.0
-        for start, lft, rgt in schedule:
-            if t >= start - 1e-9:
-                left, right = lft, rgt
-        return left, right
-    return f
-
 
 def _finite(name):
     def parse(text):
@@ -99,6 +85,16 @@ def cmd_bench(args) -> int:
     return 0
 
 
+def cmd_validate(args) -> int:
+    from .validation import report, write_readme
+    text = report(quick=args.quick)
+    print(text)
+    if args.write_readme:
+        write_readme(text, Path(args.write_readme))
+        print(f"written to {args.write_readme}")
+    return 0
+
+
 def cmd_trim(args) -> int:
     from .trim import find_trim, write_keyframe
     if args.write:
@@ -135,6 +131,12 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--json", action="store_true", help="print JSON")
     b.add_argument("--quick", action="store_true", help="fewer repetitions (noisier)")
     b.set_defaults(func=cmd_bench)
+
+    v = sub.add_parser("validate", help="validation report (glide figures, cross-engine gap, energy, speed) as Markdown")
+    v.add_argument("--quick", action="store_true", help="30 s glides and a quick benchmark")
+    v.add_argument("--write-readme", metavar="FILE", nargs="?", const="README.md", default=None,
+                   help="replace the validation section of FILE (default README.md)")
+    v.set_defaults(func=cmd_validate)
 
     t = sub.add_parser("trim", help="compute the trim state; --write stores it as the MJCF keyframe")
     t.add_argument("--write", action="store_true", help="rewrite the trim keyframe in models/parafoil/parafoil.xml")

@@ -29,11 +29,27 @@ from .flight import FlightConfig, FlightModel
 from .params import ParafoilParams
 from .reference import ReferenceModel
 
-__all__ = ["ENGINES", "GlideResult", "make_engine", "fly", "glide", "steady_state"]
+__all__ = ["ENGINES", "DEMO_SCHEDULE", "GlideResult", "make_engine", "fly", "glide",
+           "schedule_function", "steady_state"]
 
 ENGINES = ("mujoco", "reference")
 #: sample period of the recorded trajectory [s]
 SAMPLE_PERIOD = 0.1
+
+#: the schedule flown by ``alhat demo`` and the cross-engine test: (start [s], left, right)
+DEMO_SCHEDULE = ((0.0, 0.0, 0.0), (5.0, 0.0, 0.6), (15.0, 0.3, 0.3), (20.0, 1.0, 0.0),
+                 (30.0, 0.0, 0.0))
+
+
+def schedule_function(schedule=DEMO_SCHEDULE):
+    """(start, left, right) rows -> a function t -> (left, right)."""
+    def f(t):
+        left = right = 0.0
+        for start, lft, rgt in schedule:
+            if t >= start - 1e-9:
+                left, right = lft, rgt
+        return left, right
+    return f
 
 
 @dataclass(frozen=True)

@@ -252,7 +252,7 @@ def test_divergence_raises_with_time_and_quantity():
 def test_timestep_convergence():
     """The default RK4 step is accurate: a 40 s manoeuvring flight ends within 0.5 m of the
     same flight at an eighth of the step, and the steady turn figures agree to 1e-6."""
-    from alhat_mj.cli import DEMO_SCHEDULE, schedule_function
+    from alhat_mj.glide import DEMO_SCHEDULE, schedule_function
     from alhat_mj.glide import fly, make_engine
     dt = FlightConfig().timestep
     tracks = [fly(make_engine("mujoco", config=FlightConfig(scene=False, timestep=step)), 40.0,

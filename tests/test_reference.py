@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from alhat_mj.cli import DEMO_SCHEDULE, schedule_function
+from alhat_mj.glide import DEMO_SCHEDULE, schedule_function
 from alhat_mj.flight import FlightConfig
 from alhat_mj.glide import fly, glide, make_engine
 

@@ -1,0 +1,96 @@
+"""The validation report: glide figures of both engines against the published Snowflake
+figures, the cross-engine gap, energy conservation and the benchmark ratios, as Markdown.
+
+``alhat validate`` prints it; ``alhat validate --write-readme`` puts it between the
+``<!-- validation:begin -->`` and ``<!-- validation:end -->`` markers of README.md, so every
+figure in the README comes from this command.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+
+from . import bench
+from .flight import FlightConfig, FlightModel
+from .glide import DEMO_SCHEDULE, fly, glide, make_engine, schedule_function
+
+__all__ = ["report", "write_readme"]
+
+BEGIN, END = "<!-- validation:begin -->", "<!-- validation:end -->"
+SETTINGS = ((0.0, 0.0), (0.0, 0.5), (0.5, 0.5), (0.0, 1.0), (1.0, 0.0))
+
+
+def _fmt(x, spec=".2f"):
+    return "straight" if x is None else format(x, spec)
+
+
+def energy_drift(timestep: float = 0.005, duration: float = 10.0) -> float:
+    """Largest relative change of kinetic energy (bodies + apparent mass) with gravity,
+    aerodynamics and the yaw joint off, RK4, from a tumbling initial state."""
+    cfg = FlightConfig(scene=False, gravity=False, aerodynamics=False, yaw_joint=False,
+                       timestep=timestep)
+    sim = FlightModel(config=cfg)
+    sim.data.qvel[:] = [3, -1, 2, 0.8, -0.5, 1.2, 0.6, 0.9, -0.7]
+    sim._forward()
+    e0 = sim.kinetic_energy()
+    drift = 0.0
+    per = int(round(0.2 / timestep))
+    for _ in range(int(round(duration / 0.2))):
+        sim.step(per)
+        drift = max(drift, abs(sim.kinetic_energy() / e0 - 1.0))
+    sim.close()
+    return drift
+
+
+def report(quick: bool = False) -> str:
+    duration = 30.0 if quick else 60.0
+    lines = [
+        f"Open-loop glides from the trim keyframe, {duration:.0f} s, no wind, figures averaged over "
+        "the second half (`alhat glide --brakes L R [--engine reference]`):", "",
+        "| brakes L, R | engine | horizontal speed [m/s] | sink [m/s] | glide ratio | turn rate [deg/s] | turn radius [m] | alpha [deg] |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    worst = 0.0
+    for brakes in SETTINGS:
+        rows = {}
+        for engine in ("mujoco", "reference"):
+            r = glide(brakes, duration=duration, engine=engine)[0]
+            rows[engine] = r
+            lines.append(f"| {brakes[0]:.1f}, {brakes[1]:.1f} | {engine} | {r.horizontal_speed:.3f} | "
+                         f"{r.sink_rate:.3f} | {r.glide_ratio:.3f} | {r.turn_rate:+.2f} | "
+                         f"{_fmt(r.turn_radius)} | {r.angle_of_attack:.2f} |")
+        for name in ("horizontal_speed", "sink_rate", "glide_ratio"):
+            a, b = getattr(rows["mujoco"], name), getattr(rows["reference"], name)
+            worst = max(worst, abs(a - b) / abs(b))
+    lines += ["", "Published Snowflake figures (PHYSICS.md section 2): 7.2 m/s, 3.66 m/s sink, "
+              "glide 2 : 1, minimum turn radius 15.2 m.",
+              f"Largest relative MuJoCo-reference difference of speed, sink and glide ratio: {worst:.1e}."]
+    tracks = {e: fly(make_engine(e), 20.0, schedule_function(DEMO_SCHEDULE))
+              for e in ("mujoco", "reference")}
+    gap = np.linalg.norm(tracks["mujoco"]["position"] - tracks["reference"]["position"], axis=1)
+    lines.append(f"Confluence-point gap after 20 s of the demo brake schedule: {gap[-1]:.1e} m "
+                 f"(largest on the way {gap.max():.1e} m).")
+    lines.append(f"Energy conservation of the apparent-mass scheme (RK4, 5 ms, 10 s, tumbling, no "
+                 f"gravity / aerodynamics / yaw joint): largest relative drift {energy_drift():.1e}.")
+    b = bench.run(quick=quick)
+    p = b["physics"]
+    lines += ["", f"Speed (`alhat bench`, {p['integrator']} at {p['timestep_s'] * 1e3:.0f} ms, "
+              f"Python {b['machine']['python']}, MuJoCo {b['machine']['mujoco']}, this project's 2-core machine):", "",
+              "| figure | value |", "|---|---|",
+              f"| full model step (aerodynamics + implicit apparent mass) | {p['full_step_us']:.1f} µs |",
+              f"| bare `mj_step` of the same MJCF | {p['bare_step_us']:.1f} µs |",
+              f"| ratio full / bare | {p['full_over_bare']:.2f} |",
+              f"| physics seconds per wall second | {p['physics_seconds_per_wall_second']:.0f} |",
+              f"| reference engine step / MuJoCo model step | {p['reference_over_full']:.1f} |"]
+    return "\n".join(lines) + "\n"
+
+
+def write_readme(text: str, path: Path = Path("README.md")) -> None:
+    content = path.read_text()
+    pattern = re.compile(re.escape(BEGIN) + r".*?" + re.escape(END), re.S)
+    if not pattern.search(content):
+        raise ValueError(f"{path} has no {BEGIN} ... {END} section")
+    path.write_text(pattern.sub(lambda _: f"{BEGIN}\n{text}{END}", content))
