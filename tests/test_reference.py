@@ -47,3 +47,13 @@ def test_reference_conserves_energy():
     assert e0 == pytest.approx(sim.kinetic_energy(), rel=1e-12)
     ref.step(4000)
     assert abs(ref.kinetic_energy() / e0 - 1) < 1e-5
+
+
+@pytest.mark.slow
+def test_long_random_schedule_agrees():
+    """On demand (`make test-slow`): 60 s of random brake commands every 2 s, both engines."""
+    rng = np.random.default_rng(7)
+    table = tuple((2.0 * k, *rng.uniform(0, 1, size=2)) for k in range(30))
+    tracks = {e: fly(make_engine(e), 60.0, schedule_function(table)) for e in ("mujoco", "reference")}
+    gap = np.linalg.norm(tracks["mujoco"]["position"] - tracks["reference"]["position"], axis=1)
+    assert gap.max() < 2.0
