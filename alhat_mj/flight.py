@@ -81,6 +81,12 @@ class FlightConfig:
 
 def build_model(params: ParafoilParams, config: FlightConfig) -> mujoco.MjModel:
     """Compile the MJCF with masses, geometry and brake lag taken from ``params``."""
+    return callbacks.compile_spec(make_spec(params, config))
+
+
+def make_spec(params: ParafoilParams, config: FlightConfig) -> mujoco.MjSpec:
+    """The MJCF as an ``MjSpec`` with ``params`` applied (callers may add to it, e.g. the
+    hazards of the landing task, before compiling with ``callbacks.compile_spec``)."""
     spec = mujoco.MjSpec.from_file(str(names.SCENE_XML if config.scene else names.PARAFOIL_XML))
     canopy = spec.body(names.CANOPY)
     canopy.mass = params.canopy_mass
@@ -108,7 +114,7 @@ def build_model(params: ParafoilParams, config: FlightConfig) -> mujoco.MjModel:
     spec.option.gravity = [0.0, 0.0, -params.gravity if config.gravity else 0.0]
     spec.option.density = 0.0
     spec.option.viscosity = 0.0
-    return callbacks.compile_spec(spec)
+    return spec
 
 
 class _Dynamics:
@@ -299,15 +305,18 @@ class FlightModel:
         sim.confluence_position        # [m], world frame
     """
 
-    def __init__(self, params: ParafoilParams | None = None, config: FlightConfig | None = None):
+    def __init__(self, params: ParafoilParams | None = None, config: FlightConfig | None = None,
+                 model: mujoco.MjModel | None = None, data: mujoco.MjData | None = None):
+        """``model`` (and ``data``) may be given when they were compiled from
+        ``make_spec(params, config)`` with additions (the landing task's hazards)."""
         self.params = params if params is not None else ParafoilParams()
         self.config = config if config is not None else FlightConfig()
         if not isinstance(self.params, ParafoilParams):
             raise ValueError(f"params must be a ParafoilParams, got {type(self.params).__name__}")
         if not isinstance(self.config, FlightConfig):
             raise ValueError(f"config must be a FlightConfig, got {type(self.config).__name__}")
-        self.model = build_model(self.params, self.config)
-        self.data = mujoco.MjData(self.model)
+        self.model = model if model is not None else build_model(self.params, self.config)
+        self.data = data if data is not None else mujoco.MjData(self.model)
         self._dynamics = _Dynamics(self.model, self.params, self.config)
         self._dynamics.bind(self.data)
         callbacks.register(self.data, self._dynamics)

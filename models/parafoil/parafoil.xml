@@ -10,7 +10,8 @@
               centre of mass ("payload_cm") hangs 0.15 m below C.
   Masses and inertias here are the Snowflake 9-DOF split of alhat_mj/params.py; alhat_mj
   rewrites them from a ParafoilParams object when it builds the model, so this file is also a
-  valid stand-alone model of the default preset.  Aerodynamics, apparent mass and the
+  valid stand-alone model of the default preset.  No geom collides: touchdown is detected
+  geometrically by the landing task (payload bottom at z = 0), not by contact.  Aerodynamics, apparent mass and the
   relative-yaw spring-damper are applied from Python through mjcb_passive; MuJoCo's own fluid
   model is off (density = viscosity = 0).
 
@@ -58,7 +59,7 @@
         <inertial pos="0 0 -0.15" mass="2.13" diaginertia="0.008 0.008 0.008"/>
         <site name="payload_cm" pos="0 0 -0.15" size="0.02"/>
         <geom name="payload" type="box" size="0.075 0.075 0.075" pos="0 0 -0.15" mass="0"
-              material="payload"/>
+              material="payload" contype="0" conaffinity="0" group="2"/>
       </body>
     </body>
   </worldbody>

@@ -14,6 +14,6 @@
   </asset>
   <worldbody>
     <light name="sun" directional="true" pos="0 0 100" dir="0 0 -1" castshadow="false"/>
-    <geom name="ground" type="plane" size="2000 2000 5" material="ground"/>
+    <geom name="ground" type="plane" size="2000 2000 100" material="ground"/>
   </worldbody>
 </mujoco>
