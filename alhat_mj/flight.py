@@ -351,6 +351,23 @@ class FlightModel:
             d.qpos[2] = altitude
         self._forward()
 
+    def set_aero(self, aero) -> None:
+        """Replace the aerodynamic coefficients (e.g. per-episode randomisation); masses and
+        geometry stay those the model was built with."""
+        self.params = self.params.replace(aero=aero)
+        self._dynamics.params = self.params
+
+    def set_state(self, qpos, qvel, act=None, time: float = 0.0) -> None:
+        """Set the full state and recompute the derived quantities (mj_forward)."""
+        d = self.data
+        d.qpos[:] = qpos
+        d.qvel[:] = qvel
+        if act is not None:
+            d.act[:] = act
+        d.ctrl[:] = 0.0
+        d.time = time
+        self._forward()
+
     def close(self) -> None:
         """Stop routing MuJoCo callbacks of this model's data to it."""
         callbacks.unregister(self.data)

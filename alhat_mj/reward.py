@@ -1,0 +1,49 @@
+"""The spatially weighted logistic reward of the paper (eqs. 18–22).
+
+* ``mask(shape, kind)`` — the weight W of eq. 18: "pyramid" (paper Fig. 3: 1 - max(|x|, |y|)
+  over pixel centres in [-1, 1]^2, highest at the centre) or "forward" (the paper's variant
+  that weights the upper quadrant y > |x| — ahead of the canopy — twice as much).
+* ``hazard_measure`` — r_bar of eq. 18: sum of g(G, kappa) / 255 * W over sum of W, with the gate
+  g of eq. 19 (kappa = 1: free-ground pixels, of value 1, count 0); r_bar is in [0, 1].
+* ``logistic`` — f of eq. 21: -L (1 / (1 + exp(-k (z - eps))) - 0.5).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+__all__ = ["MASKS", "mask", "gate", "hazard_measure", "logistic"]
+
+MASKS = ("pyramid", "forward")
+
+
+def mask(shape: tuple[int, int], kind: str = "pyramid") -> np.ndarray:
+    """The weight W (float64, ``shape`` = (V, U)); row 0 is ahead (see ``observation``)."""
+    if kind not in MASKS:
+        raise ValueError(f"mask_shape must be one of {MASKS}, got {kind!r}")
+    rows, cols = shape
+    y = 1.0 - (2.0 * np.arange(rows) + 1.0) / rows      # +1 at the top row (ahead)
+    x = (2.0 * np.arange(cols) + 1.0) / cols - 1.0      # +1 at the right column
+    yy, xx = np.meshgrid(y, x, indexing="ij")
+    w = 1.0 - np.maximum(np.abs(xx), np.abs(yy))
+    if kind == "forward":
+        w = np.where(yy > np.abs(xx), 2.0 * w, w)
+    return w
+
+
+def gate(frame: np.ndarray, kappa: float = 1.0) -> np.ndarray:
+    """Eq. 19: x where x > kappa, else 0."""
+    f = frame.astype(np.float64)
+    return np.where(f > kappa, f, 0.0)
+
+
+def hazard_measure(frame: np.ndarray, weights: np.ndarray, kappa: float = 1.0) -> float:
+    """Eq. 18 on the latest frame, normalised by 255 to [0, 1]."""
+    return float(np.sum(gate(frame, kappa) * weights) / (255.0 * np.sum(weights)))
+
+
+def logistic(z: float, eps: float, scale: float, slope: float) -> float:
+    """Eq. 21: f(z, eps; L, k) = -L (1 / (1 + exp(-k (z - eps))) - 0.5)."""
+    return -scale * (1.0 / (1.0 + math.exp(-slope * (z - eps))) - 0.5)
