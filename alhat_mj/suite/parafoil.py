@@ -114,6 +114,10 @@ class HazardLanding(base.Task):
         self._camera = None
         self._analytic = AnalyticCamera(config.image_size, config.fovy)
 
+    def seed(self, seed) -> None:
+        """Re-seed the task's random state (hazard fields, initial states, randomisation)."""
+        self._random = np.random.RandomState(seed)
+
     # -- specs ------------------------------------------------------------------------------
     def action_spec(self, physics):
         return specs.BoundedArray((2,), np.float64, 0.0, 1.0, name="brakes")
@@ -146,8 +150,8 @@ class HazardLanding(base.Task):
                          hazard_coverage=self.hazards.coverage(cfg.world_half_extent),
                          touchdown_position=None, touchdown_clearance=None,
                          clipped_actions=0, steps=0, time=0.0,
-                         initial_height=self.initial_height, initial_heading=state["heading"],
-                         aero=aero)
+                         initial_height=self.initial_height, initial_heading=state["heading"])
+        self.aero = aero
 
     def before_step(self, action, physics: Physics) -> None:
         a = np.asarray(action, dtype=np.float64).reshape(-1)

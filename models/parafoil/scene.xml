@@ -8,6 +8,8 @@
     <map znear="0.01" zfar="5000"/>
   </visual>
   <asset>
+    <texture name="sky" type="skybox" builtin="gradient" rgb1="0.55 0.7 0.9" rgb2="0.9 0.95 1"
+             width="64" height="64"/>
     <texture name="grid" type="2d" builtin="checker" rgb1="0.45 0.6 0.35" rgb2="0.4 0.55 0.3"
              width="512" height="512"/>
     <material name="ground" texture="grid" texrepeat="50 50"/>
