@@ -1,0 +1,78 @@
+"""Hazard geometry (eq. 14) and reward functions (eqs. 18-21) against hand-computed values."""
+
+import math
+
+import numpy as np
+import pytest
+
+from alhat_mj.hazards import HazardField
+from alhat_mj.observation import frame_from_mask
+from alhat_mj.reward import gate, hazard_measure, logistic, mask
+
+
+def one(cx=0.0, cy=0.0, a=20.0, b=10.0, th=0.0):
+    return HazardField(np.array([[cx, cy]]), np.array([[a, b]]), np.array([th]))
+
+
+def test_membership_exact():
+    h = one(5.0, -3.0, 20.0, 10.0, math.pi / 2)      # major axis along world y
+    pts = np.array([[5.0, 16.9], [5.0, 17.1], [14.9, -3.0], [15.1, -3.0], [5.0, -3.0]])
+    assert h.contains(pts).tolist() == [True, False, True, False, True]
+
+
+def test_clearance_signed():
+    circle = one(0.0, 0.0, 10.0, 10.0)
+    assert circle.clearance((13.0, 4.0)) == pytest.approx(math.hypot(13, 4) - 10.0, abs=1e-7)
+    assert circle.clearance((3.0, 0.0)) == pytest.approx(-7.0, abs=1e-7)
+    ell = one(0.0, 0.0, 20.0, 10.0, 0.3)
+    # a point on the rotated minor axis, outside: distance = r - b exactly
+    r = 14.0
+    p = (-r * math.sin(0.3), r * math.cos(0.3))
+    assert ell.clearance(p) == pytest.approx(4.0, abs=1e-7)
+    # nearest of several hazards
+    two = HazardField(np.array([[0.0, 0.0], [30.0, 0.0]]), np.array([[5.0, 5.0], [5.0, 5.0]]), np.zeros(2))
+    assert two.clearance((22.0, 0.0)) == pytest.approx(3.0, abs=1e-7)
+
+
+def test_coverage_matches_poisson_estimate():
+    """75 ellipses, a, b ~ U(10, 40) m on [-250, 250]^2: 1 - exp(-N pi E[ab] / A) = 0.445."""
+    rng = np.random.default_rng(0)
+    cov = [HazardField.sample(rng, 75, 250.0, (10.0, 40.0)).coverage(250.0) for _ in range(20)]
+    expected = 1.0 - math.exp(-75 * math.pi * 25.0 ** 2 / 500.0 ** 2)
+    assert np.mean(cov) == pytest.approx(expected, abs=0.03)
+
+
+def test_frame_values_eq16():
+    m = np.array([[True, False]])
+    assert frame_from_mask(m, 1.0, 0.5).tolist() == [[128, 1]]      # ceil(255 * 0.5) = 128
+    assert frame_from_mask(m, 0.0, 0.5).tolist() == [[255, 1]]
+    assert frame_from_mask(m, 0.3, 0.5).tolist() == [[math.ceil(255 * 0.85), 1]]
+    assert frame_from_mask(m, 0.3, 0.5).dtype == np.uint8
+
+
+def test_mask_pyramid_and_forward():
+    w = mask((4, 4), "pyramid")
+    # pixel centres at +-0.25, +-0.75: centre 0.75, edge-middle 0.25
+    assert w[1, 1] == pytest.approx(0.75) and w[0, 1] == pytest.approx(0.25)
+    assert w[0, 0] == pytest.approx(0.25) and np.allclose(w, w[::-1, ::-1])
+    f = mask((4, 4), "forward")
+    assert f[0, 1] == pytest.approx(0.5) and f[3, 1] == pytest.approx(0.25)   # ahead doubled
+    with pytest.raises(ValueError, match="mask_shape"):
+        mask((4, 4), "diamond")
+
+
+def test_gate_and_measure_by_hand():
+    frame = np.array([[1, 200], [128, 1]], dtype=np.uint8)
+    assert gate(frame).tolist() == [[0.0, 200.0], [128.0, 0.0]]
+    w = np.array([[1.0, 2.0], [3.0, 4.0]])
+    assert hazard_measure(frame, w) == pytest.approx((200 * 2 + 128 * 3) / (255 * 10))
+    assert hazard_measure(np.ones((3, 3), np.uint8), np.ones((3, 3))) == 0.0
+    assert hazard_measure(np.full((3, 3), 255, np.uint8), np.ones((3, 3))) == pytest.approx(1.0)
+
+
+def test_logistic_by_hand():
+    # Table 1: eps 0.15, L 10, k 7.5
+    assert logistic(0.15, 0.15, 10, 7.5) == pytest.approx(0.0)
+    assert logistic(0.0, 0.15, 10, 7.5) == pytest.approx(-10 * (1 / (1 + math.exp(1.125)) - 0.5))
+    assert logistic(0.0, 0.15, 10, 7.5) == pytest.approx(2.5491, abs=1e-4)
+    assert logistic(1.0, 0.15, 10, 7.5) == pytest.approx(-4.9830, abs=1e-4)

@@ -1,0 +1,260 @@
+"""The landing task: suite-wide checks on every registered task, outcomes and penalties,
+observation backends, seeding, bad input, and the Gymnasium / SB3 interfaces."""
+
+import hashlib
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from alhat_mj import suite
+from alhat_mj.hazards import HazardField
+from alhat_mj.observation import AnalyticCamera, MujocoCamera
+from alhat_mj.task import TaskConfig, build_task_model, hazard_geom_range, place_hazards
+from alhat_mj.params import ParafoilParams
+
+SMALL = dict(image_size=(32, 32))
+
+
+def run_episode_start(env, steps=25, seed_actions=0):
+    rng = np.random.default_rng(seed_actions)
+    ts = env.reset()
+    obs = [ts.observation["pixels"]]
+    rewards = []
+    for _ in range(steps):
+        ts = env.step(rng.uniform(0, 1, size=2))
+        obs.append(ts.observation["pixels"])
+        rewards.append(ts.reward)
+        if ts.last():
+            break
+    return obs, rewards
+
+
+@pytest.mark.parametrize("domain, task", suite.ALL_TASKS)
+class TestEveryTask:
+    def test_specs_match_and_finite(self, domain, task):
+        env = suite.load(domain, task, task_kwargs=dict(random=1, **SMALL))
+        spec = env.observation_spec()["pixels"]
+        ts = env.reset()
+        spec.validate(ts.observation["pixels"])
+        env.action_spec().validate(np.array([0.2, 0.9]))
+        for _ in range(10):
+            ts = env.step(np.array([0.3, 0.6]))
+            spec.validate(ts.observation["pixels"])
+            assert np.isfinite(ts.reward)
+        assert ts.observation["pixels"].dtype == np.uint8
+
+    def test_deterministic_per_seed_and_resets_differ(self, domain, task):
+        a = run_episode_start(suite.load(domain, task, task_kwargs=dict(random=5, **SMALL)))
+        b = run_episode_start(suite.load(domain, task, task_kwargs=dict(random=5, **SMALL)))
+        for x, y in zip(a[0], b[0]):
+            np.testing.assert_array_equal(x, y)
+        assert a[1] == b[1]
+        env = suite.load(domain, task, task_kwargs=dict(random=5, **SMALL))
+        first = env.reset().observation["pixels"]
+        hazards_first = env.task.hazards.centers.copy()
+        second = env.reset().observation["pixels"]
+        assert not np.array_equal(hazards_first, env.task.hazards.centers)
+        assert not np.array_equal(first, second)
+
+    def test_observations_not_aliased(self, domain, task):
+        env = suite.load(domain, task, task_kwargs=dict(random=2, **SMALL))
+        ts = env.reset()
+        first = ts.observation["pixels"]
+        keep = first.copy()
+        for _ in range(30):
+            ts = env.step(np.array([0.0, 1.0]))
+        np.testing.assert_array_equal(first, keep)
+        assert ts.observation["pixels"] is not first
+        assert not np.shares_memory(ts.observation["pixels"], first)
+
+    def test_reward_is_sum_of_info_terms(self, domain, task):
+        env = suite.load(domain, task, task_kwargs=dict(random=3, **SMALL))
+        env.reset()
+        for _ in range(40):
+            ts = env.step(np.array([0.5, 0.1]))
+            info = env.task.info
+            assert ts.reward == pytest.approx(info["shaping"] + info["penalty"])
+            assert 0.0 <= info["r_bar"] <= 1.0
+
+
+def test_full_episode_outcome_and_info():
+    env = suite.load("parafoil", "alhat_analytic", task_kwargs=dict(random=11))
+    env.reset()
+    steps = 0
+    while True:
+        ts = env.step(np.zeros(2))
+        steps += 1
+        if ts.last():
+            break
+    info = env.task.info
+    assert info["outcome"] in ("safe_landing", "hazard_landing")
+    assert ts.discount == 0.0
+    assert 200 < steps < 500                  # Table 1 starts: about 26-40 s of descent
+    x, y = info["touchdown_position"]
+    inside = env.task.hazards.contains(np.array([[x, y]]))[0]
+    assert (info["outcome"] == "hazard_landing") == inside
+    assert (info["touchdown_clearance"] < 0) == inside
+    assert 0.2 < info["hazard_coverage"] < 0.7
+    if inside:
+        assert ts.reward == -1000.0
+    else:
+        assert ts.reward == pytest.approx(info["shaping"])
+
+
+def _force_touchdown(env, inside: bool):
+    """Put a hazard right under (or far from) the payload, 0.2 m above the ground."""
+    env.reset()
+    phys = env.physics
+    task = env.task
+    c = phys.confluence_position()
+    if inside:
+        centers = np.array([[c[0], c[1]]])
+    else:
+        centers = np.array([[c[0] + 200.0, c[1] + 200.0]])
+    task.hazards = HazardField(centers, np.array([[30.0, 30.0]]), np.zeros(1))
+    qpos = phys.data.qpos.copy()
+    qpos[2] = 0.45                           # payload bottom 0.225 m above the ground
+    phys.flight.set_state(qpos, phys.data.qvel.copy(), phys.data.act.copy())
+    ts = env.step(np.zeros(2))
+    return ts, task.info
+
+
+def test_touchdown_in_hazard_gets_r_fail():
+    env = suite.load("parafoil", "alhat_analytic", task_kwargs=dict(random=0, n_hazards=1))
+    ts, info = _force_touchdown(env, inside=True)
+    assert info["outcome"] == "hazard_landing"
+    assert ts.reward == -1000.0 and ts.last() and ts.discount == 0.0
+    assert info["touchdown_clearance"] < -20.0
+    ts, info = _force_touchdown(env, inside=False)
+    assert info["outcome"] == "safe_landing" and ts.reward == pytest.approx(info["shaping"])
+
+
+def test_roll_past_threshold_gets_r_fail_over_10():
+    env = suite.load("parafoil", "alhat_analytic", task_kwargs=dict(random=0, r_fail=-500.0))
+    env.reset()
+    phys = env.physics
+    qpos = phys.data.qpos.copy()
+    half = math.radians(70.0) / 2             # roll the canopy 70 deg about its x-axis
+    q = np.zeros(4)
+    import mujoco
+    mujoco.mju_mulQuat(q, qpos[3:7].copy(), np.array([math.cos(half), math.sin(half), 0, 0]))
+    qpos[3:7] = q
+    phys.flight.set_state(qpos, phys.data.qvel.copy(), phys.data.act.copy())
+    ts = env.step(np.zeros(2))
+    assert env.task.info["outcome"] == "flipped"
+    assert ts.reward == -50.0 and ts.last() and ts.discount == 0.0
+
+
+def test_leaving_the_world_is_terminal_with_flip_penalty():
+    env = suite.load("parafoil", "alhat_analytic", task_kwargs=dict(random=0))
+    env.reset()
+    phys = env.physics
+    qpos = phys.data.qpos.copy()
+    qpos[0] = 250.5
+    phys.flight.set_state(qpos, phys.data.qvel.copy(), phys.data.act.copy())
+    ts = env.step(np.zeros(2))
+    assert env.task.info["outcome"] == "out_of_bounds"
+    assert ts.reward == -100.0 and ts.discount == 0.0
+
+
+def test_time_limit_is_truncation():
+    env = suite.load("parafoil", "alhat_analytic", task_kwargs=dict(random=0, time_limit=1.0))
+    env.reset()
+    for _ in range(10):
+        ts = env.step(np.zeros(2))
+    assert ts.last() and ts.discount == 1.0
+    assert env.task.info["outcome"] == "time_limit"
+
+
+def test_control_timestep_substeps():
+    env = suite.load("parafoil", "alhat_analytic", task_kwargs=dict(random=0))
+    env.reset()
+    env.step(np.zeros(2))
+    assert env.physics.data.time == pytest.approx(0.1)
+    assert TaskConfig().n_substeps == 5
+
+
+def test_actions_clipped_and_counted_non_finite_refused():
+    env = suite.load("parafoil", "alhat_analytic", task_kwargs=dict(random=0))
+    env.reset()
+    env.step(np.array([-0.5, 3.0]))
+    np.testing.assert_array_equal(env.physics.flight.brake_command, [0.0, 1.0])
+    env.step(np.array([0.2, 0.3]))
+    np.testing.assert_array_equal(env.physics.flight.brake_command, [0.2, 0.3])
+    assert env.task.info["clipped_actions"] == 1
+    with pytest.raises(ValueError, match="finite"):
+        env.step(np.array([0.1, math.nan]))
+
+
+@pytest.mark.parametrize("kwargs, name", [
+    (dict(n_hazards=-1), "n_hazards"), (dict(world_half_extent=0.0), "world_half_extent"),
+    (dict(world_half_extent=-5.0), "world_half_extent"), (dict(image_size=(8, 64)), "image_size"),
+    (dict(image_size=(0, 0)), "image_size"), (dict(semi_axis_range=(30.0, 30.0)), "semi_axis_range"),
+    (dict(semi_axis_range=(40.0, 10.0)), "semi_axis_range"), (dict(eta=1.5), "eta"),
+    (dict(eta=-0.1), "eta"), (dict(observation_backend="lidar"), "observation_backend"),
+    (dict(mask_shape="star"), "mask_shape"), (dict(control_timestep=0.05), "control_timestep"),
+    (dict(frame_stack=0), "frame_stack"), (dict(fovy=0.0), "fovy"), (dict(wind=(1.0, math.nan, 0.0)), "wind"),
+    (dict(spawn_half_extent=300.0), "spawn_half_extent"), (dict(r_fail=10.0), "r_fail"),
+    (dict(warp_speed=9), "warp_speed"),
+])
+def test_bad_task_parameters(kwargs, name):
+    with pytest.raises(ValueError, match=name):
+        suite.load("parafoil", "alhat", task_kwargs=kwargs)
+
+
+def test_unknown_domain_and_task():
+    with pytest.raises(ValueError, match="domain_name.*glider"):
+        suite.load("glider", "alhat")
+    with pytest.raises(ValueError, match="task_name.*swingup"):
+        suite.load("parafoil", "swingup")
+
+
+def test_backends_agree_on_random_states():
+    """Camera (MuJoCo rendering) and analytic eq. 16 frames: >= 98% identical pixels."""
+    config = TaskConfig()
+    model = build_task_model(ParafoilParams(), config)
+    import mujoco
+    data = mujoco.MjData(model)
+    rng = np.random.default_rng(8)
+    hazards = HazardField.sample(rng, 75, 250.0, (10.0, 40.0))
+    place_hazards(model, config, hazards)
+    mujoco.mj_forward(model, data)
+    cam = MujocoCamera(model, config.image_size, model.camera("agent").id,
+                       hazard_geom_range(model, config))
+    ana = AnalyticCamera(config.image_size, config.fovy)
+    agreement = []
+    for _ in range(60):
+        pos = (*rng.uniform(-150, 150, size=2), rng.uniform(0.5, 150))
+        th = rng.uniform(-math.pi, math.pi)
+        heading = (math.cos(th), math.sin(th))
+        agreement.append(np.mean(cam.hazard_mask(data, pos, heading) == ana.hazard_mask(hazards, pos, heading)))
+    cam.close()
+    assert min(agreement) >= 0.98
+    assert np.mean(agreement) > 0.995
+
+
+SEED_SCRIPT = """
+import hashlib, numpy as np
+from alhat_mj import suite
+env = suite.load("parafoil", "alhat", task_kwargs=dict(random=21, image_size=(32, 32)))
+ts = env.reset(); h = hashlib.sha256(ts.observation["pixels"].tobytes())
+for _ in range(40):
+    ts = env.step(np.array([0.1, 0.7])); h.update(ts.observation["pixels"].tobytes()); h.update(repr(ts.reward).encode())
+print(h.hexdigest())
+"""
+
+
+def test_seed_bit_identical_across_processes():
+    out = [subprocess.run([sys.executable, "-c", SEED_SCRIPT], capture_output=True, text=True,
+                          check=True).stdout.strip() for _ in range(2)]
+    env = suite.load("parafoil", "alhat", task_kwargs=dict(random=21, image_size=(32, 32)))
+    ts = env.reset()
+    h = hashlib.sha256(ts.observation["pixels"].tobytes())
+    for _ in range(40):
+        ts = env.step(np.array([0.1, 0.7]))
+        h.update(ts.observation["pixels"].tobytes())
+        h.update(repr(ts.reward).encode())
+    assert out[0] == out[1] == h.hexdigest()
