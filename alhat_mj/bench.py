@@ -16,7 +16,7 @@ import mujoco
 from .flight import FlightConfig, FlightModel
 from .reference import ReferenceModel
 
-__all__ = ["physics_bench", "run"]
+__all__ = ["physics_bench", "task_bench", "run"]
 
 
 def _time_per_call(fn, n: int) -> float:
@@ -73,11 +73,84 @@ def physics_bench(steps: int = 2000, repeats: int = 5, config: FlightConfig | No
     }
 
 
-def run(quick: bool = False) -> dict:
+def task_bench(steps: int = 600, repeats: int = 3) -> dict:
+    """Env steps per second with each observation backend (default task settings, random
+    brakes, resets included) and where a camera-backend step spends its time."""
+    import numpy as np
+
+    from . import suite
+    from .reward import hazard_measure, logistic
+
+    envs = {b: suite.load("parafoil", "alhat", task_kwargs=dict(random=0, observation_backend=b))
+            for b in ("camera", "analytic")}
+    rng = np.random.default_rng(0)
+    actions = rng.uniform(0, 1, size=(steps, 2))
+
+    def run_env(env, n):
+        env.reset()
+        for k in range(n):
+            if env.step(actions[k % steps]).last():
+                env.reset()
+
+    for env in envs.values():
+        run_env(env, 50)
+    per_step = {b: [] for b in envs}
+    for _ in range(repeats):
+        for b, env in envs.items():
+            per_step[b].append(_time_per_call(lambda n, e=env: run_env(e, n), steps))
+    env = envs["camera"]
+    env.reset()
+    physics, task = env.physics, env.task
+    cfg = task.config
+    n = max(50, steps // 4)
+
+    def physics_only(k):
+        for i in range(k):
+            physics.flight.set_brakes(*actions[i % steps])
+            physics.step(cfg.n_substeps)
+
+    def frame_only(k):
+        for _ in range(k):
+            task._frame(physics)
+
+    frame = task.stack.latest
+
+    def reward_only(k):
+        for _ in range(k):
+            logistic(hazard_measure(frame, task.weights), cfg.epsilon, cfg.logistic_scale,
+                     cfg.logistic_slope)
+
+    t_phys = statistics.median(_time_per_call(physics_only, n) for _ in range(repeats))
+    t_frame = statistics.median(_time_per_call(frame_only, n) for _ in range(repeats))
+    t_reward = statistics.median(_time_per_call(reward_only, n) for _ in range(repeats))
+    task_a = envs["analytic"].task
+    t_analytic = statistics.median(
+        _time_per_call(lambda k: [task_a._frame(envs["analytic"].physics) for _ in range(k)], n)
+        for _ in range(repeats))
+    cam = statistics.median(per_step["camera"])
+    ana = statistics.median(per_step["analytic"])
+    return {
+        "image_size": list(cfg.image_size),
+        "n_hazards": cfg.n_hazards,
+        "env_steps_per_s_camera": 1.0 / cam,
+        "env_steps_per_s_analytic": 1.0 / ana,
+        "camera_over_analytic_step_cost": cam / ana,
+        "render_ms_per_frame": t_frame * 1e3,
+        "analytic_frame_ms": t_analytic * 1e3,
+        "share_physics": t_phys / cam,
+        "share_render": t_frame / cam,
+        "share_reward": t_reward / cam,
+        "share_other": max(0.0, 1.0 - (t_phys + t_frame + t_reward) / cam),
+    }
+
+
+def run(quick: bool = False, sections=("physics", "task")) -> dict:
     """All benchmark sections."""
     steps, repeats = (500, 3) if quick else (3000, 7)
-    return {
-        "machine": {"python": platform.python_version(), "mujoco": mujoco.__version__,
-                    "processor": platform.machine()},
-        "physics": physics_bench(steps=steps, repeats=repeats),
-    }
+    out = {"machine": {"python": platform.python_version(), "mujoco": mujoco.__version__,
+                       "processor": platform.machine()}}
+    if "physics" in sections:
+        out["physics"] = physics_bench(steps=steps, repeats=repeats)
+    if "task" in sections:
+        out["task"] = task_bench(steps=200 if quick else 800, repeats=repeats if quick else 5)
+    return out

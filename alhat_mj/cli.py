@@ -82,6 +82,14 @@ def cmd_bench(args) -> int:
         print(f"  physics s per wall s     {p['physics_seconds_per_wall_second']:8.1f}")
         print(f"  reference engine step    {p['reference_step_us']:8.1f} us "
               f"({p['reference_over_full']:.1f}x the MuJoCo model)")
+        t = result["task"]
+        print(f"landing task ({t['image_size'][0]}x{t['image_size'][1]} frames, {t['n_hazards']} hazards)")
+        print(f"  env steps/s, camera      {t['env_steps_per_s_camera']:8.0f}")
+        print(f"  env steps/s, analytic    {t['env_steps_per_s_analytic']:8.0f}")
+        print(f"  camera / analytic cost   {t['camera_over_analytic_step_cost']:8.2f}")
+        print(f"  render ms per frame      {t['render_ms_per_frame']:8.2f} (analytic frame {t['analytic_frame_ms']:.2f} ms)")
+        print(f"  camera step shares       physics {t['share_physics']:.0%}, render {t['share_render']:.0%}, "
+              f"reward {t['share_reward']:.0%}, other {t['share_other']:.0%}")
     return 0
 
 

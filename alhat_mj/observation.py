@@ -104,8 +104,11 @@ class MujocoCamera:
     geom groups in ``groups`` are drawn: the hazards alone (group 3), so there is no ground
     plane to depth-fight with and every drawn pixel is hazard."""
 
+    #: geom group that hazards out of the camera's footprint are moved to for a frame
+    CULLED_GROUP = 5
+
     def __init__(self, model: mujoco.MjModel, size: tuple[int, int], camera_id: int,
-                 hazard_geoms: tuple[int, int], groups=(3,)):
+                 hazard_geoms: tuple[int, int], groups=(3,), fovy_deg: float = 60.0):
         rows, cols = size
         self.model = model
         self.size = size
@@ -116,6 +119,9 @@ class MujocoCamera:
         self.option = mujoco.MjvOption()
         for g in range(len(self.option.geomgroup)):
             self.option.geomgroup[g] = 1 if g in groups else 0
+        self.group = groups[0]
+        # footprint half-diagonal per metre of height, for culling far hazards
+        self._reach = math.tan(math.radians(fovy_deg) / 2.0) * math.hypot(1.0, cols / rows)
 
     def hazard_mask(self, data: mujoco.MjData, position, heading) -> np.ndarray:
         x, y, h = (float(v) for v in position)
@@ -123,6 +129,15 @@ class MujocoCamera:
         data.cam_xpos[self.camera_id] = (x, y, h)
         # camera axes (columns): x = image right, y = image up = ahead, z = up (looks down -z)
         data.cam_xmat[self.camera_id] = (ay, ax, 0.0, -ax, ay, 0.0, 0.0, 0.0, 1.0)
+        # draw only the hazards that can reach the footprint (the same test as the analytic
+        # backend's culling): moving the others to a hidden group saves most of the render
+        m = self.model
+        first, last = self.first, self.last
+        if last > first:
+            centers = m.geom_pos[first:last, 0:2]
+            dist = np.hypot(centers[:, 0] - x, centers[:, 1] - y)
+            near = dist <= h * self._reach + m.geom_rbound[first:last]
+            m.geom_group[first:last] = np.where(near, self.group, self.CULLED_GROUP)
         self.renderer.update_scene(data, camera=self.camera_id, scene_option=self.option)
         seg = self.renderer.render()
         ids, types = seg[..., 0], seg[..., 1]

@@ -85,6 +85,17 @@ def report(quick: bool = False) -> str:
               f"| ratio full / bare | {p['full_over_bare']:.2f} |",
               f"| physics seconds per wall second | {p['physics_seconds_per_wall_second']:.0f} |",
               f"| reference engine step / MuJoCo model step | {p['reference_over_full']:.1f} |"]
+    t = b["task"]
+    lines += ["", f"Landing task (`alhat bench`, defaults: {t['image_size'][0]} x {t['image_size'][1]} frames, "
+              f"{t['n_hazards']} hazards, 0.1 s control step, random brakes, resets included, one process):", "",
+              "| figure | value |", "|---|---|",
+              f"| env steps per second, camera backend | {t['env_steps_per_s_camera']:.0f} |",
+              f"| env steps per second, analytic backend | {t['env_steps_per_s_analytic']:.0f} |",
+              f"| camera / analytic step cost | {t['camera_over_analytic_step_cost']:.2f} |",
+              f"| render per frame (camera) | {t['render_ms_per_frame']:.2f} ms |",
+              f"| analytic frame | {t['analytic_frame_ms']:.2f} ms |",
+              f"| camera step: physics / render / reward / other | {t['share_physics']:.0%} / "
+              f"{t['share_render']:.0%} / {t['share_reward']:.0%} / {t['share_other']:.0%} |"]
     return "\n".join(lines) + "\n"
 
 

@@ -223,7 +223,7 @@ def test_backends_agree_on_random_states():
     place_hazards(model, config, hazards)
     mujoco.mj_forward(model, data)
     cam = MujocoCamera(model, config.image_size, model.camera("agent").id,
-                       hazard_geom_range(model, config))
+                       hazard_geom_range(model, config), fovy_deg=config.fovy)
     ana = AnalyticCamera(config.image_size, config.fovy)
     agreement = []
     for _ in range(60):

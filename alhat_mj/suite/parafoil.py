@@ -211,7 +211,7 @@ class HazardLanding(base.Task):
                 self._camera = MujocoCamera(
                     physics.model.ptr, self.config.image_size,
                     physics.model.ptr.camera(AGENT_CAMERA).id,
-                    hazard_geom_range(physics.model.ptr, self.config))
+                    hazard_geom_range(physics.model.ptr, self.config), fovy_deg=self.config.fovy)
             hazard = self._camera.hazard_mask(physics.data.ptr, c, heading)
         else:
             hazard = self._analytic.hazard_mask(self.hazards, c, heading)
