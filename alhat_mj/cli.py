@@ -103,6 +103,22 @@ def cmd_validate(args) -> int:
     return 0
 
 
+def cmd_train(args) -> int:
+    from .training import TrainConfig, train
+    config = TrainConfig.from_file(args.config)
+    changes = {}
+    if args.steps is not None:
+        changes["total_steps"] = args.steps
+    if args.seed is not None:
+        changes["seed"] = args.seed
+    config = config.replace(**changes)
+    out = Path(args.resume or args.out)
+    model = train(config, out, resume=args.resume is not None, progress=not args.no_progress)
+    print(f"trained {model.num_timesteps} decisions; run in {out} (best_model.zip, curve.csv, "
+          f"tensorboard/)")
+    return 0
+
+
 def cmd_trim(args) -> int:
     from .trim import find_trim, write_keyframe
     if args.write:
@@ -145,6 +161,17 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--write-readme", metavar="FILE", nargs="?", const="README.md", default=None,
                    help="replace the validation section of FILE (default README.md)")
     v.set_defaults(func=cmd_validate)
+
+    tr = sub.add_parser("train", help="train SAC from the frame stacks (checkpoints, --resume)")
+    tr.add_argument("--config", default="training/configs/default.toml",
+                    help="TOML recipe (default: training/configs/default.toml, the shipped one)")
+    tr.add_argument("--out", default="runs/default", help="run folder (default runs/default)")
+    tr.add_argument("--steps", type=int, default=None, help="total agent decisions (overrides the config)")
+    tr.add_argument("--seed", type=int, default=None, help="seed (overrides the config)")
+    tr.add_argument("--resume", metavar="DIR", default=None,
+                    help="continue the run in DIR from its last checkpoint (model + replay buffer)")
+    tr.add_argument("--no-progress", action="store_true", help="no progress bar")
+    tr.set_defaults(func=cmd_train)
 
     t = sub.add_parser("trim", help="compute the trim state; --write stores it as the MJCF keyframe")
     t.add_argument("--write", action="store_true", help="rewrite the trim keyframe in models/parafoil/parafoil.xml")

@@ -1,0 +1,475 @@
+"""SAC from stacked frames (paper sections III.C and IV) with stable-baselines3.
+
+The recipe (``TrainConfig``; the shipped one is ``training/configs/default.toml``):
+
+* observation: the env's uint8 (4, 64, 64) frame stack, average-pooled by ``pool`` (2 -> 32 x 32)
+  before it is stored (``PooledObservation``); no vehicle state, as in the paper;
+* action repeat ``action_repeat`` (each decision holds for that many 0.1 s env steps, rewards
+  summed);
+* encoder (``FrameEncoder``): 3 convolutions (16-32-32 channels, the first two strided, the
+  paper's Fig. 4 "convolutions with pooling" made strided for speed: PLATFORM.md measured
+  8 vs 2.1 updates/s), flattened, then Linear -> LayerNorm -> tanh to ``features_dim`` (50);
+  MLP heads ``net_arch`` for actor and critics, ending in the flat layer of two outputs;
+* DrQ-style training (``DrQSACPolicy``): the encoder belongs to the critic and is trained by the
+  critic loss only; the actor sees detached features; the target critic has its own encoder
+  copy (Polyak-averaged);
+* random-shift augmentation of sampled observations and next observations (pad ``shift`` px
+  by edge replication, random crop back; ``ShiftAugmentedReplayBuffer``);
+* n-step returns (``n_steps``), initial temperature ``ent_coef`` = "auto_0.1".
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import time
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch as th
+from stable_baselines3.common.buffers import NStepReplayBuffer
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
+from stable_baselines3.sac.policies import SACPolicy
+
+__all__ = ["TrainConfig", "FrameEncoder", "DrQSACPolicy", "ShiftAugmentedReplayBuffer",
+           "PooledObservation", "ActionRepeat", "make_train_env"]
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Hyperparameters of a training run (validated; see the module docstring)."""
+
+    #: agent decisions (after action repeat) to train for
+    total_steps: int = 60_000
+    seed: int = 0
+    #: task parameters of the training env (the analytic backend is the fast equivalent of the
+    #: camera: >= 98% identical pixels, tests/test_task.py)
+    env: dict = field(default_factory=lambda: {"observation_backend": "analytic"})
+    action_repeat: int = 2
+    pool: int = 2
+    buffer_size: int = 100_000
+    batch_size: int = 128
+    learning_rate: float = 3e-4
+    gamma: float = 0.99
+    tau: float = 0.01
+    train_freq: int = 2
+    gradient_steps: int = 1
+    learning_starts: int = 2_000
+    n_steps: int = 3
+    ent_coef: str = "auto_0.1"
+    channels: tuple[int, int, int] = (16, 32, 32)
+    features_dim: int = 50
+    net_arch: tuple[int, ...] = (256, 256)
+    shift: int = 2
+    drq: bool = True
+    torch_threads: int = 2
+    #: evaluation on validation seeds eval_seed, eval_seed + 1, ... (disjoint from the test
+    #: seeds 1000-1199) every eval_every decisions
+    eval_every: int = 5_000
+    eval_episodes: int = 30
+    eval_seed: int = 5_000
+    checkpoint_every: int = 10_000
+
+    def __post_init__(self):
+        positive = ("total_steps", "action_repeat", "pool", "buffer_size", "batch_size",
+                    "train_freq", "gradient_steps", "n_steps", "features_dim", "torch_threads",
+                    "eval_every", "eval_episodes", "checkpoint_every")
+        for name in positive:
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise ValueError(f"training parameter {name} must be an integer >= 1, got {v!r}")
+        for name in ("learning_starts", "shift", "seed", "eval_seed"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+                raise ValueError(f"training parameter {name} must be an integer >= 0, got {v!r}")
+        for name in ("learning_rate", "tau"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f"training parameter {name} must be > 0, got {v!r}")
+        if not 0 < self.gamma <= 1:
+            raise ValueError(f"training parameter gamma must be in (0, 1], got {self.gamma!r}")
+        if self.eval_seed <= 1199 and self.eval_seed + self.eval_episodes > 1000:
+            raise ValueError(f"training parameter eval_seed {self.eval_seed} overlaps the test "
+                             f"seeds 1000-1199")
+        object.__setattr__(self, "channels", tuple(self.channels))
+        object.__setattr__(self, "net_arch", tuple(self.net_arch))
+        if len(self.channels) != 3:
+            raise ValueError(f"training parameter channels must have 3 entries, got {self.channels!r}")
+        if not isinstance(self.env, dict):
+            raise ValueError(f"training parameter env must be a table of task parameters, got {self.env!r}")
+
+    @classmethod
+    def from_file(cls, path: str | Path) -> "TrainConfig":
+        """Read a TOML config; unknown keys are a ValueError naming them."""
+        path = Path(path)
+        if not path.is_file():
+            raise ValueError(f"config file {path} does not exist")
+        try:
+            data = tomllib.loads(path.read_text())
+        except tomllib.TOMLDecodeError as exc:
+            raise ValueError(f"config file {path} is not valid TOML: {exc}") from None
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise ValueError(f"config file {path}: unknown parameter(s) {unknown}")
+        return cls(**data)
+
+    def replace(self, **changes) -> "TrainConfig":
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        d["channels"] = list(self.channels)
+        d["net_arch"] = list(self.net_arch)
+        return d
+
+
+# -- env wrappers ------------------------------------------------------------------------------
+class PooledObservation(gym.ObservationWrapper):
+    """Average-pool each frame of the stack by ``factor`` (uint8 stays uint8)."""
+
+    def __init__(self, env: gym.Env, factor: int):
+        super().__init__(env)
+        self.factor = factor
+        c, h, w = env.observation_space.shape
+        if h % factor or w % factor:
+            raise ValueError(f"pool factor {factor} must divide the image size {h} x {w}")
+        self.observation_space = gym.spaces.Box(0, 255, (c, h // factor, w // factor), np.uint8)
+
+    def observation(self, obs):
+        return pool_frames(obs, self.factor)
+
+
+def pool_frames(obs: np.ndarray, factor: int) -> np.ndarray:
+    """(c, h, w) uint8 -> (c, h/f, w/f) uint8 by block means (rounded)."""
+    if factor == 1:
+        return obs
+    c, h, w = obs.shape
+    blocks = obs.reshape(c, h // factor, factor, w // factor, factor).astype(np.float32)
+    return np.rint(blocks.mean(axis=(2, 4))).astype(np.uint8)
+
+
+class ActionRepeat(gym.Wrapper):
+    """Hold each action for ``repeat`` env steps, summing the rewards."""
+
+    def __init__(self, env: gym.Env, repeat: int):
+        super().__init__(env)
+        self.repeat = repeat
+
+    def step(self, action):
+        total = 0.0
+        for _ in range(self.repeat):
+            obs, reward, terminated, truncated, info = self.env.step(action)
+            total += reward
+            if terminated or truncated:
+                break
+        return obs, total, terminated, truncated, info
+
+
+def make_train_env(config: TrainConfig, **overrides) -> gym.Env:
+    """The training env: the registered env with ``config.env`` task parameters, pooled
+    observations and action repeat."""
+    from . import ENV_ID  # noqa: F401  (registration)
+    kwargs = dict(config.env)
+    kwargs.update(overrides)
+    env = gym.make(ENV_ID, **kwargs)
+    env = PooledObservation(env, config.pool)
+    return ActionRepeat(env, config.action_repeat)
+
+
+# -- network ------------------------------------------------------------------------------------
+class FrameEncoder(BaseFeaturesExtractor):
+    """3 convolutions (the first two strided) -> Linear -> LayerNorm -> tanh."""
+
+    def __init__(self, observation_space: gym.spaces.Box, channels=(16, 32, 32), features_dim: int = 50):
+        super().__init__(observation_space, features_dim)
+        c = observation_space.shape[0]
+        c1, c2, c3 = channels
+        self.convs = th.nn.Sequential(
+            th.nn.Conv2d(c, c1, 3, stride=2, padding=1), th.nn.ReLU(),
+            th.nn.Conv2d(c1, c2, 3, stride=2, padding=1), th.nn.ReLU(),
+            th.nn.Conv2d(c2, c3, 3, stride=1, padding=1), th.nn.ReLU(),
+            th.nn.Flatten())
+        with th.no_grad():
+            n = self.convs(th.zeros(1, *observation_space.shape)).shape[1]
+        self.head = th.nn.Sequential(th.nn.Linear(n, features_dim), th.nn.LayerNorm(features_dim),
+                                     th.nn.Tanh())
+
+    def forward(self, obs: th.Tensor) -> th.Tensor:
+        # SB3 already scales uint8 image observations to [0, 1]
+        return self.head(self.convs(obs))
+
+
+class _Detached(th.nn.Module):
+    """The critic's encoder, seen by the actor without gradient (DrQ)."""
+
+    def __init__(self, encoder: BaseFeaturesExtractor):
+        super().__init__()
+        self.encoder = [encoder]         # a list: not registered as a submodule of the actor
+        self.features_dim = encoder.features_dim
+
+    def forward(self, obs):
+        return self.encoder[0](obs).detach()
+
+
+class DrQSACPolicy(SACPolicy):
+    """SAC policy whose encoder is trained by the critic only (actor features detached)."""
+
+    def _build(self, lr_schedule) -> None:
+        self.critic = self.make_critic(features_extractor=None)
+        self.critic.optimizer = self.optimizer_class(self.critic.parameters(), lr=lr_schedule(1),
+                                                     **self.optimizer_kwargs)
+        self.actor = self.make_actor(features_extractor=_Detached(self.critic.features_extractor))
+        self.actor.optimizer = self.optimizer_class(self.actor.parameters(), lr=lr_schedule(1),
+                                                    **self.optimizer_kwargs)
+        self.critic_target = self.make_critic(features_extractor=None)
+        self.critic_target.load_state_dict(self.critic.state_dict())
+        self.critic_target.set_training_mode(False)
+
+
+class ShiftAugmentedReplayBuffer(NStepReplayBuffer):
+    """Random-shift augmentation (pad ``shift`` px by edge replication, random crop) of the
+    sampled observations and next observations (DrQ; Kostrikov et al. 2020), on top of
+    stable-baselines3's n-step returns."""
+
+    def __init__(self, *args, shift: int = 2, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.shift = shift
+
+    def _augment(self, x: th.Tensor) -> th.Tensor:
+        if self.shift == 0:
+            return x
+        n, c, h, w = x.shape
+        s = self.shift
+        padded = th.nn.functional.pad(x.float(), (s, s, s, s), mode="replicate")
+        dx = th.randint(0, 2 * s + 1, (n,), device=x.device)
+        dy = th.randint(0, 2 * s + 1, (n,), device=x.device)
+        rows = (dy[:, None] + th.arange(h, device=x.device)[None, :])          # (n, h)
+        cols = (dx[:, None] + th.arange(w, device=x.device)[None, :])          # (n, w)
+        idx_n = th.arange(n, device=x.device)[:, None, None]
+        out = padded.permute(0, 2, 3, 1)[idx_n, rows[:, :, None], cols[:, None, :]]
+        return out.permute(0, 3, 1, 2).to(x.dtype)
+
+    def sample(self, batch_size, env=None):
+        batch = super().sample(batch_size, env)
+        return batch._replace(observations=self._augment(batch.observations),
+                              next_observations=self._augment(batch.next_observations))
+
+
+def build_model(config: TrainConfig, env: gym.Env, tensorboard_log: str | None = None):
+    """A stable-baselines3 SAC model for ``config`` on ``env``."""
+    from stable_baselines3 import SAC
+    th.set_num_threads(config.torch_threads)
+    policy_kwargs = dict(
+        features_extractor_class=FrameEncoder,
+        features_extractor_kwargs=dict(channels=config.channels, features_dim=config.features_dim),
+        net_arch=list(config.net_arch),
+        share_features_extractor=False,
+        normalize_images=True,
+    )
+    return SAC(
+        DrQSACPolicy if config.drq else "CnnPolicy", env,
+        learning_rate=config.learning_rate, buffer_size=config.buffer_size,
+        learning_starts=config.learning_starts, batch_size=config.batch_size, tau=config.tau,
+        gamma=config.gamma, train_freq=config.train_freq, gradient_steps=config.gradient_steps,
+        ent_coef=config.ent_coef,
+        replay_buffer_class=ShiftAugmentedReplayBuffer,
+        replay_buffer_kwargs=dict(shift=config.shift, n_steps=config.n_steps, gamma=config.gamma),
+        policy_kwargs=policy_kwargs, tensorboard_log=tensorboard_log, seed=config.seed,
+        device="cpu", verbose=0)
+
+
+# -- the trained agent as a policy (same interface as the baselines) -----------------------------
+class SACAgent:
+    """A trained SAC model acting in the default env: pools the frame stack and holds each
+    decision for ``action_repeat`` env steps, exactly as in training."""
+
+    def __init__(self, model, pool: int, action_repeat: int, name: str = "sac"):
+        self.model = model
+        self.pool = pool
+        self.action_repeat = action_repeat
+        self.name = name
+        self._count = 0
+        self._action = None
+
+    def reset(self, env=None) -> None:
+        self._count = 0
+        self._action = None
+
+    def act(self, obs, env=None) -> np.ndarray:
+        if self._count % self.action_repeat == 0:
+            action, _ = self.model.predict(pool_frames(np.asarray(obs), self.pool), deterministic=True)
+            self._action = np.clip(np.asarray(action, dtype=np.float32), 0.0, 1.0)
+        self._count += 1
+        return self._action
+
+
+# -- training loop -------------------------------------------------------------------------------
+def _callbacks(config: TrainConfig, out: Path, state: dict, progress: bool):
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    from .evaluation import evaluate
+
+    class Monitor(BaseCallback):
+        """Progress bar (steps/s, recent safe-landing rate), outcome rates to TensorBoard,
+        periodic validation (best model kept) and checkpoints (model + replay buffer)."""
+
+        def _on_training_start(self) -> None:
+            self.recent: list[str] = state.setdefault("recent", [])
+            self.t0 = time.time()
+            self.n0 = self.num_timesteps
+            self.bar = None
+            if progress:
+                from tqdm import tqdm
+                self.bar = tqdm(total=config.total_steps, initial=self.num_timesteps,
+                                unit="step", dynamic_ncols=True)
+
+        def _on_step(self) -> bool:
+            for info, done in zip(self.locals["infos"], self.locals["dones"]):
+                if done and info.get("outcome"):
+                    self.recent.append(info["outcome"])
+                    del self.recent[:-50]
+                    self.logger.record("outcome/safe_landing",
+                                       float(info["outcome"] == "safe_landing"))
+            n = self.num_timesteps
+            if self.bar is not None:
+                self.bar.update(n - self.bar.n)
+                if n % 50 == 0:
+                    rate = (n - self.n0) / max(1e-9, time.time() - self.t0)
+                    safe = (sum(o == "safe_landing" for o in self.recent) / len(self.recent)
+                            if self.recent else float("nan"))
+                    self.bar.set_postfix(steps_per_s=f"{rate:.1f}",
+                                         safe_last50=f"{safe:.0%}" if self.recent else "-")
+            if n % config.eval_every == 0:
+                self._validate(n)
+            if n % config.checkpoint_every == 0:
+                save_checkpoint(self.model, out, state)
+            return True
+
+        def _validate(self, n: int) -> None:
+            agent = SACAgent(self.model, config.pool, config.action_repeat)
+            result = evaluate(agent, episodes=config.eval_episodes, seed=config.eval_seed,
+                              env_kwargs=dict(config.env))
+            s = result.summary()
+            row = dict(decisions=n, env_steps=n * config.action_repeat,
+                       wall_s=state.get("wall_s", 0.0) + time.time() - self.t0,
+                       safe_landing=s["safe_landing"], safe_low=s["safe_landing_ci95"][0],
+                       safe_high=s["safe_landing_ci95"][1], mean_return=s["mean_return"])
+            state.setdefault("curve", []).append(row)
+            self.logger.record("eval/safe_landing", s["safe_landing"])
+            self.logger.record("eval/mean_return", s["mean_return"])
+            best = state.get("best")
+            if best is None or (s["safe_landing"], s["mean_return"]) > (best["safe_landing"], best["mean_return"]):
+                state["best"] = row
+                self.model.save(out / "best_model.zip")
+            write_curve(state["curve"], out / "curve.csv")
+            if self.bar is not None:
+                self.bar.write(f"validation at {n} decisions: safe {s['safe_landing']:.0%} "
+                               f"[{s['safe_landing_ci95'][0]:.0%}, {s['safe_landing_ci95'][1]:.0%}], "
+                               f"return {s['mean_return']:.0f}")
+
+        def _on_training_end(self) -> None:
+            state["wall_s"] = state.get("wall_s", 0.0) + time.time() - self.t0
+            if self.bar is not None:
+                self.bar.close()
+
+    return Monitor()
+
+
+def provenance() -> dict:
+    """Where a run comes from: git commit (and whether the tree was dirty), env id, versions."""
+    import platform
+    import subprocess
+
+    import mujoco
+    import stable_baselines3
+
+    from . import ENV_ID, __version__
+    root = Path(__file__).resolve().parent.parent
+    try:
+        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True,
+                                text=True, check=True).stdout.strip()
+        dirty = bool(subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
+                                    cwd=root, capture_output=True, text=True).stdout.strip())
+    except (OSError, subprocess.CalledProcessError):
+        commit, dirty = None, None
+    return dict(commit=commit, dirty=dirty, env_id=ENV_ID, alhat_mj=__version__,
+                mujoco=mujoco.__version__, stable_baselines3=stable_baselines3.__version__,
+                torch=th.__version__, python=platform.python_version())
+
+
+def write_curve(rows: list[dict], path: Path) -> None:
+    import csv
+    if not rows:
+        return
+    with open(path, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+
+
+def save_checkpoint(model, out: Path, state: dict) -> None:
+    """Model, replay buffer and loop state, each written to a temporary name then renamed so a
+    stop mid-write leaves the previous checkpoint intact."""
+    tmp = out / "checkpoint.tmp.zip"
+    model.save(tmp)
+    tmp.replace(out / "checkpoint.zip")
+    tmp_buf = out / "replay_buffer.tmp.pkl"
+    model.save_replay_buffer(tmp_buf)
+    tmp_buf.replace(out / "replay_buffer.pkl")
+    state["num_timesteps"] = int(model.num_timesteps)
+    (out / "state.tmp.json").write_text(json.dumps(state, indent=1, default=str))
+    (out / "state.tmp.json").replace(out / "state.json")
+
+
+def train(config: TrainConfig, out: str | Path, resume: bool = False, progress: bool = True):
+    """Train (or, with ``resume``, continue the run in ``out``); returns the model.
+
+    ``out`` receives: config.json, tensorboard/, checkpoint.zip + replay_buffer.pkl +
+    state.json (every ``checkpoint_every`` decisions and at the end), best_model.zip (best
+    validation safe-landing rate), curve.csv (validation curve), final_model.zip.
+    """
+    from stable_baselines3 import SAC
+
+    out = Path(out)
+    state: dict = {}
+    env = make_train_env(config)
+    env.reset(seed=config.seed)
+    if resume:
+        if not (out / "checkpoint.zip").is_file():
+            raise ValueError(f"--resume: no checkpoint.zip in {out}")
+        saved = json.loads((out / "config.json").read_text())
+        wanted = json.loads(json.dumps(config.to_dict()))
+        changed = sorted(k for k in set(saved) | set(wanted)
+                         if k != "total_steps" and saved.get(k) != wanted.get(k))
+        if changed:
+            raise ValueError(f"--resume: the run in {out} was started with other values of "
+                             f"{changed}; only total_steps (--steps) may change on resume")
+        (out / "config.json").write_text(json.dumps(config.to_dict(), indent=1))
+        state = json.loads((out / "state.json").read_text())
+        th.set_num_threads(config.torch_threads)
+        model = SAC.load(out / "checkpoint.zip", env=env, device="cpu",
+                         custom_objects=dict(replay_buffer_class=ShiftAugmentedReplayBuffer))
+        model.load_replay_buffer(out / "replay_buffer.pkl")
+    else:
+        if (out / "checkpoint.zip").exists():
+            raise ValueError(f"{out} already holds a run; use --resume or another --out")
+        out.mkdir(parents=True, exist_ok=True)
+        state["provenance"] = provenance()
+        (out / "config.json").write_text(json.dumps(config.to_dict(), indent=1))
+        model = build_model(config, env, tensorboard_log=str(out / "tensorboard"))
+    remaining = config.total_steps - model.num_timesteps
+    if remaining > 0:
+        model.learn(remaining, callback=_callbacks(config, out, state, progress),
+                    reset_num_timesteps=False, tb_log_name="sac")
+    import resource
+    state["peak_rss_mb"] = max(state.get("peak_rss_mb", 0.0),
+                               resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0)
+    save_checkpoint(model, out, state)
+    model.save(out / "final_model.zip")
+    return model
