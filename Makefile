@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 export MUJOCO_GL ?= egl
 
-.PHONY: demo test test-slow bench install clean
+.PHONY: demo glide-demo test test-slow bench install clean
 
 $(BIN)/alhat: pyproject.toml constraints.txt
 	$(PYTHON) -m venv $(VENV)
@@ -18,6 +18,9 @@ install: $(BIN)/alhat
 
 demo: install
 	$(BIN)/alhat demo
+
+glide-demo: install
+	$(BIN)/alhat glide-demo
 
 test: install
 	$(BIN)/python -m pytest -q

@@ -1,4 +1,4 @@
-"""The ``alhat`` command: ``glide``, ``demo``, ``bench``, ``validate``, ``trim``."""
+"""The ``alhat`` command: glide, glide-demo, demo, train, evaluate, results, render, bench, validate, trim."""
 
 from __future__ import annotations
 
@@ -49,7 +49,7 @@ def cmd_glide(args) -> int:
     return 0
 
 
-def cmd_demo(args) -> int:
+def cmd_glide_demo(args) -> int:
     from .glide import fly, glide, make_engine
     from .rendering import plot_glide_tracks
     print("Steady glide of the Snowflake parafoil (60 s from trim, figures after 30 s):")
@@ -65,6 +65,58 @@ def cmd_demo(args) -> int:
     out = Path(args.out)
     plot_glide_tracks(tracks, DEMO_SCHEDULE, out)
     print(f"ground track written to {out}")
+    return 0
+
+
+def _positive(name, value):
+    if value < 1:
+        raise ValueError(f"--{name} must be >= 1, got {value}")
+
+
+def cmd_evaluate(args) -> int:
+    from .evaluation import evaluate, format_table
+    from .policies import load_policy
+    _positive("episodes", args.episodes)
+    env_kwargs = dict(observation_backend=args.backend)
+    policy = load_policy(args.policy, env_kwargs)
+    result = evaluate(policy, episodes=args.episodes, seed=args.seed, env_kwargs=env_kwargs,
+                      progress=not args.no_progress)
+    print(format_table([result]))
+    if args.json:
+        print(f"written to {result.save_json(args.json)}")
+    return 0
+
+
+def cmd_results(args) -> int:
+    from .policies import SHIPPED_POLICY
+    from .results import run_results
+    _positive("episodes", args.episodes)
+    policy = None if args.baselines_only else (Path(args.policy) if args.policy else SHIPPED_POLICY)
+    if policy is None and not args.out:
+        raise ValueError("--baselines-only needs --out")
+    out = Path(args.out) if args.out else (policy if policy.is_dir() else policy.parent)
+    text = run_results(policy, args.episodes, args.seed, out,
+                       baselines_from=Path(args.baselines_from) if args.baselines_from else None)
+    print(text)
+    if args.write_readme:
+        from .validation import write_section
+        write_section(text, Path(args.write_readme), "results")
+        print(f"written to {args.write_readme}")
+    return 0
+
+
+def cmd_render(args) -> int:
+    from .results import render_episode
+    video, plot, rec = render_episode(args.policy, args.seed, Path(args.out),
+                                      Path(args.plot) if args.plot else None, tuple(args.size))
+    print(f"seed {args.seed}: {rec.outcome_text()}; video {video}" + (f", plot {plot}" if plot else ""))
+    return 0
+
+
+def cmd_demo(args) -> int:
+    from .results import demo
+    _positive("episodes", args.episodes)
+    print(demo(args.episodes, args.seed, Path(args.out), args.videos))
     return 0
 
 
@@ -147,9 +199,51 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--json", action="store_true", help="print the figures as JSON")
     g.set_defaults(func=cmd_glide)
 
-    d = sub.add_parser("demo", help="glide demo: figures for four brake settings and a ground-track plot")
+    d = sub.add_parser("glide-demo", help="glide demo: figures for four brake settings and a ground-track plot")
     d.add_argument("--out", default="renders/glide_demo.png", help="plot file (default renders/glide_demo.png)")
-    d.set_defaults(func=cmd_demo)
+    d.set_defaults(func=cmd_glide_demo)
+
+    dm = sub.add_parser("demo", help="the shipped policy on 20 seeded episodes: table, video, trajectory plots")
+    dm.add_argument("--episodes", type=int, default=20, help="episodes (default 20)")
+    dm.add_argument("--seed", type=int, default=1000, help="first episode seed (default 1000, the test seeds)")
+    dm.add_argument("--videos", type=int, default=1, help="episodes to film (default 1)")
+    dm.add_argument("--out", default="renders", help="output folder (default renders/)")
+    dm.set_defaults(func=cmd_demo)
+
+    ev = sub.add_parser("evaluate", help="deterministic evaluation on seeded episodes, with honest statistics")
+    ev.add_argument("--policy", default=None, metavar="NAME_OR_PATH",
+                    help="a baseline (straight, random, vector-field, image-heuristic) or a saved "
+                         "policy folder / model.zip (default: the shipped policy)")
+    ev.add_argument("--episodes", type=int, default=100, help="episodes (default 100)")
+    ev.add_argument("--seed", type=int, default=1000, help="seeds S, S+1, ... (default 1000)")
+    ev.add_argument("--backend", choices=("camera", "analytic"), default="camera",
+                    help="observation backend (default camera)")
+    ev.add_argument("--json", metavar="FILE", default=None, help="write summary + per-episode records")
+    ev.add_argument("--no-progress", action="store_true", help="no progress bar")
+    ev.set_defaults(func=cmd_evaluate)
+
+    rs = sub.add_parser("results", help="the README results table: every baseline and the shipped policy on the test seeds")
+    rs.add_argument("--episodes", type=int, default=200, help="episodes per policy (default 200)")
+    rs.add_argument("--seed", type=int, default=1000, help="first test seed (default 1000)")
+    rs.add_argument("--policy", default=None, help="the SAC policy to include (default: shipped)")
+    rs.add_argument("--out", default=None, help="folder for results.json / results.md / curve.png "
+                    "(default: the policy folder)")
+    rs.add_argument("--write-readme", metavar="FILE", nargs="?", const="README.md", default=None,
+                    help="replace the results section of FILE (default README.md)")
+    rs.add_argument("--baselines-only", action="store_true",
+                    help="evaluate only the baselines (into --out/results.json)")
+    rs.add_argument("--baselines-from", metavar="JSON", default=None,
+                    help="reuse the baseline entries (same seeds, episodes) of an earlier results.json")
+    rs.set_defaults(func=cmd_results)
+
+    rn = sub.add_parser("render", help="video (and trajectory plot) of one episode")
+    rn.add_argument("--policy", default=None, metavar="NAME_OR_PATH", help="as for evaluate")
+    rn.add_argument("--seed", type=int, default=1000, help="episode seed (default 1000)")
+    rn.add_argument("--out", default="renders/episode.mp4", help="video file (default renders/episode.mp4)")
+    rn.add_argument("--plot", default=None, metavar="FILE.png", help="also draw the 2D/3D trajectory")
+    rn.add_argument("--size", nargs=2, type=int, default=[360, 480], metavar=("H", "W"),
+                    help="chase view size in pixels (default 360 480)")
+    rn.set_defaults(func=cmd_render)
 
     b = sub.add_parser("bench", help="benchmark figures as ratios measured in one run")
     b.add_argument("--json", action="store_true", help="print JSON")
@@ -184,7 +278,7 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     try:
         return args.func(args)
-    except ValueError as exc:
+    except ValueError as exc:          # bad input and PolicyLoadError: one line, no traceback
         print(f"alhat {args.command}: error: {exc}", file=sys.stderr)
         return 2
 

@@ -19,7 +19,6 @@ from .glide import DEMO_SCHEDULE, fly, glide, make_engine, schedule_function
 
 __all__ = ["report", "write_readme"]
 
-BEGIN, END = "<!-- validation:begin -->", "<!-- validation:end -->"
 SETTINGS = ((0.0, 0.0), (0.0, 0.5), (0.5, 0.5), (0.0, 1.0), (1.0, 0.0))
 
 
@@ -99,9 +98,15 @@ def report(quick: bool = False) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_readme(text: str, path: Path = Path("README.md")) -> None:
+def write_section(text: str, path: Path = Path("README.md"), name: str = "validation") -> None:
+    """Replace what stands between ``<!-- NAME:begin -->`` and ``<!-- NAME:end -->``."""
+    begin, end = f"<!-- {name}:begin -->", f"<!-- {name}:end -->"
     content = path.read_text()
-    pattern = re.compile(re.escape(BEGIN) + r".*?" + re.escape(END), re.S)
+    pattern = re.compile(re.escape(begin) + r".*?" + re.escape(end), re.S)
     if not pattern.search(content):
-        raise ValueError(f"{path} has no {BEGIN} ... {END} section")
-    path.write_text(pattern.sub(lambda _: f"{BEGIN}\n{text}{END}", content))
+        raise ValueError(f"{path} has no {begin} ... {end} section")
+    path.write_text(pattern.sub(lambda _: f"{begin}\n{text}{end}", content))
+
+
+def write_readme(text: str, path: Path = Path("README.md")) -> None:
+    write_section(text, path, "validation")

@@ -1,0 +1,212 @@
+"""Evaluation of a policy (``alhat_mj.baselines.Policy``) over seeded episodes.
+
+``evaluate`` runs episode i with ``env.reset(seed=seed + i)`` — so two policies evaluated with
+the same ``seed`` and ``episodes`` meet the same hazard fields and initial states — and keeps
+one ``EpisodeRecord`` per episode.  ``EvaluationResult.summary()`` gives the outcome rates
+(``alhat_mj.task.OUTCOMES``), the safe-landing rate's 95% Wilson score interval, and the
+means of return [-], length [control steps] and touchdown clearance [m] (signed distance of
+the touchdown point to the nearest hazard boundary, ``HazardField.clearance``).
+``format_table`` prints results side by side as Markdown.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import numbers
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .envs import ENV_ID
+from .task import OUTCOMES
+
+__all__ = ["wilson_interval", "EpisodeRecord", "EvaluationResult", "evaluate", "format_table"]
+
+
+def wilson_interval(successes: int, n: int, z: float = 1.959964) -> tuple[float, float]:
+    """Wilson score interval of a binomial proportion (Wilson 1927):
+
+        centre = (p + z^2 / 2n) / (1 + z^2 / n),
+        half   = z / (1 + z^2 / n) * sqrt(p (1 - p) / n + z^2 / 4n^2),   p = successes / n;
+
+    returns (centre - half, centre + half), clipped to [0, 1] (exactly 0 at 0 successes and
+    1 at n).  z = 1.959964: 95%.
+    """
+    if isinstance(n, bool) or not isinstance(n, numbers.Integral) or n <= 0:
+        raise ValueError(f"wilson_interval: n must be a positive integer, got {n!r}")
+    if (isinstance(successes, bool) or not isinstance(successes, numbers.Integral)
+            or not 0 <= successes <= n):
+        raise ValueError(f"wilson_interval: successes must be an integer in [0, n={n}], "
+                         f"got {successes!r}")
+    if isinstance(z, bool) or not isinstance(z, numbers.Real) or not (math.isfinite(z) and z > 0):
+        raise ValueError(f"wilson_interval: z must be a positive number, got {z!r}")
+    p = successes / n
+    denom = 1.0 + z * z / n
+    centre = (p + z * z / (2.0 * n)) / denom
+    half = z / denom * math.sqrt(p * (1.0 - p) / n + z * z / (4.0 * n * n))
+    # the bounds at 0 and n successes are exactly 0 and 1 (no rounding off them)
+    low = 0.0 if successes == 0 else max(0.0, centre - half)
+    high = 1.0 if successes == n else min(1.0, centre + half)
+    return low, high
+
+
+@dataclass(frozen=True)
+class EpisodeRecord:
+    """One episode: ``seed`` passed to ``env.reset``; ``outcome`` (one of ``OUTCOMES``);
+    ``touchdown_position`` payload (x, y) at touchdown [m] or None; ``touchdown_clearance``
+    [m] (< 0 inside a hazard) or None; ``episode_return`` sum of rewards; ``length`` control
+    steps; ``clipped_actions`` steps whose action was out of [0, 1]."""
+
+    seed: int
+    outcome: str
+    touchdown_position: tuple[float, float] | None
+    touchdown_clearance: float | None
+    episode_return: float
+    length: int
+    clipped_actions: int
+
+
+@dataclass
+class EvaluationResult:
+    """The records of one ``evaluate`` call."""
+
+    policy: str
+    seed: int
+    episodes: int
+    records: list[EpisodeRecord] = field(default_factory=list)
+
+    def rate(self, outcome: str) -> float:
+        """Fraction of the episodes that ended in ``outcome``."""
+        if outcome not in OUTCOMES:
+            raise ValueError(f"outcome must be one of {OUTCOMES}, got {outcome!r}")
+        if not self.records:
+            return math.nan
+        return sum(r.outcome == outcome for r in self.records) / len(self.records)
+
+    def summary(self) -> dict:
+        """Rates of every outcome, the safe-landing Wilson 95% interval and the means."""
+        n = len(self.records)
+        safe = sum(r.outcome == "safe_landing" for r in self.records)
+        low, high = wilson_interval(safe, n) if n else (math.nan, math.nan)
+        clear = [r.touchdown_clearance for r in self.records if r.touchdown_clearance is not None]
+        out = dict(policy=self.policy, seed=self.seed, episodes=n,
+                   safe_landing=self.rate("safe_landing") if n else math.nan,
+                   safe_landing_ci95=(low, high))
+        for outcome in OUTCOMES[1:]:
+            out[outcome] = self.rate(outcome) if n else math.nan
+        returns = [r.episode_return for r in self.records]
+        out["mean_return"] = float(np.mean(returns)) if n else math.nan
+        out["mean_length"] = float(np.mean([r.length for r in self.records])) if n else math.nan
+        out["mean_clearance"] = float(np.mean(clear)) if clear else math.nan
+        return out
+
+    def to_dict(self) -> dict:
+        """``summary()`` plus ``records``, all plain JSON types (NaN/inf become None)."""
+        return _jsonable(dict(self.summary(), records=[asdict(r) for r in self.records]))
+
+    def save_json(self, path) -> Path:
+        """Write ``to_dict()`` to ``path`` (parents created); returns the path."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(self.to_dict(), indent=2, allow_nan=False))
+        return path
+
+
+def _jsonable(value):
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, (np.integer,)):
+        return int(value)
+    if isinstance(value, (float, np.floating)):
+        return float(value) if math.isfinite(value) else None
+    return value
+
+
+def _check_int(name: str, value, minimum: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < minimum:
+        raise ValueError(f"evaluate: {name} must be an integer >= {minimum}, got {value!r}")
+    return int(value)
+
+
+def evaluate(policy, episodes: int = 20, seed: int = 0, env=None, env_kwargs: dict | None = None,
+             progress: bool = False) -> EvaluationResult:
+    """Run ``policy`` for ``episodes`` episodes, episode i from ``env.reset(seed=seed + i)``.
+
+    ``env``: a Gymnasium env of ``ENV_ID`` (left open), or None to make one with
+    ``gym.make(ENV_ID, **env_kwargs)`` (closed at the end).  The policy's ``reset`` and ``act``
+    get the unwrapped env.  ``progress`` shows a tqdm bar with the running safe-landing rate.
+    """
+    episodes = _check_int("episodes", episodes, 1)
+    seed = _check_int("seed", seed, 0)
+    if env is not None and env_kwargs:
+        raise ValueError("evaluate: pass either env or env_kwargs, not both")
+    own = env is None
+    if own:
+        import gymnasium as gym
+        import alhat_mj  # noqa: F401  (registers ENV_ID)
+        env = gym.make(ENV_ID, **(env_kwargs or {}))
+    base = env.unwrapped
+    result = EvaluationResult(policy=getattr(policy, "name", type(policy).__name__), seed=seed,
+                              episodes=episodes)
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+        bar = tqdm(total=episodes, desc=result.policy, unit="ep")
+    try:
+        for i in range(episodes):
+            obs, info = env.reset(seed=seed + i)
+            policy.reset(base)
+            total, steps = 0.0, 0
+            while True:
+                action = np.asarray(policy.act(obs, base), dtype=np.float32)
+                obs, reward, terminated, truncated, info = env.step(action)
+                total += float(reward)
+                steps += 1
+                if terminated or truncated:
+                    break
+            outcome = info.get("outcome") or "time_limit"
+            td = info.get("touchdown_position")
+            cl = info.get("touchdown_clearance")
+            result.records.append(EpisodeRecord(
+                seed=seed + i, outcome=str(outcome),
+                touchdown_position=None if td is None else (float(td[0]), float(td[1])),
+                touchdown_clearance=None if cl is None else float(cl),
+                episode_return=total, length=steps,
+                clipped_actions=int(info.get("clipped_actions", 0))))
+            if bar is not None:
+                bar.update(1)
+                bar.set_postfix(safe=f"{result.rate('safe_landing'):.2f}")
+    finally:
+        if bar is not None:
+            bar.close()
+        if own:
+            env.close()
+    return result
+
+
+def _pct(x: float) -> str:
+    return "n/a" if x is None or not math.isfinite(x) else f"{100.0 * x:.1f}"
+
+
+def _num(x: float, digits: int = 1) -> str:
+    return "n/a" if x is None or not math.isfinite(x) else f"{x:.{digits}f}"
+
+
+def format_table(results) -> str:
+    """Markdown table, one row per ``EvaluationResult``."""
+    header = ("| policy | episodes | safe landing % [95% CI] | hazard % | flipped % | "
+              "out of bounds % | mean return | mean length | mean clearance [m] |")
+    lines = [header, "|" + "---|" * 9]
+    for res in results:
+        s = res.summary()
+        low, high = s["safe_landing_ci95"]
+        lines.append(
+            f"| {s['policy']} | {s['episodes']} | {_pct(s['safe_landing'])} "
+            f"[{_pct(low)}, {_pct(high)}] | {_pct(s['hazard_landing'])} | {_pct(s['flipped'])} | "
+            f"{_pct(s['out_of_bounds'])} | {_num(s['mean_return'])} | {_num(s['mean_length'])} | "
+            f"{_num(s['mean_clearance'], 2)} |")
+    return "\n".join(lines)

@@ -1,0 +1,152 @@
+"""The published results: the comparison table, the training curve, episode videos and plots.
+
+* ``run_results`` — every baseline and the SAC policy on the same test episodes (seeds
+  1000-1199 by default, camera backend, deterministic actions): ``results.json`` (summaries and
+  per-episode records), ``results.md`` (the README table) and ``curve.png`` / the curve's CSV
+  (validation safe-landing rate against env steps) in the policy folder.  ``alhat results
+  --write-readme`` puts the table into README.md, so no figure there is typed by hand.
+* ``render_episode`` — ``alhat render``: one episode's video and trajectory plot.
+* ``demo`` — ``alhat demo``: the shipped policy on 20 episodes, table, video and plots.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+__all__ = ["run_results", "plot_curve", "render_episode", "demo"]
+
+BASELINE_ORDER = ("straight", "random", "vector-field", "image-heuristic")
+
+
+def plot_curve(curve_csv: Path, out: Path) -> Path:
+    """Validation safe-landing rate (with its 95% Wilson interval) against env steps."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    rows = list(csv.DictReader(open(curve_csv)))
+    if not rows:
+        raise ValueError(f"{curve_csv} holds no validation rows")
+    x = [int(r["env_steps"]) for r in rows]
+    y = [100 * float(r["safe_landing"]) for r in rows]
+    lo = [100 * float(r["safe_low"]) for r in rows]
+    hi = [100 * float(r["safe_high"]) for r in rows]
+    fig, ax = plt.subplots(figsize=(7, 4))
+    ax.fill_between(x, lo, hi, alpha=0.25, label="95% Wilson interval")
+    ax.plot(x, y, "o-", label="SAC, validation seeds")
+    ax.set(xlabel="env steps (0.1 s each)", ylabel="safe landings [%]", ylim=(0, 100),
+           title="Training curve (validation episodes, deterministic actions)")
+    ax.grid(True, alpha=0.4)
+    ax.legend(loc="lower right")
+    fig.tight_layout()
+    fig.savefig(out, dpi=90)
+    plt.close(fig)
+    return out
+
+
+def run_results(policy_dir: Path, episodes: int = 200, seed: int = 1000, out: Path | None = None,
+                progress: bool = True, baselines_from: Path | None = None) -> str:
+    """Evaluate the baselines and the policy; ``baselines_from`` may name a results.json of
+    an earlier run of this function whose baseline entries (same seeds and episode count) are
+    reused instead of re-run (the baselines do not change when a policy is retrained)."""
+    from .evaluation import evaluate, format_table
+    from .policies import load_policy
+    if policy_dir is None and out is None:
+        raise ValueError("run_results: give out= when evaluating the baselines only")
+    out = Path(out) if out is not None else Path(policy_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    env_kwargs = dict(observation_backend="camera")
+    cached = {}
+    if baselines_from is not None and Path(baselines_from).is_file():
+        for entry in json.loads(Path(baselines_from).read_text()):
+            if entry["seed"] == seed and entry["episodes"] == episodes:
+                cached[entry["policy"]] = entry
+    results = []
+    names = BASELINE_ORDER if policy_dir is None else (*BASELINE_ORDER, str(policy_dir))
+    for name in names:
+        if name in cached:
+            results.append(_from_dict(cached[name]))
+            continue
+        policy = load_policy(name, env_kwargs)
+        results.append(evaluate(policy, episodes=episodes, seed=seed, env_kwargs=env_kwargs,
+                                progress=progress))
+        (out / "results.json").write_text(json.dumps([r.to_dict() for r in results], indent=1))
+    (out / "results.json").write_text(json.dumps([r.to_dict() for r in results], indent=1))
+    table = format_table(results)
+    if policy_dir is None:
+        return table + "\n"
+    by = {r.policy: r.summary() for r in results}
+    sac = results[-1].summary()
+    lines = [f"{episodes} episodes on test seeds {seed}-{seed + episodes - 1}, camera backend, "
+             f"deterministic actions (`alhat results --episodes {episodes} --seed {seed}`):", "",
+             table, "",
+             f"SAC minus straight: {100 * (sac['safe_landing'] - by['straight']['safe_landing']):+.1f} "
+             f"percentage points of safe landings; SAC minus vector-field: "
+             f"{100 * (sac['safe_landing'] - by['vector-field']['safe_landing']):+.1f}."]
+    curve = Path(policy_dir) / "curve.csv"
+    if curve.is_file():
+        plot_curve(curve, out / "curve.png")
+        lines += ["", f"Training curve: `{(out / 'curve.png').as_posix()}` (data `{curve.as_posix()}`)."]
+    text = "\n".join(lines) + "\n"
+    (out / "results.md").write_text(text)
+    return text
+
+
+def _from_dict(entry: dict):
+    from .evaluation import EpisodeRecord, EvaluationResult
+    records = []
+    for r in entry["records"]:
+        r = dict(r)
+        if r.get("touchdown_position") is not None:
+            r["touchdown_position"] = tuple(r["touchdown_position"])
+        records.append(EpisodeRecord(**r))
+    return EvaluationResult(policy=entry["policy"], seed=entry["seed"], episodes=entry["episodes"],
+                            records=records)
+
+
+def render_episode(policy_name, seed: int, video: Path, plot: Path | None = None,
+                   size=(360, 480), env_kwargs: dict | None = None):
+    """Film one episode: mp4 (chase view + agent frames + outcome) and optional plot."""
+    import gymnasium as gym
+
+    from . import ENV_ID
+    from .policies import load_policy
+    from .rendering import plot_episode, record_episode, write_video
+    env_kwargs = dict(env_kwargs or {})
+    policy = load_policy(policy_name, env_kwargs)
+    env = gym.make(ENV_ID, render_mode="rgb_array", render_size=tuple(size), **env_kwargs)
+    try:
+        rec = record_episode(env, policy, seed)
+    finally:
+        env.close()
+    write_video(rec, video)
+    if plot is not None:
+        plot_episode(rec, plot)
+    return video, plot, rec
+
+
+def demo(episodes: int = 20, seed: int = 1000, out: Path = Path("renders"), videos: int = 1) -> str:
+    """The README's main job: the shipped policy on ``episodes`` seeded episodes."""
+    import gymnasium as gym
+
+    from . import ENV_ID
+    from .evaluation import evaluate, format_table
+    from .policies import load_policy
+    from .rendering import plot_episodes, record_episode
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    policy = load_policy(None)
+    result = evaluate(policy, episodes=episodes, seed=seed, progress=True)
+    lines = [f"Shipped policy on {episodes} episodes (seeds {seed}-{seed + episodes - 1}):", "",
+             format_table([result]), ""]
+    for k in range(videos):
+        video, _, rec = render_episode(None, seed + k, out / f"demo_seed{seed + k}.mp4",
+                                       out / f"demo_seed{seed + k}.png")
+        lines.append(f"seed {seed + k}: {rec.outcome_text()} -> {video}")
+    env = gym.make(ENV_ID)
+    recs = [record_episode(env, load_policy(None), seed + k, video=False) for k in range(min(6, episodes))]
+    env.close()
+    grid = plot_episodes(recs, out / "demo_tracks.png")
+    lines.append(f"ground tracks of {len(recs)} episodes -> {grid}")
+    return "\n".join(lines)

@@ -1,0 +1,197 @@
+"""Baseline policies (``alhat_mj.baselines``) and their evaluation (``alhat_mj.evaluation``).
+
+Every episode here runs on the analytic backend with 32 x 32 frames (~0.5 s an episode)."""
+
+import json
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import alhat_mj  # noqa: F401  (registers the env id)
+from alhat_mj.baselines import (BASELINES, ImageHeuristicPolicy, Policy, RandomPolicy,
+                                StraightPolicy, VectorFieldPolicy, make_baseline)
+from alhat_mj.envs import ENV_ID
+from alhat_mj.evaluation import (EpisodeRecord, EvaluationResult, evaluate, format_table,
+                                 wilson_interval)
+from alhat_mj.task import OUTCOMES
+
+ENV_KWARGS = dict(observation_backend="analytic", image_size=(32, 32))
+
+
+@pytest.fixture(scope="module")
+def env():
+    e = gym.make(ENV_ID, **ENV_KWARGS)
+    yield e
+    e.close()
+
+
+# -- Wilson interval ------------------------------------------------------------------------
+def _wilson_by_formula(k, n, z=1.959964):
+    p = k / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z / (1 + z * z / n) * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
+    return centre - half, centre + half
+
+
+@pytest.mark.parametrize("k, n", [(0, 10), (5, 10), (10, 10), (3, 40), (1, 1)])
+def test_wilson_interval_matches_formula(k, n):
+    low, high = wilson_interval(k, n)
+    lo_ref, hi_ref = _wilson_by_formula(k, n)
+    assert low == pytest.approx(max(lo_ref, 0.0), abs=1e-12)
+    assert high == pytest.approx(min(hi_ref, 1.0), abs=1e-12)
+    assert 0.0 <= low <= k / n <= high <= 1.0
+
+
+def test_wilson_interval_known_values():
+    # z^2 = 3.841459: 0/10 -> [0, z^2 / (n + z^2)]; 5/10 -> 0.5 -+ z sqrt(n/4 + z^2/4) / (n + z^2)
+    z2 = 1.959964 ** 2
+    assert wilson_interval(0, 10) == pytest.approx((0.0, z2 / (10 + z2)))       # (0, 0.2775)
+    assert wilson_interval(10, 10) == pytest.approx((10 / (10 + z2), 1.0))      # (0.7225, 1)
+    half = 1.959964 * math.sqrt(10 / 4 + z2 / 4) / (10 + z2)
+    assert wilson_interval(5, 10) == pytest.approx((0.5 - half, 0.5 + half))    # (0.2366, 0.7634)
+    assert wilson_interval(5, 10) == pytest.approx((0.23659, 0.76341), abs=1e-5)
+
+
+@pytest.mark.parametrize("k, n, name", [
+    (0, 0, "n must"), (1, -3, "n must"), (1, 2.0, "n must"), (-1, 10, "successes must"),
+    (11, 10, "successes must"), (1.5, 10, "successes must"), (None, 10, "successes must")])
+def test_wilson_interval_bad_input(k, n, name):
+    with pytest.raises(ValueError, match=name):
+        wilson_interval(k, n)
+
+
+# -- policies ---------------------------------------------------------------------------------
+def test_registry_and_unknown_name():
+    assert set(BASELINES) == {"straight", "random", "vector-field", "image-heuristic"}
+    for name in BASELINES:
+        policy = make_baseline(name, seed=3)
+        assert policy.name == name and isinstance(policy, Policy)
+    with pytest.raises(ValueError, match="no-such-policy") as err:
+        make_baseline("no-such-policy")
+    assert "vector-field" in str(err.value)
+
+
+@pytest.mark.parametrize("name", sorted(BASELINES))
+def test_each_baseline_runs_an_episode(env, name):
+    result = evaluate(make_baseline(name), episodes=1, seed=7, env=env)
+    (record,) = result.records
+    assert record.outcome in OUTCOMES and record.length > 0
+    assert record.clipped_actions == 0
+
+
+@pytest.mark.parametrize("name", sorted(BASELINES))
+def test_actions_are_valid(env, name):
+    policy = make_baseline(name)
+    obs, _ = env.reset(seed=11)
+    policy.reset(env.unwrapped)
+    for _ in range(30):
+        a = policy.act(obs, env.unwrapped)
+        assert a.dtype == np.float32 and a.shape == (2,)
+        assert np.all((a >= 0) & (a <= 1))
+        obs, *_ = env.step(a)
+
+
+def test_image_heuristic_reads_only_the_frames():
+    policy = ImageHeuristicPolicy()
+    policy.reset(None)                                  # no env needed at all
+    obs = np.ones((4, 32, 32), np.uint8)
+    obs[-1, :, 20:] = 200                               # hazard on the right, into the centre
+    obs[-1, :, :4] = 200                                # a thinner strip on the left
+    left, right = policy.act(obs, None)
+    assert left > 0 and right == 0                      # turns left, away from the heavier side
+    left, right = policy.act(obs[:, :, ::-1].copy(), None)
+    assert right > 0 and left == 0
+    # only the latest frame matters
+    older = obs.copy()
+    older[:3] = 255
+    np.testing.assert_array_equal(policy.act(older, None), policy.act(obs, None))
+    # clear ground: circles (loiters) on one brake
+    clear = policy.act(np.ones((4, 32, 32), np.uint8), None)
+    assert sorted(clear.tolist()) == [0.0, 1.0]
+
+
+def test_straight_is_zero_and_random_reseeds_per_episode(env):
+    assert np.array_equal(StraightPolicy().act(None, None), np.zeros(2, np.float32))
+    policy = RandomPolicy(seed=1)
+    env.reset(seed=3)
+    policy.reset(env.unwrapped)
+    first = [policy.act(None, None) for _ in range(5)]
+    env.reset(seed=4)
+    policy.reset(env.unwrapped)
+    other = policy.act(None, None)
+    env.reset(seed=3)
+    policy.reset(env.unwrapped)
+    again = [policy.act(None, None) for _ in range(5)]
+    np.testing.assert_array_equal(first, again)
+    assert not np.array_equal(first[0], other)
+
+
+# -- evaluation -------------------------------------------------------------------------------
+def test_evaluation_is_deterministic(env):
+    a = evaluate(RandomPolicy(seed=2), episodes=2, seed=5, env=env)
+    b = evaluate(RandomPolicy(seed=2), episodes=2, seed=5, env=env)
+    assert a.records == b.records
+    assert [r.seed for r in a.records] == [5, 6]
+    c = evaluate(VectorFieldPolicy(), episodes=1, seed=5, env=env)
+    d = evaluate(VectorFieldPolicy(), episodes=1, seed=5, env=env)
+    assert c.records == d.records
+
+
+def test_vector_field_beats_straight(env):
+    # measured: seeds 100-111 straight 4/12, vector field 12/12 safe; over the eight blocks
+    # of 12 in seeds 0-95 straight lands 4-8 safely, the vector field 12 every time
+    straight = evaluate(StraightPolicy(), episodes=12, seed=100, env=env)
+    field = evaluate(VectorFieldPolicy(), episodes=12, seed=100, env=env)
+    n_straight = sum(r.outcome == "safe_landing" for r in straight.records)
+    n_field = sum(r.outcome == "safe_landing" for r in field.records)
+    assert n_field >= 11 and n_field >= n_straight + 3, (n_field, n_straight)
+    assert field.summary()["mean_clearance"] > straight.summary()["mean_clearance"] + 5.0
+
+
+def test_summary_json_round_trip_and_table(env, tmp_path):
+    result = evaluate(StraightPolicy(), episodes=2, seed=0, env=env)
+    s = result.summary()
+    assert s["episodes"] == 2
+    rates = [s["safe_landing"]] + [s[o] for o in OUTCOMES[1:]]
+    assert sum(rates) == pytest.approx(1.0)
+    low, high = s["safe_landing_ci95"]
+    assert low <= s["safe_landing"] <= high
+    path = result.save_json(tmp_path / "out" / "straight.json")
+    data = json.loads(path.read_text())
+    assert data["policy"] == "straight" and data["episodes"] == 2
+    assert len(data["records"]) == 2
+    for rec, orig in zip(data["records"], result.records):
+        rec = {k: tuple(v) if isinstance(v, list) else v for k, v in rec.items()}
+        assert EpisodeRecord(**rec) == orig
+    table = format_table([result, evaluate(RandomPolicy(), episodes=1, seed=0, env=env)])
+    lines = table.splitlines()
+    assert len(lines) == 4 and lines[0].startswith("| policy |")
+    assert lines[2].startswith("| straight | 2 |") and lines[3].startswith("| random | 1 |")
+
+
+def test_summary_of_records_without_touchdown():
+    result = EvaluationResult("x", 0, 2, [
+        EpisodeRecord(0, "flipped", None, None, -100.0, 10, 0),
+        EpisodeRecord(1, "time_limit", None, None, 5.0, 900, 0)])
+    s = result.summary()
+    assert s["flipped"] == 0.5 and s["time_limit"] == 0.5 and s["safe_landing"] == 0.0
+    assert math.isnan(s["mean_clearance"])
+    assert result.to_dict()["mean_clearance"] is None       # JSON-able: no NaN
+    json.dumps(result.to_dict(), allow_nan=False)
+    assert "n/a" in format_table([result])
+
+
+@pytest.mark.parametrize("kwargs, name", [(dict(episodes=0), "episodes"),
+                                          (dict(episodes=2.5), "episodes"),
+                                          (dict(seed=-1), "seed"),
+                                          (dict(seed="3"), "seed")])
+def test_evaluate_bad_input_names_the_parameter(kwargs, name):
+    with pytest.raises(ValueError, match=name):
+        evaluate(StraightPolicy(), env_kwargs=ENV_KWARGS, **kwargs)
+
+
+def test_evaluate_makes_its_own_env_with_progress():
+    result = evaluate(StraightPolicy(), episodes=1, seed=2, env_kwargs=ENV_KWARGS, progress=True)
+    assert len(result.records) == 1 and result.records[0].seed == 2

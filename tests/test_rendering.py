@@ -1,0 +1,137 @@
+"""Episode recording, composed video frames, MP4 output and episode plots (small and short)."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from PIL import Image
+
+import alhat_mj  # noqa: F401  (registers the env id)
+from alhat_mj import rendering
+from alhat_mj.envs import ENV_ID
+
+FAST = dict(image_size=(32, 32), observation_backend="analytic")
+RENDER = (96, 128)
+STEPS = 30
+
+
+class ConstantBrakes:
+    name = "constant"
+
+    def __init__(self, left=0.0, right=0.1):
+        self.brakes = np.array([left, right], np.float32)
+        self.resets = 0
+
+    def reset(self, env):
+        self.resets += 1
+
+    def act(self, obs, env):
+        return self.brakes
+
+
+@pytest.fixture(scope="module")
+def short():
+    env = gym.make(ENV_ID, render_mode="rgb_array", render_size=RENDER, **FAST)
+    policy = ConstantBrakes()
+    rec = rendering.record_episode(env, policy, seed=3, max_steps=STEPS)
+    env.close()
+    assert policy.resets == 1
+    return rec
+
+
+@pytest.fixture(scope="module")
+def landed():
+    env = gym.make(ENV_ID, **FAST)
+    rec = rendering.record_episode(env, ConstantBrakes(), seed=0, video=False)
+    env.close()
+    return rec
+
+
+def test_record_episode_lengths(short):
+    n = STEPS + 1
+    assert short.n_steps == STEPS
+    assert short.times.shape == (n,) and short.heading.shape == (n,)
+    assert short.confluence.shape == (n, 3) and short.payload.shape == (n, 3)
+    assert short.brakes.shape == (n, 2) and short.actions.shape == (STEPS, 2)
+    assert short.rewards.shape == (STEPS,)
+    assert short.observations.shape == (n, 4, 32, 32) and short.observations.dtype == np.uint8
+    assert short.frames.shape == (n, *RENDER, 3) and short.frames.dtype == np.uint8
+    np.testing.assert_allclose(short.times, 0.1 * np.arange(n), atol=1e-9)
+    assert np.all(np.diff(short.confluence[:, 2]) < 0)          # gliding down
+    assert short.episode_return == pytest.approx(short.rewards.sum())
+    assert short.outcome is None and not (short.terminated or short.truncated)
+    assert short.world_half_extent == 250.0 and len(short.hazards) == 75
+    assert short.frames.std() > 5
+
+
+def test_full_episode_ends_with_a_landing(landed):
+    assert landed.frames is None
+    assert landed.terminated and landed.outcome in ("safe_landing", "hazard_landing")
+    td = landed.touchdown_position
+    inside = landed.hazards.contains(np.array([td]))[0]
+    assert inside == (landed.outcome == "hazard_landing")
+    assert landed.outcome_text().startswith(landed.outcome.replace("_", " ").upper())
+
+
+def test_video_needs_rgb_array_env():
+    env = gym.make(ENV_ID, **FAST)
+    with pytest.raises(ValueError, match="render_mode"):
+        rendering.record_episode(env, ConstantBrakes(), seed=0, max_steps=1)
+    env.close()
+
+
+def test_compose_frame_even_and_shows_stack():
+    chase = np.full((95, 127, 3), 200, np.uint8)
+    levels = (40, 90, 140, 250)
+    stack = np.stack([np.full((32, 32), v, np.uint8) for v in levels])
+    out = rendering.compose_frame(chase, stack, ["t = 1.0 s", "altitude 99.0 m"])
+    h, w, c = out.shape
+    assert c == 3 and out.dtype == np.uint8 and h % 2 == 0 and w % 2 == 0
+    assert h >= 95 and w > 127 + 16
+    panel = out[:95, 127:]
+    for v in levels:                                   # every frame of the stack is drawn
+        assert np.sum(np.all(panel == v, axis=-1)) >= 10 * 10   # tiles of ~12 px here
+    assert np.all(out[80:95, 100:127] == 200)           # the chase view is kept
+    assert not np.all(out[:20, :60] == 200)             # text overlay
+
+
+def test_write_video_frame_count(short, tmp_path):
+    import imageio
+    path = rendering.write_video(short, tmp_path / "sub" / "episode.mp4")
+    assert path.exists() and path.stat().st_size > 0
+    hold = rendering.hold_frame_count(10.0)
+    assert hold == 15
+    reader = imageio.get_reader(path, format="ffmpeg")
+    try:
+        frames = [f for f in reader]
+    finally:
+        reader.close()
+    assert len(frames) == STEPS + 1 + hold
+    expected = rendering.compose_frame(short.frames[0], short.observations[0], ["x"]).shape
+    assert frames[0].shape == expected
+
+
+def test_write_video_without_frames_is_clear_error(landed, tmp_path):
+    with pytest.raises(ValueError, match="no video frames"):
+        rendering.write_video(landed, tmp_path / "x.mp4")
+
+
+def test_hazard_polygons_match_the_field(landed):
+    W = landed.world_half_extent
+    polys = rendering._ellipse_polygons(landed.hazards, (-W, -W), (W, W))
+    assert len(polys) == len(landed.hazards)
+    for poly, centre in zip(polys, landed.hazards.centers):
+        inner = poly[np.all(np.abs(poly) < W - 1e-6, axis=1)]       # not on the world edge
+        if len(inner):
+            assert landed.hazards.contains(centre + 0.98 * (inner - centre)).all()
+        assert np.all(np.abs(poly) <= W + 1e-9)
+
+
+def _check_png(path):
+    assert path.exists() and path.stat().st_size > 0
+    img = np.asarray(Image.open(path).convert("RGB"))
+    assert img.shape[0] > 100 and img.shape[1] > 100 and img.std() > 5
+
+
+def test_plot_episode_and_episodes(landed, short, tmp_path):
+    _check_png(rendering.plot_episode(landed, tmp_path / "plots" / "episode.png"))
+    _check_png(rendering.plot_episodes([landed, short], tmp_path / "grid.png"))

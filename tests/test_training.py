@@ -1,0 +1,94 @@
+"""Training smoke test (save, resume, ship, reload, evaluate) and policy-loading errors."""
+
+import json
+import zipfile
+
+import numpy as np
+import pytest
+
+from alhat_mj.cli import main
+from alhat_mj.evaluation import evaluate
+from alhat_mj.policies import PolicyLoadError, load_policy, ship_policy
+from alhat_mj.training import TrainConfig, pool_frames, train
+
+ENV = {"observation_backend": "analytic", "image_size": [32, 32]}
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("run")
+    cfg = TrainConfig(total_steps=120, learning_starts=60, buffer_size=500, batch_size=32,
+                      eval_every=60, eval_episodes=1, checkpoint_every=60, env=ENV,
+                      torch_threads=1)
+    train(cfg, out, progress=False)
+    return cfg, out
+
+
+def test_run_folder_contents(run):
+    cfg, out = run
+    for name in ("config.json", "checkpoint.zip", "replay_buffer.pkl", "state.json",
+                 "best_model.zip", "curve.csv", "final_model.zip"):
+        assert (out / name).is_file(), name
+    assert any((out / "tensorboard").rglob("events.out.tfevents.*"))
+    state = json.loads((out / "state.json").read_text())
+    assert state["num_timesteps"] == 120 and len(state["curve"]) == 2
+    assert state["provenance"]["env_id"] == "alhat_mj/ParafoilALHAT-v0"
+    assert state["peak_rss_mb"] > 0
+
+
+def test_resume_continues_with_buffer(run):
+    cfg, out = run
+    model = train(cfg.replace(total_steps=150), out, resume=True, progress=False)
+    assert model.num_timesteps == 150 and model.replay_buffer.size() == 150
+    with pytest.raises(ValueError, match=r"batch_size"):
+        train(cfg.replace(total_steps=160, batch_size=64), out, resume=True, progress=False)
+
+
+def test_ship_reload_evaluate_deterministic(run, tmp_path):
+    cfg, out = run
+    dest = ship_policy(out, tmp_path / "policy")
+    meta = json.loads((dest / "metadata.json").read_text())
+    assert meta["env_observation_shape"] == [4, 32, 32] and meta["pool"] == 2
+    assert meta["provenance"]["commit"] is None or len(meta["provenance"]["commit"]) == 40
+    agent = load_policy(dest, ENV)
+    a = evaluate(agent, episodes=1, seed=7, env_kwargs=ENV)
+    b = evaluate(load_policy(dest, ENV), episodes=1, seed=7, env_kwargs=ENV)
+    assert a.to_dict()["records"] == b.to_dict()["records"]
+    assert a.records[0].outcome in ("safe_landing", "hazard_landing", "flipped", "out_of_bounds",
+                                    "time_limit")
+
+
+def test_wrong_observation_shape_refused(run, tmp_path):
+    dest = ship_policy(run[1], tmp_path / "policy")
+    with pytest.raises(PolicyLoadError, match=r"trained for observations of shape \(4, 32, 32\)"):
+        load_policy(dest, {})          # the default env gives (4, 64, 64)
+
+
+def test_loading_errors_are_one_line(run, tmp_path, capsys):
+    with pytest.raises(PolicyLoadError, match="neither a baseline"):
+        load_policy(tmp_path / "nothing")
+    dest = ship_policy(run[1], tmp_path / "policy")
+    (dest / "model.zip").write_bytes(b"not a zip at all")
+    with pytest.raises(PolicyLoadError, match="not a valid zip"):
+        load_policy(dest, ENV)
+    assert main(["evaluate", "--policy", str(dest), "--episodes", "1"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "error" in err
+
+
+def test_pool_frames_block_mean():
+    obs = np.arange(16, dtype=np.uint8).reshape(1, 4, 4)
+    assert pool_frames(obs, 2).tolist() == [[[2, 4], [10, 12]]]    # rint of 2.5, 4.5, ...
+    assert pool_frames(obs, 2).dtype == np.uint8
+
+
+def test_config_file_errors(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("total_steps = 10\nwarp = 3\n")
+    with pytest.raises(ValueError, match="warp"):
+        TrainConfig.from_file(bad)
+    with pytest.raises(ValueError, match="batch_size"):
+        TrainConfig(batch_size=0)
+    with pytest.raises(ValueError, match="overlaps the test seeds"):
+        TrainConfig(eval_seed=1100)
+    assert TrainConfig.from_file("training/configs/default.toml").total_steps > 0
