@@ -16,7 +16,7 @@ import mujoco
 from .flight import FlightConfig, FlightModel
 from .reference import ReferenceModel
 
-__all__ = ["physics_bench", "task_bench", "run"]
+__all__ = ["physics_bench", "task_bench", "training_bench", "run"]
 
 
 def _time_per_call(fn, n: int) -> float:
@@ -144,7 +144,34 @@ def task_bench(steps: int = 600, repeats: int = 3) -> dict:
     }
 
 
-def run(quick: bool = False, sections=("physics", "task")) -> dict:
+def training_bench(decisions: int = 400, gradient_steps: int = 60, config_path: str | None = None) -> dict:
+    """The default recipe's gradient steps per second and env steps per second while training
+    (decisions after the warm-up, each with its share of gradient steps), one process."""
+    from pathlib import Path
+
+    from .training import TrainConfig, build_model, make_train_env
+    path = Path(config_path) if config_path else Path(__file__).resolve().parent.parent / "training" / "configs" / "default.toml"
+    cfg = TrainConfig.from_file(path)
+    warm = max(cfg.batch_size + cfg.n_steps + 10, 300)
+    cfg = cfg.replace(learning_starts=warm, buffer_size=max(5_000, warm + decisions + 10))
+    env = make_train_env(cfg)
+    model = build_model(cfg, env)
+    model.learn(warm)                                    # fill the buffer, no updates
+    t_grad = _time_per_call(lambda n: model.train(gradient_steps=n, batch_size=cfg.batch_size),
+                            gradient_steps)
+    t0 = time.perf_counter()
+    model.learn(decisions, reset_num_timesteps=False)
+    t_dec = (time.perf_counter() - t0) / decisions
+    return {
+        "config": str(path.name),
+        "gradient_steps_per_s": 1.0 / t_grad,
+        "decisions_per_s_training": 1.0 / t_dec,
+        "env_steps_per_s_training": cfg.action_repeat / t_dec,
+        "torch_threads": cfg.torch_threads,
+    }
+
+
+def run(quick: bool = False, sections=("physics", "task", "training")) -> dict:
     """All benchmark sections."""
     steps, repeats = (500, 3) if quick else (3000, 7)
     out = {"machine": {"python": platform.python_version(), "mujoco": mujoco.__version__,
@@ -153,4 +180,7 @@ def run(quick: bool = False, sections=("physics", "task")) -> dict:
         out["physics"] = physics_bench(steps=steps, repeats=repeats)
     if "task" in sections:
         out["task"] = task_bench(steps=200 if quick else 800, repeats=repeats if quick else 5)
+    if "training" in sections:
+        out["training"] = training_bench(decisions=100 if quick else 400,
+                                         gradient_steps=20 if quick else 60)
     return out

@@ -122,10 +122,11 @@ def cmd_demo(args) -> int:
 
 def cmd_bench(args) -> int:
     from .bench import run
-    result = run(quick=args.quick)
+    result = run(quick=args.quick, sections=tuple(args.sections))
     if args.json:
         print(json.dumps(result, indent=2))
-    else:
+        return 0
+    if "physics" in result:
         p = result["physics"]
         print(f"physics ({p['integrator']}, dt = {p['timestep_s'] * 1e3:.1f} ms)")
         print(f"  full model step          {p['full_step_us']:8.1f} us")
@@ -134,6 +135,7 @@ def cmd_bench(args) -> int:
         print(f"  physics s per wall s     {p['physics_seconds_per_wall_second']:8.1f}")
         print(f"  reference engine step    {p['reference_step_us']:8.1f} us "
               f"({p['reference_over_full']:.1f}x the MuJoCo model)")
+    if "task" in result:
         t = result["task"]
         print(f"landing task ({t['image_size'][0]}x{t['image_size'][1]} frames, {t['n_hazards']} hazards)")
         print(f"  env steps/s, camera      {t['env_steps_per_s_camera']:8.0f}")
@@ -142,6 +144,12 @@ def cmd_bench(args) -> int:
         print(f"  render ms per frame      {t['render_ms_per_frame']:8.2f} (analytic frame {t['analytic_frame_ms']:.2f} ms)")
         print(f"  camera step shares       physics {t['share_physics']:.0%}, render {t['share_render']:.0%}, "
               f"reward {t['share_reward']:.0%}, other {t['share_other']:.0%}")
+    if "training" in result:
+        r = result["training"]
+        print(f"training ({r['config']}, {r['torch_threads']} torch thread(s))")
+        print(f"  gradient steps/s         {r['gradient_steps_per_s']:8.1f}")
+        print(f"  env steps/s in training  {r['env_steps_per_s_training']:8.1f} "
+              f"({r['decisions_per_s_training']:.1f} decisions/s)")
     return 0
 
 
@@ -248,6 +256,8 @@ def build_parser() -> argparse.ArgumentParser:
     b = sub.add_parser("bench", help="benchmark figures as ratios measured in one run")
     b.add_argument("--json", action="store_true", help="print JSON")
     b.add_argument("--quick", action="store_true", help="fewer repetitions (noisier)")
+    b.add_argument("--sections", nargs="+", choices=("physics", "task", "training"),
+                   default=["physics", "task", "training"], help="which figures (default all)")
     b.set_defaults(func=cmd_bench)
 
     v = sub.add_parser("validate", help="validation report (glide figures, cross-engine gap, energy, speed) as Markdown")

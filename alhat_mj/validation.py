@@ -95,6 +95,11 @@ def report(quick: bool = False) -> str:
               f"| analytic frame | {t['analytic_frame_ms']:.2f} ms |",
               f"| camera step: physics / render / reward / other | {t['share_physics']:.0%} / "
               f"{t['share_render']:.0%} / {t['share_reward']:.0%} / {t['share_other']:.0%} |"]
+    r = b["training"]
+    lines += ["", f"Training (`alhat bench`, the default recipe `{r['config']}`, {r['torch_threads']} "
+              "torch thread):", "", "| figure | value |", "|---|---|",
+              f"| gradient steps per second | {r['gradient_steps_per_s']:.1f} |",
+              f"| env steps per second while training | {r['env_steps_per_s_training']:.1f} |"]
     return "\n".join(lines) + "\n"
 
 

@@ -39,7 +39,32 @@ def test_glide_non_finite_rejected_by_parser(capsys):
 
 
 def test_bench_quick_json(capsys):
-    assert main(["bench", "--quick", "--json"]) == 0
+    assert main(["bench", "--quick", "--json", "--sections", "physics"]) == 0
     out = json.loads(capsys.readouterr().out)["physics"]
     assert out["full_over_bare"] == pytest.approx(out["full_step_us"] / out["bare_step_us"])
     assert out["physics_seconds_per_wall_second"] > 0
+
+
+@pytest.mark.slow
+def test_demo_runs_shipped_policy(tmp_path, capsys):
+    """On demand: the README's main job on 2 episodes (needs the committed shipped policy)."""
+    assert main(["demo", "--episodes", "2", "--videos", "1", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "safe" in out.lower()
+    assert any(tmp_path.glob("*.mp4")) and (tmp_path / "demo_tracks.png").is_file()
+
+
+def test_evaluate_baseline_json(tmp_path, capsys):
+    path = tmp_path / "eval.json"
+    assert main(["evaluate", "--policy", "straight", "--episodes", "2", "--seed", "3",
+                 "--backend", "analytic", "--json", str(path), "--no-progress"]) == 0
+    data = json.loads(path.read_text())
+    assert data["episodes"] == 2 and len(data["records"]) == 2
+    assert [r["seed"] for r in data["records"]] == [3, 4]
+    assert "safe" in capsys.readouterr().out.lower()
+
+
+def test_evaluate_unknown_policy_one_line(capsys):
+    assert main(["evaluate", "--policy", "autopilot", "--episodes", "1"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "autopilot" in err and "\n" not in err
