@@ -84,13 +84,36 @@ def run_results(policy_dir: Path, episodes: int = 200, seed: int = 1000, out: Pa
              f"SAC minus straight: {100 * (sac['safe_landing'] - by['straight']['safe_landing']):+.1f} "
              f"percentage points of safe landings; SAC minus vector-field: "
              f"{100 * (sac['safe_landing'] - by['vector-field']['safe_landing']):+.1f}."]
+    meta_file = Path(policy_dir) / "metadata.json"
+    if meta_file.is_file():
+        meta = json.loads(meta_file.read_text())
+        best = meta.get("best_validation") or {}
+        prov = meta.get("provenance") or {}
+        lines += ["", f"The shipped policy (`{_relative(meta_file)}`): {meta.get('source')} of a run of "
+                  f"{meta.get('trained_decisions')} decisions ({(meta.get('trained_decisions') or 0) * meta['action_repeat']} "
+                  f"env steps) with `training/configs/default.toml`, seed {meta.get('seed')}, "
+                  f"{(meta.get('wall_s') or 0) / 60:.0f} min of wall time on this 2-core machine, peak "
+                  f"memory {(meta.get('peak_rss_mb') or 0) / 1024:.2f} GB; best validation "
+                  f"{100 * best.get('safe_landing', float('nan')):.0f} % at {best.get('decisions')} decisions; "
+                  f"trained at commit {str(prov.get('commit'))[:10]}"
+                  f"{' (with uncommitted changes)' if prov.get('dirty') else ''}."]
     curve = Path(policy_dir) / "curve.csv"
     if curve.is_file():
         plot_curve(curve, out / "curve.png")
-        lines += ["", f"Training curve: `{(out / 'curve.png').as_posix()}` (data `{curve.as_posix()}`)."]
+        lines += ["", f"Training curve (validation seeds, against env steps): "
+                  f"`{_relative(out / 'curve.png')}`, data `{_relative(curve)}`.", "",
+                  f"![training curve]({_relative(out / 'curve.png')})"]
     text = "\n".join(lines) + "\n"
     (out / "results.md").write_text(text)
     return text
+
+
+def _relative(path: Path) -> str:
+    root = Path(__file__).resolve().parent.parent
+    try:
+        return Path(path).resolve().relative_to(root).as_posix()
+    except ValueError:
+        return Path(path).as_posix()
 
 
 def _from_dict(entry: dict):
