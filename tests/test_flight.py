@@ -161,21 +161,10 @@ def test_energy_conserved_by_apparent_mass_scheme():
     """No gravity, aerodynamics or joint spring/damper, initial rates given: kinetic energy of
     bodies + apparent mass stays within 1e-5 over 10 s with RK4 (at dt = 5 ms; the error is
     integration error: it falls at least 4x when dt halves)."""
-    def max_drift(dt):
-        cfg = FlightConfig(scene=False, gravity=False, aerodynamics=False, yaw_joint=False,
-                           timestep=dt, integrator="RK4")
-        sim = FlightModel(config=cfg)
-        sim.data.qvel[:] = [3, -1, 2, 0.8, -0.5, 1.2, 0.6, 0.9, -0.7]
-        sim._forward()
-        e0 = sim.kinetic_energy()
-        drift = 0.0
-        for _ in range(50):
-            sim.step(int(round(0.2 / dt)))
-            drift = max(drift, abs(sim.kinetic_energy() / e0 - 1.0))
-        return drift
-    d5 = max_drift(0.005)
+    from alhat_mj.validation import energy_drift      # the figure `alhat validate` reports
+    d5 = energy_drift(0.005)
     assert d5 < 1e-5
-    assert max_drift(0.0025) < d5 / 4
+    assert energy_drift(0.0025) < d5 / 4
 
 
 def test_energy_not_conserved_without_transport_term():
