@@ -119,11 +119,8 @@ def _ellipse_geometry(hazards, points) -> tuple[np.ndarray, np.ndarray, np.ndarr
     exact on the ellipse's axes and on its boundary.  At the very centre the normal is the
     minor axis and the distance minus the minor semi-axis.
     """
-    p = np.asarray(points, dtype=float).reshape(-1, 2)
+    xl, yl = hazards.local_coordinates(points)
     c, s = np.cos(hazards.angles), np.sin(hazards.angles)
-    dx = p[:, None, 0] - hazards.centers[None, :, 0]
-    dy = p[:, None, 1] - hazards.centers[None, :, 1]
-    xl, yl = c * dx + s * dy, -s * dx + c * dy
     a, b = hazards.semi_axes[:, 0], hazards.semi_axes[:, 1]
     rho = np.hypot(xl / a, yl / b)
     gx, gy = xl / a ** 2, yl / b ** 2

@@ -52,7 +52,7 @@ class HazardField:
         return len(self.angles)
 
     # -- geometry -------------------------------------------------------------------------------
-    def _local(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def local_coordinates(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Points (M, 2) in every ellipse's own axes: x', y' of shape (M, N)."""
         p = np.asarray(points, dtype=float).reshape(-1, 2)
         dx = p[:, None, 0] - self.centers[None, :, 0]
@@ -64,7 +64,7 @@ class HazardField:
         """Exact membership of eq. 14: (x'/a)^2 + (y'/b)^2 <= 1 for some ellipse; (M,) bool."""
         if len(self) == 0:
             return np.zeros(np.asarray(points).reshape(-1, 2).shape[0], dtype=bool)
-        xl, yl = self._local(points)
+        xl, yl = self.local_coordinates(points)
         q = (xl / self.semi_axes[:, 0]) ** 2 + (yl / self.semi_axes[:, 1]) ** 2
         return np.any(q <= 1.0, axis=1)
 
@@ -73,7 +73,7 @@ class HazardField:
 
         Minimises |(a cos t, b sin t) - p'| over t: a dense scan, then Newton steps on the
         derivative (exact to ~1e-9 m)."""
-        xl, yl = self._local(np.asarray(point, dtype=float).reshape(1, 2))
+        xl, yl = self.local_coordinates(np.asarray(point, dtype=float).reshape(1, 2))
         xl, yl = xl[0], yl[0]
         a, b = self.semi_axes[:, 0], self.semi_axes[:, 1]
         t = np.linspace(-math.pi, math.pi, 720, endpoint=False)
@@ -95,7 +95,7 @@ class HazardField:
         if len(self) == 0:
             return math.inf
         dist = self.boundary_distance(point)
-        xl, yl = self._local(np.asarray(point, dtype=float).reshape(1, 2))
+        xl, yl = self.local_coordinates(np.asarray(point, dtype=float).reshape(1, 2))
         inside = ((xl[0] / self.semi_axes[:, 0]) ** 2 + (yl[0] / self.semi_axes[:, 1]) ** 2) <= 1.0
         if inside.any():
             return -float(dist[inside].max())

@@ -49,6 +49,13 @@ def focal_length(height_px: int, fovy_deg: float) -> float:
     return 0.5 * height_px / math.tan(math.radians(fovy_deg) / 2.0)
 
 
+def footprint_reach(size: tuple[int, int], fovy_deg: float) -> float:
+    """Half-diagonal of the ground footprint per metre of height [m/m]: a hazard whose centre is
+    farther from C than this times h plus its largest semi-axis cannot appear in the frame."""
+    rows, cols = size
+    return math.tan(math.radians(fovy_deg) / 2.0) * math.hypot(1.0, cols / rows)
+
+
 def ground_points(size: tuple[int, int], fovy_deg: float, position, heading) -> np.ndarray:
     """World (x, y) [m] seen by every pixel centre, shape (V, U, 2) (module docstring)."""
     rows, cols = size
@@ -87,7 +94,7 @@ class AnalyticCamera:
         if len(hazards) == 0:
             return np.zeros(self.size, dtype=bool)
         # cull ellipses that cannot reach the footprint
-        half = h * math.tan(math.radians(self.fovy) / 2.0) * math.hypot(1.0, cols / rows)
+        half = h * footprint_reach(self.size, self.fovy)
         reach = np.linalg.norm(hazards.centers - np.asarray(position[:2], dtype=float), axis=1)
         keep = reach <= half + hazards.semi_axes.max(axis=1)
         if not keep.any():
@@ -121,7 +128,7 @@ class MujocoCamera:
             self.option.geomgroup[g] = 1 if g in groups else 0
         self.group = groups[0]
         # footprint half-diagonal per metre of height, for culling far hazards
-        self._reach = math.tan(math.radians(fovy_deg) / 2.0) * math.hypot(1.0, cols / rows)
+        self._reach = footprint_reach(size, fovy_deg)
 
     def hazard_mask(self, data: mujoco.MjData, position, heading) -> np.ndarray:
         x, y, h = (float(v) for v in position)
