@@ -15,7 +15,14 @@ The recipe (``TrainConfig``; the shipped one is ``training/configs/default.toml`
   copy (Polyak-averaged);
 * random-shift augmentation of sampled observations and next observations (pad ``shift`` px
   by edge replication, random crop back; ``ShiftAugmentedReplayBuffer``);
-* n-step returns (``n_steps``), initial temperature ``ent_coef`` = "auto_0.1".
+* n-step returns (``n_steps``), initial temperature ``ent_coef`` = "auto_0.1";
+* optional demonstrations (``demo_policy``, ``demo_episodes``, ``demo_fraction``): before
+  training, a baseline flies ``demo_episodes`` episodes of the training env (seeds
+  ``demo_seed``, ... disjoint from the validation and test seeds); their transitions are kept in
+  a separate buffer that is never overwritten, and every sampled batch takes the fraction
+  ``demo_fraction`` from it (symmetric sampling as in RLPD, Ball et al. 2023, and the
+  demonstration buffer of SACfD / DDPGfD, Vecerik et al. 2017).  The agent still sees only the
+  frames; the demonstrations are data, not an input.
 """
 
 from __future__ import annotations
@@ -37,7 +44,7 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from stable_baselines3.sac.policies import SACPolicy
 
 __all__ = ["TrainConfig", "FrameEncoder", "DrQSACPolicy", "ShiftAugmentedReplayBuffer",
-           "PooledObservation", "ActionRepeat", "make_train_env"]
+           "PooledObservation", "ActionRepeat", "make_train_env", "collect_demonstrations"]
 
 
 @dataclass(frozen=True)
@@ -74,6 +81,13 @@ class TrainConfig:
     eval_episodes: int = 30
     eval_seed: int = 5_000
     checkpoint_every: int = 10_000
+    #: baseline that flies the demonstration episodes ("" = none; a name of baselines.BASELINES)
+    demo_policy: str = ""
+    demo_episodes: int = 0
+    #: demonstration episodes are seeded demo_seed, demo_seed + 1, ...
+    demo_seed: int = 100_000
+    #: fraction of every sampled batch drawn from the demonstrations, in [0, 1)
+    demo_fraction: float = 0.5
 
     def __post_init__(self):
         positive = ("total_steps", "action_repeat", "pool", "buffer_size", "batch_size",
@@ -83,7 +97,7 @@ class TrainConfig:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise ValueError(f"training parameter {name} must be an integer >= 1, got {v!r}")
-        for name in ("learning_starts", "shift", "seed", "eval_seed"):
+        for name in ("learning_starts", "shift", "seed", "eval_seed", "demo_episodes", "demo_seed"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 0:
                 raise ValueError(f"training parameter {name} must be an integer >= 0, got {v!r}")
@@ -96,6 +110,24 @@ class TrainConfig:
         if self.eval_seed <= 1199 and self.eval_seed + self.eval_episodes > 1000:
             raise ValueError(f"training parameter eval_seed {self.eval_seed} overlaps the test "
                              f"seeds 1000-1199")
+        if self.demo_policy:
+            from .baselines import BASELINES
+            if self.demo_policy not in BASELINES:
+                raise ValueError(f"training parameter demo_policy must be one of "
+                                 f"{sorted(BASELINES)} or \"\", got {self.demo_policy!r}")
+            if self.demo_episodes < 1:
+                raise ValueError(f"training parameter demo_episodes must be >= 1 with "
+                                 f"demo_policy {self.demo_policy!r}, got {self.demo_episodes!r}")
+        if not (isinstance(self.demo_fraction, (int, float)) and 0 <= self.demo_fraction < 1):
+            raise ValueError(f"training parameter demo_fraction must be in [0, 1), got "
+                             f"{self.demo_fraction!r}")
+        seeds = range(self.demo_seed, self.demo_seed + self.demo_episodes)
+        for lo, hi, what in ((1000, 1199, "test seeds 1000-1199"),
+                             (self.eval_seed, self.eval_seed + self.eval_episodes - 1,
+                              "validation seeds")):
+            if self.demo_episodes and seeds.start <= hi and seeds.stop - 1 >= lo:
+                raise ValueError(f"training parameter demo_seed {self.demo_seed} (with "
+                                 f"demo_episodes {self.demo_episodes}) overlaps the {what}")
         object.__setattr__(self, "channels", tuple(self.channels))
         object.__setattr__(self, "net_arch", tuple(self.net_arch))
         if len(self.channels) != 3:
@@ -240,6 +272,14 @@ class ShiftAugmentedReplayBuffer(NStepReplayBuffer):
     def __init__(self, *args, shift: int = 2, **kwargs):
         super().__init__(*args, **kwargs)
         self.shift = shift
+        self.demos: NStepReplayBuffer | None = None
+        self.demo_fraction = 0.0
+
+    def attach_demonstrations(self, demos: NStepReplayBuffer, fraction: float) -> None:
+        """Draw ``fraction`` of every batch from ``demos`` (kept apart: never overwritten)."""
+        if not 0 <= fraction < 1:
+            raise ValueError(f"demo_fraction must be in [0, 1), got {fraction!r}")
+        self.demos, self.demo_fraction = demos, float(fraction)
 
     def _augment(self, x: th.Tensor) -> th.Tensor:
         if self.shift == 0:
@@ -256,7 +296,15 @@ class ShiftAugmentedReplayBuffer(NStepReplayBuffer):
         return out.permute(0, 3, 1, 2).to(x.dtype)
 
     def sample(self, batch_size, env=None):
-        batch = super().sample(batch_size, env)
+        n_demo = 0
+        demos = getattr(self, "demos", None)      # buffers pickled before demonstrations existed
+        if demos is not None and demos.size() > 0:
+            n_demo = int(round(batch_size * self.demo_fraction))
+        batch = super().sample(batch_size - n_demo, env)
+        if n_demo:
+            demo = demos.sample(n_demo, env)
+            batch = type(batch)(*(None if a is None else th.cat([a, b])
+                                  for a, b in zip(batch, demo)))
         return batch._replace(observations=self._augment(batch.observations),
                               next_observations=self._augment(batch.next_observations))
 
@@ -282,6 +330,41 @@ def build_model(config: TrainConfig, env: gym.Env, tensorboard_log: str | None =
         replay_buffer_kwargs=dict(shift=config.shift, n_steps=config.n_steps, gamma=config.gamma),
         policy_kwargs=policy_kwargs, tensorboard_log=tensorboard_log, seed=config.seed,
         device="cpu", verbose=0)
+
+
+def collect_demonstrations(config: TrainConfig, model, progress: bool = True):
+    """Fly ``config.demo_episodes`` episodes of the training env (seeds ``config.demo_seed``,
+    ...) with the baseline ``config.demo_policy``; returns (an n-step buffer holding exactly
+    their transitions, the list of outcomes).  Actions are stored scaled to the policy's
+    [-1, 1] box, as SAC stores its own."""
+    from .baselines import make_baseline
+
+    teacher = make_baseline(config.demo_policy, seed=config.demo_seed)
+    env = make_train_env(config)
+    rows, outcomes = [], []
+    episodes = range(config.demo_episodes)
+    if progress:
+        from tqdm import tqdm
+        episodes = tqdm(episodes, desc=f"demonstrations ({config.demo_policy})", unit="episode")
+    for i in episodes:
+        obs, _ = env.reset(seed=config.demo_seed + i)
+        teacher.reset(env)
+        done = False
+        while not done:
+            action = np.asarray(teacher.act(obs, env), dtype=np.float32)
+            next_obs, reward, terminated, truncated, info = env.step(action)
+            done = terminated or truncated
+            rows.append((obs, next_obs, model.policy.scale_action(action), reward, done,
+                         truncated and not terminated))
+            obs = next_obs
+        outcomes.append(info.get("outcome"))
+    env.close()
+    buffer = NStepReplayBuffer(len(rows), model.observation_space, model.action_space,
+                               device="cpu", n_steps=config.n_steps, gamma=config.gamma)
+    for o, no, a, r, d, timeout in rows:
+        buffer.add(o[None], no[None], a[None], np.array([r]), np.array([d]),
+                   [{"TimeLimit.truncated": timeout}])
+    return buffer, outcomes
 
 
 # -- the trained agent as a policy (same interface as the baselines) -----------------------------
@@ -443,7 +526,9 @@ def train(config: TrainConfig, out: str | Path, resume: bool = False, progress: 
     if resume:
         if not (out / "checkpoint.zip").is_file():
             raise ValueError(f"--resume: no checkpoint.zip in {out}")
-        saved = json.loads((out / "config.json").read_text())
+        # keys a run predates take their defaults (runs of older versions still resume)
+        saved = {**json.loads(json.dumps(TrainConfig().to_dict())),
+                 **json.loads((out / "config.json").read_text())}
         wanted = json.loads(json.dumps(config.to_dict()))
         changed = sorted(k for k in set(saved) | set(wanted)
                          if k != "total_steps" and saved.get(k) != wanted.get(k))
@@ -463,6 +548,17 @@ def train(config: TrainConfig, out: str | Path, resume: bool = False, progress: 
         state["provenance"] = provenance()
         (out / "config.json").write_text(json.dumps(config.to_dict(), indent=1))
         model = build_model(config, env, tensorboard_log=str(out / "tensorboard"))
+        if config.demo_policy:
+            demos, outcomes = collect_demonstrations(config, model, progress)
+            model.replay_buffer.attach_demonstrations(demos, config.demo_fraction)
+            state["demonstrations"] = dict(
+                policy=config.demo_policy, episodes=config.demo_episodes,
+                transitions=int(demos.size()),
+                safe_landing=sum(o == "safe_landing" for o in outcomes) / len(outcomes))
+            if progress:
+                print(f"demonstrations: {config.demo_episodes} episodes of {config.demo_policy}, "
+                      f"{demos.size()} transitions, safe landings "
+                      f"{state['demonstrations']['safe_landing']:.0%}")
     remaining = config.total_steps - model.num_timesteps
     if remaining > 0:
         model.learn(remaining, callback=_callbacks(config, out, state, progress),

@@ -92,3 +92,52 @@ def test_config_file_errors(tmp_path):
     with pytest.raises(ValueError, match="overlaps the test seeds"):
         TrainConfig(eval_seed=1100)
     assert TrainConfig.from_file("training/configs/default.toml").total_steps > 0
+
+
+def test_demonstration_batches_mix_at_the_configured_fraction():
+    import gymnasium as gym
+    from stable_baselines3.common.buffers import NStepReplayBuffer
+
+    from alhat_mj.training import ShiftAugmentedReplayBuffer
+    obs_space = gym.spaces.Box(0, 255, (2, 8, 8), np.uint8)
+    act_space = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
+    main_buf = ShiftAugmentedReplayBuffer(50, obs_space, act_space, shift=1, n_steps=3)
+    demos = NStepReplayBuffer(20, obs_space, act_space, n_steps=3)
+    for buf, value in ((main_buf, 0), (demos, 255)):
+        o = np.full((1, 2, 8, 8), value, np.uint8)
+        for k in range(20):
+            buf.add(o, o, np.zeros((1, 2), np.float32), np.array([1.0]), np.array([k % 10 == 9]),
+                    [{}])
+    main_buf.attach_demonstrations(demos, 0.25)
+    batch = main_buf.sample(32)
+    from_demo = (batch.observations.reshape(32, -1) == 255).all(1)
+    assert int(from_demo.sum()) == 8
+    assert ((batch.observations.reshape(32, -1) == 0).all(1) | from_demo).all()
+    with pytest.raises(ValueError, match="demo_fraction"):
+        main_buf.attach_demonstrations(demos, 1.0)
+
+
+def test_demonstrations_collected_and_kept_apart(tmp_path):
+    cfg = TrainConfig(total_steps=40, learning_starts=20, buffer_size=200, batch_size=16,
+                      eval_every=40, eval_episodes=1, checkpoint_every=40, env=ENV,
+                      torch_threads=1, demo_policy="image-heuristic", demo_episodes=1)
+    model = train(cfg, tmp_path, progress=False)
+    state = json.loads((tmp_path / "state.json").read_text())
+    demo = state["demonstrations"]
+    buf = model.replay_buffer
+    assert demo["episodes"] == 1 and demo["transitions"] == buf.demos.size() > 20
+    assert buf.size() == 40                      # the agent's own transitions, separately
+    assert buf.demos.dones[buf.demos.size() - 1, 0]   # the episode ends in the buffer
+    assert np.abs(buf.demos.actions[:buf.demos.size()]).max() <= 1.0
+
+
+@pytest.mark.parametrize("changes, match", [
+    (dict(demo_policy="autopilot", demo_episodes=5), "demo_policy"),
+    (dict(demo_policy="straight", demo_episodes=0), "demo_episodes"),
+    (dict(demo_policy="straight", demo_episodes=10, demo_seed=995), "test seeds"),
+    (dict(demo_policy="straight", demo_episodes=10, demo_seed=5010), "validation seeds"),
+    (dict(demo_fraction=1.0), "demo_fraction"),
+])
+def test_demonstration_parameters_validated(changes, match):
+    with pytest.raises(ValueError, match=match):
+        TrainConfig(**changes)
