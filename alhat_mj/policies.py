@@ -79,8 +79,10 @@ def load_policy(name_or_path: str | Path | None = None, env_kwargs: dict | None 
     return SACAgent(model, pool, repeat, name=meta.get("name", folder.name))
 
 
-def ship_policy(run: str | Path, dest: str | Path = SHIPPED_POLICY, which: str = "best_model.zip") -> Path:
-    """Copy a run's model into ``dest`` with its metadata (config, seed, env, commit, curve)."""
+def ship_policy(run: str | Path, dest: str | Path = SHIPPED_POLICY, which: str = "best_model.zip",
+                recipe: str = "training/configs/default.toml") -> Path:
+    """Copy a run's model into ``dest`` with its metadata (config, the recipe file it came
+    from, seed, env, commit, demonstrations, curve)."""
     import shutil
 
     from .training import TrainConfig
@@ -97,6 +99,7 @@ def ship_policy(run: str | Path, dest: str | Path = SHIPPED_POLICY, which: str =
                 pool=cfg.pool, action_repeat=cfg.action_repeat,
                 provenance=state.get("provenance"), best_validation=state.get("best"),
                 trained_decisions=state.get("num_timesteps"), wall_s=state.get("wall_s"),
-                peak_rss_mb=state.get("peak_rss_mb"))
+                peak_rss_mb=state.get("peak_rss_mb"), recipe=recipe,
+                demonstrations=state.get("demonstrations"))
     (dest / "metadata.json").write_text(json.dumps(meta, indent=1))
     return dest

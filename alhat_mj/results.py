@@ -15,34 +15,87 @@ import csv
 import json
 from pathlib import Path
 
-__all__ = ["run_results", "plot_curve", "render_episode", "demo"]
+__all__ = ["run_results", "plot_curve", "archive_curve", "recipe_curves", "compare_recipes",
+           "render_episode", "demo"]
 
 BASELINE_ORDER = ("straight", "random", "vector-field", "image-heuristic")
+#: validation curves (``NAME_curve.csv``) and configs (``NAME_config.json``) of the recipes
+#: compared with the shipped one
+CURVES_DIR = Path(__file__).resolve().parent.parent / "training" / "curves"
 
 
-def plot_curve(curve_csv: Path, out: Path) -> Path:
-    """Validation safe-landing rate (with its 95% Wilson interval) against env steps."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+def _read_curve(curve_csv: Path) -> list[dict]:
     rows = list(csv.DictReader(open(curve_csv)))
     if not rows:
         raise ValueError(f"{curve_csv} holds no validation rows")
+    return rows
+
+
+def plot_curve(curve_csv: Path, out: Path, others: dict[str, Path] | None = None) -> Path:
+    """Validation safe-landing rate (with its 95% Wilson interval) against env steps; the
+    curves ``others`` (label -> CSV) are drawn beside it, without their intervals."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    rows = _read_curve(curve_csv)
     x = [int(r["env_steps"]) for r in rows]
     y = [100 * float(r["safe_landing"]) for r in rows]
     lo = [100 * float(r["safe_low"]) for r in rows]
     hi = [100 * float(r["safe_high"]) for r in rows]
     fig, ax = plt.subplots(figsize=(7, 4))
     ax.fill_between(x, lo, hi, alpha=0.25, label="95% Wilson interval")
-    ax.plot(x, y, "o-", label="SAC, validation seeds")
+    ax.plot(x, y, "o-", label="shipped policy's run" if others else "SAC, validation seeds")
+    for label, path in (others or {}).items():
+        o = _read_curve(path)
+        ax.plot([int(r["env_steps"]) for r in o], [100 * float(r["safe_landing"]) for r in o],
+                ".--", label=label)
     ax.set(xlabel="env steps (0.1 s each)", ylabel="safe landings [%]", ylim=(0, 100),
            title="Training curve (validation episodes, deterministic actions)")
     ax.grid(True, alpha=0.4)
-    ax.legend(loc="lower right")
+    ax.legend(loc="lower right", fontsize="small")
     fig.tight_layout()
     fig.savefig(out, dpi=90)
     plt.close(fig)
     return out
+
+
+def archive_curve(run: str | Path, name: str, dest: Path = CURVES_DIR) -> Path:
+    """Keep a run's validation curve and config as the compared recipe ``name``."""
+    run, dest = Path(run), Path(dest)
+    for needed in ("curve.csv", "config.json"):
+        if not (run / needed).is_file():
+            raise ValueError(f"archive_curve: {run} has no {needed}")
+    dest.mkdir(parents=True, exist_ok=True)
+    (dest / f"{name}_curve.csv").write_text((run / "curve.csv").read_text())
+    (dest / f"{name}_config.json").write_text((run / "config.json").read_text())
+    return dest / f"{name}_curve.csv"
+
+
+def recipe_curves(dest: Path = CURVES_DIR) -> dict[str, tuple[Path, dict]]:
+    """name -> (curve CSV, run config) of every archived recipe in ``dest``."""
+    found = {}
+    for curve in sorted(Path(dest).glob("*_curve.csv")):
+        name = curve.name[: -len("_curve.csv")]
+        config = curve.with_name(f"{name}_config.json")
+        found[name] = (curve, json.loads(config.read_text()) if config.is_file() else {})
+    return found
+
+
+def compare_recipes(recipes: dict[str, tuple[Path, dict]]) -> str:
+    """A Markdown table of the validation curves: best and last rate, where, and on what."""
+    lines = ["| recipe | validation episodes | env steps | best validation % (at env steps) | last validation % |",
+             "|---|---|---|---|---|"]
+    for name, (curve, config) in recipes.items():
+        rows = _read_curve(curve)
+        best = max(rows, key=lambda r: float(r["safe_landing"]))
+        last = rows[-1]
+        demo = (f", demonstrations: {config['demo_episodes']} x {config['demo_policy']}"
+                if config.get("demo_policy") else "")
+        lines.append(f"| {name} (action repeat {config.get('action_repeat', '?')}{demo}) "
+                     f"| {config.get('eval_episodes', '?')} | {last['env_steps']} "
+                     f"| {100 * float(best['safe_landing']):.0f} ({best['env_steps']}) "
+                     f"| {100 * float(last['safe_landing']):.0f} |")
+    return "\n".join(lines)
 
 
 def run_results(policy_dir: Path, episodes: int = 200, seed: int = 1000, out: Path | None = None,
@@ -91,7 +144,7 @@ def run_results(policy_dir: Path, episodes: int = 200, seed: int = 1000, out: Pa
         prov = meta.get("provenance") or {}
         lines += ["", f"The shipped policy (`{_relative(meta_file)}`): {meta.get('source')} of a run of "
                   f"{meta.get('trained_decisions')} decisions ({(meta.get('trained_decisions') or 0) * meta['action_repeat']} "
-                  f"env steps) with `training/configs/default.toml`, seed {meta.get('seed')}, "
+                  f"env steps) with `{meta.get('recipe') or 'training/configs/default.toml'}`, seed {meta.get('seed')}, "
                   f"{(meta.get('wall_s') or 0) / 60:.0f} min of wall time on this 2-core machine, peak "
                   f"memory {(meta.get('peak_rss_mb') or 0) / 1024:.2f} GB; best validation "
                   f"{100 * best.get('safe_landing', float('nan')):.0f} % at {best.get('decisions')} decisions; "
@@ -99,10 +152,17 @@ def run_results(policy_dir: Path, episodes: int = 200, seed: int = 1000, out: Pa
                   f"{' (with uncommitted changes)' if prov.get('dirty') else ''}."]
     curve = Path(policy_dir) / "curve.csv"
     if curve.is_file():
-        plot_curve(curve, out / "curve.png")
+        recipes = recipe_curves()
+        plot_curve(curve, out / "curve.png", {name: c for name, (c, _) in recipes.items()})
         lines += ["", f"Training curve (validation seeds, against env steps): "
-                  f"`{_relative(out / 'curve.png')}`, data `{_relative(curve)}`.", "",
-                  f"![training curve]({_relative(out / 'curve.png')})"]
+                  f"`{_relative(out / 'curve.png')}`, data `{_relative(curve)}`"
+                  + (f"; the other recipes' curves are in `{_relative(CURVES_DIR)}/`:" if recipes else "."),
+                  ""]
+        if recipes:
+            meta = json.loads(meta_file.read_text()) if meta_file.is_file() else {}
+            shipped = f"{Path(meta.get('recipe') or 'default').stem}, shipped"
+            lines += [compare_recipes({shipped: (curve, meta.get("config", {})), **recipes}), ""]
+        lines += [f"![training curve]({_relative(out / 'curve.png')})"]
     text = "\n".join(lines) + "\n"
     (out / "results.md").write_text(text)
     return text

@@ -135,3 +135,22 @@ def _check_png(path):
 def test_plot_episode_and_episodes(landed, short, tmp_path):
     _check_png(rendering.plot_episode(landed, tmp_path / "plots" / "episode.png"))
     _check_png(rendering.plot_episodes([landed, short], tmp_path / "grid.png"))
+
+
+def test_recipe_comparison_from_archived_curves(tmp_path):
+    from alhat_mj.results import archive_curve, compare_recipes, plot_curve, recipe_curves
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "curve.csv").write_text("decisions,env_steps,wall_s,safe_landing,safe_low,safe_high,mean_return\n"
+                                   "10,20,1.0,0.5,0.3,0.7,-5\n20,40,2.0,0.75,0.5,0.9,-1\n30,60,3.0,0.6,0.4,0.8,-2\n")
+    (run / "config.json").write_text('{"action_repeat": 2, "eval_episodes": 7, '
+                                     '"demo_policy": "straight", "demo_episodes": 3}')
+    archive_curve(run, "variant", tmp_path / "curves")
+    recipes = recipe_curves(tmp_path / "curves")
+    assert list(recipes) == ["variant"]
+    table = compare_recipes(recipes)
+    assert "| variant (action repeat 2, demonstrations: 3 x straight) | 7 | 60 | 75 (40) | 60 |" in table
+    png = plot_curve(run / "curve.csv", tmp_path / "c.png", {"variant": recipes["variant"][0]})
+    assert png.stat().st_size > 1000
+    with pytest.raises(ValueError, match="no curve.csv"):
+        archive_curve(tmp_path, "x", tmp_path / "curves")
