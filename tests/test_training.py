@@ -49,6 +49,7 @@ def test_ship_reload_evaluate_deterministic(run, tmp_path):
     dest = ship_policy(out, tmp_path / "policy")
     meta = json.loads((dest / "metadata.json").read_text())
     assert meta["env_observation_shape"] == [4, 32, 32] and meta["pool"] == 2
+    assert meta["recipe"] == "training/configs/default.toml" and meta["demonstrations"] is None
     assert meta["provenance"]["commit"] is None or len(meta["provenance"]["commit"]) == 40
     agent = load_policy(dest, ENV)
     a = evaluate(agent, episodes=1, seed=7, env_kwargs=ENV)
@@ -129,6 +130,13 @@ def test_demonstrations_collected_and_kept_apart(tmp_path):
     assert buf.size() == 40                      # the agent's own transitions, separately
     assert buf.demos.dones[buf.demos.size() - 1, 0]   # the episode ends in the buffer
     assert np.abs(buf.demos.actions[:buf.demos.size()]).max() <= 1.0
+    # resuming keeps the demonstrations (they travel in the pickled replay buffer)
+    resumed = train(cfg.replace(total_steps=60), tmp_path, resume=True, progress=False)
+    assert resumed.replay_buffer.demos.size() == demo["transitions"]
+    assert resumed.replay_buffer.size() == 60
+    meta = json.loads((ship_policy(tmp_path, tmp_path / "policy", recipe="x.toml")
+                       / "metadata.json").read_text())
+    assert meta["recipe"] == "x.toml" and meta["demonstrations"] == demo
 
 
 @pytest.mark.parametrize("changes, match", [
