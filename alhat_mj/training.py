@@ -22,7 +22,14 @@ The recipe (``TrainConfig``; the shipped one is ``training/configs/default.toml`
   a separate buffer that is never overwritten, and every sampled batch takes the fraction
   ``demo_fraction`` from it (symmetric sampling as in RLPD, Ball et al. 2023, and the
   demonstration buffer of SACfD / DDPGfD, Vecerik et al. 2017).  The agent still sees only the
-  frames; the demonstrations are data, not an input.
+  frames; the demonstrations are data, not an input;
+* optional behaviour-cloning term (``bc_weight`` > 0, needs demonstrations): the actor loss of
+  every update gains ``bc_weight * mean|Q| * mean((mu(s) - a)^2)`` over the batch's
+  demonstration part, mu the actor's deterministic action and a the teacher's (both in the
+  [-1, 1] box), mean|Q| the critic's mean magnitude there — the normalisation of TD3+BC
+  (Fujimoto & Gu 2021; their alpha = 2.5 is bc_weight = 0.4).  It is added through a step
+  pre-hook on the actor's optimizer (``BehaviourCloning``), so stable-baselines3's SAC update
+  is used unchanged.
 """
 
 from __future__ import annotations
@@ -44,7 +51,8 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from stable_baselines3.sac.policies import SACPolicy
 
 __all__ = ["TrainConfig", "FrameEncoder", "DrQSACPolicy", "ShiftAugmentedReplayBuffer",
-           "PooledObservation", "ActionRepeat", "make_train_env", "collect_demonstrations"]
+           "PooledObservation", "ActionRepeat", "make_train_env", "collect_demonstrations",
+           "BehaviourCloning"]
 
 
 @dataclass(frozen=True)
@@ -88,6 +96,8 @@ class TrainConfig:
     demo_seed: int = 100_000
     #: fraction of every sampled batch drawn from the demonstrations, in [0, 1)
     demo_fraction: float = 0.5
+    #: weight of the behaviour-cloning term on the demonstration part of each batch (0 = none)
+    bc_weight: float = 0.0
 
     def __post_init__(self):
         positive = ("total_steps", "action_repeat", "pool", "buffer_size", "batch_size",
@@ -121,6 +131,13 @@ class TrainConfig:
         if not (isinstance(self.demo_fraction, (int, float)) and 0 <= self.demo_fraction < 1):
             raise ValueError(f"training parameter demo_fraction must be in [0, 1), got "
                              f"{self.demo_fraction!r}")
+        if not (isinstance(self.bc_weight, (int, float)) and math.isfinite(self.bc_weight)
+                and self.bc_weight >= 0):
+            raise ValueError(f"training parameter bc_weight must be a number >= 0, got "
+                             f"{self.bc_weight!r}")
+        if self.bc_weight > 0 and not (self.demo_policy and self.demo_fraction > 0):
+            raise ValueError(f"training parameter bc_weight {self.bc_weight!r} needs "
+                             f"demonstrations (demo_policy and demo_fraction > 0)")
         seeds = range(self.demo_seed, self.demo_seed + self.demo_episodes)
         for lo, hi, what in ((1000, 1199, "test seeds 1000-1199"),
                              (self.eval_seed, self.eval_seed + self.eval_episodes - 1,
@@ -305,8 +322,43 @@ class ShiftAugmentedReplayBuffer(NStepReplayBuffer):
             demo = demos.sample(n_demo, env)
             batch = type(batch)(*(None if a is None else th.cat([a, b])
                                   for a, b in zip(batch, demo)))
-        return batch._replace(observations=self._augment(batch.observations),
-                              next_observations=self._augment(batch.next_observations))
+        batch = batch._replace(observations=self._augment(batch.observations),
+                               next_observations=self._augment(batch.next_observations))
+        #: the demonstration rows of the last batch (observations, actions), for BehaviourCloning
+        self.last_demo = ((batch.observations[-n_demo:], batch.actions[-n_demo:]) if n_demo
+                          else None)
+        return batch
+
+    def __getstate__(self):
+        state = dict(self.__dict__)
+        state.pop("last_demo", None)          # a batch, not part of the buffer
+        return state
+
+
+class BehaviourCloning:
+    """The behaviour-cloning term of the actor loss (module docstring), added to the actor's
+    gradients by a step pre-hook on its optimizer: SB3's SAC update calls zero_grad, the SAC
+    actor loss's backward, then step; the hook runs just before step and backpropagates
+    ``weight * mean|Q| * mean((mu(s) - a)^2)`` on the demonstration rows of the batch that
+    update sampled (``ShiftAugmentedReplayBuffer.last_demo``)."""
+
+    def __init__(self, model, weight: float):
+        self.model, self.weight = model, float(weight)
+        self.last_loss = float("nan")
+        model.actor.optimizer.register_step_pre_hook(self)
+
+    def __call__(self, optimizer, args, kwargs):
+        demo = getattr(self.model.replay_buffer, "last_demo", None)
+        if demo is None:
+            return
+        obs, actions = demo
+        mu = self.model.actor(obs, deterministic=True)
+        with th.no_grad():
+            q = th.cat(self.model.critic(obs, mu), dim=1).min(dim=1).values
+            scale = q.abs().mean()
+        loss = self.weight * scale * th.mean((mu - actions) ** 2)
+        loss.backward()
+        self.last_loss = float(loss.detach())
 
 
 def build_model(config: TrainConfig, env: gym.Env, tensorboard_log: str | None = None):
@@ -541,6 +593,8 @@ def train(config: TrainConfig, out: str | Path, resume: bool = False, progress: 
         model = SAC.load(out / "checkpoint.zip", env=env, device="cpu",
                          custom_objects=dict(replay_buffer_class=ShiftAugmentedReplayBuffer))
         model.load_replay_buffer(out / "replay_buffer.pkl")
+        if config.bc_weight > 0:
+            BehaviourCloning(model, config.bc_weight)
     else:
         if (out / "checkpoint.zip").exists():
             raise ValueError(f"{out} already holds a run; use --resume or another --out")
@@ -559,6 +613,8 @@ def train(config: TrainConfig, out: str | Path, resume: bool = False, progress: 
                 print(f"demonstrations: {config.demo_episodes} episodes of {config.demo_policy}, "
                       f"{demos.size()} transitions, safe landings "
                       f"{state['demonstrations']['safe_landing']:.0%}")
+        if config.bc_weight > 0:
+            BehaviourCloning(model, config.bc_weight)
     remaining = config.total_steps - model.num_timesteps
     if remaining > 0:
         model.learn(remaining, callback=_callbacks(config, out, state, progress),

@@ -12,6 +12,7 @@ from alhat_mj.policies import PolicyLoadError, load_policy, ship_policy
 from alhat_mj.training import TrainConfig, pool_frames, train
 
 ENV = {"observation_backend": "analytic", "image_size": [32, 32]}
+BC_TEST_WEIGHT = 50.0
 
 
 @pytest.fixture(scope="module")
@@ -149,3 +150,39 @@ def test_demonstrations_collected_and_kept_apart(tmp_path):
 def test_demonstration_parameters_validated(changes, match):
     with pytest.raises(ValueError, match=match):
         TrainConfig(**changes)
+
+
+def test_behaviour_cloning_term_pulls_the_actor_to_the_teacher():
+    import torch as th
+    from stable_baselines3.common.buffers import NStepReplayBuffer
+
+    from alhat_mj.training import BehaviourCloning, build_model, make_train_env
+    cfg = TrainConfig(buffer_size=300, batch_size=32, env=ENV, torch_threads=1,
+                      demo_policy="straight", demo_episodes=1, bc_weight=1.0)
+    model = build_model(cfg, make_train_env(cfg))
+    model.learn(80)                                   # own transitions, no updates yet
+    rng = np.random.default_rng(0)
+    demos = NStepReplayBuffer(100, model.observation_space, model.action_space, n_steps=3)
+    teacher = np.array([[0.8, -0.6]], np.float32)      # in the [-1, 1] box
+    for k in range(100):
+        o = rng.integers(0, 255, (1, *model.observation_space.shape), dtype=np.uint8)
+        demos.add(o, o, teacher, np.array([0.0]), np.array([k % 20 == 19]), [{}])
+    model.replay_buffer.attach_demonstrations(demos, 0.5)
+    obs = th.as_tensor(demos.observations[:100, 0]).float() / 255.0
+
+    def gap():
+        with th.no_grad():
+            return float(th.mean(th.abs(model.actor(obs, deterministic=True) - th.as_tensor(teacher))))
+
+    before = gap()
+    bc = BehaviourCloning(model, BC_TEST_WEIGHT)
+    model.train(gradient_steps=150, batch_size=32)
+    assert np.isfinite(bc.last_loss) and bc.last_loss > 0
+    assert gap() < 0.05 * before                      # without the term: ~0.57 x before
+
+
+def test_bc_weight_needs_demonstrations():
+    with pytest.raises(ValueError, match="bc_weight"):
+        TrainConfig(bc_weight=0.4)
+    with pytest.raises(ValueError, match="bc_weight"):
+        TrainConfig(bc_weight=-1.0, demo_policy="straight", demo_episodes=1)
