@@ -150,6 +150,8 @@ def cmd_bench(args) -> int:
         print(f"  gradient steps/s         {r['gradient_steps_per_s']:8.1f}")
         print(f"  env steps/s in training  {r['env_steps_per_s_training']:8.1f} "
               f"({r['decisions_per_s_training']:.1f} decisions/s)")
+        if r.get("demo_episodes_per_s"):
+            print(f"  demonstration episodes/s {r['demo_episodes_per_s']:8.2f}")
     return 0
 
 

@@ -68,3 +68,15 @@ def test_evaluate_unknown_policy_one_line(capsys):
     assert main(["evaluate", "--policy", "autopilot", "--episodes", "1"]) == 2
     err = capsys.readouterr().err.strip()
     assert "autopilot" in err and "\n" not in err
+
+
+def test_training_bench_with_demonstrations_and_bc(tmp_path):
+    from alhat_mj.bench import training_bench
+    cfg = tmp_path / "tiny.toml"
+    cfg.write_text('batch_size = 16\ntorch_threads = 1\ndemo_policy = "straight"\n'
+                   'demo_episodes = 5\nbc_weight = 0.4\n'
+                   '[env]\nobservation_backend = "analytic"\nimage_size = [32, 32]\n')
+    r = training_bench(decisions=20, gradient_steps=4, config_path=str(cfg))
+    assert r["config"] == "tiny.toml" and r["demo_episodes_per_s"] > 0
+    assert r["gradient_steps_per_s"] > 0 and r["env_steps_per_s_training"] == pytest.approx(
+        2 * r["decisions_per_s_training"])
