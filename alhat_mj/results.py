@@ -83,18 +83,23 @@ def recipe_curves(dest: Path = CURVES_DIR) -> dict[str, tuple[Path, dict]]:
 
 def compare_recipes(recipes: dict[str, tuple[Path, dict]]) -> str:
     """A Markdown table of the validation curves: best and last rate, where, and on what."""
-    lines = ["| recipe | validation episodes | env steps | best validation % (at env steps) | last validation % |",
-             "|---|---|---|---|---|"]
+    lines = ["| recipe | validation episodes | env steps | best validation % (at env steps) "
+             "| range after the first validation % | last validation % |",
+             "|---|---|---|---|---|---|"]
     for name, (curve, config) in recipes.items():
         rows = _read_curve(curve)
         best = max(rows, key=lambda r: float(r["safe_landing"]))
         last = rows[-1]
         demo = (f", demonstrations: {config['demo_episodes']} x {config['demo_policy']}"
                 if config.get("demo_policy") else "")
+        if config.get("bc_weight"):
+            demo += f", BC weight {config['bc_weight']}"
+        if config.get("drq") is False:
+            demo += ", DrQ off"
         lines.append(f"| {name} (action repeat {config.get('action_repeat', '?')}{demo}) "
                      f"| {config.get('eval_episodes', '?')} | {last['env_steps']} "
                      f"| {100 * float(best['safe_landing']):.0f} ({best['env_steps']}) "
-                     f"| {100 * float(last['safe_landing']):.0f} |")
+                     f"| {_range(rows[1:])} | {100 * float(last['safe_landing']):.0f} |")
     return "\n".join(lines)
 
 
@@ -186,6 +191,13 @@ def _from_dict(entry: dict):
         records.append(EpisodeRecord(**r))
     return EvaluationResult(policy=entry["policy"], seed=entry["seed"], episodes=entry["episodes"],
                             records=records)
+
+
+def _range(rows: list[dict]) -> str:
+    if not rows:
+        return "-"
+    rates = [100 * float(r["safe_landing"]) for r in rows]
+    return f"{min(rates):.0f}-{max(rates):.0f}"
 
 
 def render_episode(policy_name, seed: int, video: Path, plot: Path | None = None,

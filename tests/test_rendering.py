@@ -149,7 +149,7 @@ def test_recipe_comparison_from_archived_curves(tmp_path):
     recipes = recipe_curves(tmp_path / "curves")
     assert list(recipes) == ["variant"]
     table = compare_recipes(recipes)
-    assert "| variant (action repeat 2, demonstrations: 3 x straight) | 7 | 60 | 75 (40) | 60 |" in table
+    assert "| variant (action repeat 2, demonstrations: 3 x straight) | 7 | 60 | 75 (40) | 60-75 | 60 |" in table
     png = plot_curve(run / "curve.csv", tmp_path / "c.png", {"variant": recipes["variant"][0]})
     assert png.stat().st_size > 1000
     with pytest.raises(ValueError, match="no curve.csv"):
