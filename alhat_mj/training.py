@@ -10,9 +10,11 @@ The recipe (``TrainConfig``; the shipped one is ``training/configs/default.toml`
   paper's Fig. 4 "convolutions with pooling" made strided for speed: PLATFORM.md measured
   8 vs 2.1 updates/s), flattened, then Linear -> LayerNorm -> tanh to ``features_dim`` (50);
   MLP heads ``net_arch`` for actor and critics, ending in the flat layer of two outputs;
-* DrQ-style training (``DrQSACPolicy``): the encoder belongs to the critic and is trained by the
-  critic loss only; the actor sees detached features; the target critic has its own encoder
-  copy (Polyak-averaged);
+* with ``drq = true``, DrQ-style training (``DrQSACPolicy``): the encoder belongs to the critic
+  and is trained by the critic loss only; the actor sees detached features; the target critic
+  has its own encoder copy (Polyak-averaged).  With ``drq = false`` (the shipped recipe: its
+  behaviour-cloning term then shapes the actor's features) actor and critic each train their
+  own encoder;
 * random-shift augmentation of sampled observations and next observations (pad ``shift`` px
   by edge replication, random crop back; ``ShiftAugmentedReplayBuffer``);
 * n-step returns (``n_steps``), initial temperature ``ent_coef`` = "auto_0.1";
