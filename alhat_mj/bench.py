@@ -149,7 +149,7 @@ def training_bench(decisions: int = 400, gradient_steps: int = 60, config_path: 
     (decisions after the warm-up, each with its share of gradient steps), one process."""
     from pathlib import Path
 
-    from .training import BehaviourCloning, TrainConfig, build_model, collect_demonstrations, make_train_env
+    from .training import BehaviourCloning, TrainConfig, add_demonstrations, build_model, make_train_env
     path = Path(config_path) if config_path else Path(__file__).resolve().parent.parent / "training" / "configs" / "default.toml"
     cfg = TrainConfig.from_file(path)
     warm = max(cfg.batch_size + cfg.n_steps + 10, 300)
@@ -159,11 +159,10 @@ def training_bench(decisions: int = 400, gradient_steps: int = 60, config_path: 
     demo_rate = None
     if cfg.demo_policy:                                  # the recipe's batches mix demonstrations
         t0 = time.perf_counter()
-        demos, _ = collect_demonstrations(cfg.replace(demo_episodes=2), model, progress=False)
-        demo_rate = 2 / (time.perf_counter() - t0)
-        model.replay_buffer.attach_demonstrations(demos, cfg.demo_fraction)
-        if cfg.bc_weight > 0:
-            BehaviourCloning(model, cfg.bc_weight)
+        episodes = add_demonstrations(cfg.replace(demo_episodes=2), model, progress=False)["episodes"]
+        demo_rate = episodes / (time.perf_counter() - t0)
+    if cfg.bc_weight > 0:
+        BehaviourCloning(model, cfg.bc_weight)
     model.learn(warm)                                    # fill the buffer, no updates
     t_grad = _time_per_call(lambda n: model.train(gradient_steps=n, batch_size=cfg.batch_size),
                             gradient_steps)

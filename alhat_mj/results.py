@@ -143,8 +143,8 @@ def run_results(policy_dir: Path, episodes: int = 200, seed: int = 1000, out: Pa
              f"percentage points of safe landings; SAC minus vector-field: "
              f"{100 * (sac['safe_landing'] - by['vector-field']['safe_landing']):+.1f}."]
     meta_file = Path(policy_dir) / "metadata.json"
-    if meta_file.is_file():
-        meta = json.loads(meta_file.read_text())
+    meta = json.loads(meta_file.read_text()) if meta_file.is_file() else {}
+    if meta:
         best = meta.get("best_validation") or {}
         prov = meta.get("provenance") or {}
         lines += ["", f"The shipped policy (`{_relative(meta_file)}`): {meta.get('source')} of a run of "
@@ -164,7 +164,6 @@ def run_results(policy_dir: Path, episodes: int = 200, seed: int = 1000, out: Pa
                   + (f"; the other recipes' curves are in `{_relative(CURVES_DIR)}/`:" if recipes else "."),
                   ""]
         if recipes:
-            meta = json.loads(meta_file.read_text()) if meta_file.is_file() else {}
             shipped = f"{Path(meta.get('recipe') or 'default').stem}, shipped"
             lines += [compare_recipes({shipped: (curve, meta.get("config", {})), **recipes}), ""]
         lines += [f"![training curve]({_relative(out / 'curve.png')})"]

@@ -53,7 +53,7 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from stable_baselines3.sac.policies import SACPolicy
 
 __all__ = ["TrainConfig", "FrameEncoder", "DrQSACPolicy", "ShiftAugmentedReplayBuffer",
-           "PooledObservation", "ActionRepeat", "make_train_env", "collect_demonstrations",
+           "PooledObservation", "ActionRepeat", "make_train_env", "collect_demonstrations", "add_demonstrations",
            "BehaviourCloning"]
 
 
@@ -421,6 +421,16 @@ def collect_demonstrations(config: TrainConfig, model, progress: bool = True):
     return buffer, outcomes
 
 
+def add_demonstrations(config: TrainConfig, model, progress: bool = True) -> dict:
+    """Collect ``config``'s demonstrations and attach them to ``model``'s replay buffer with
+    ``config.demo_fraction``; returns what they were (policy, episodes, transitions, safe rate)."""
+    demos, outcomes = collect_demonstrations(config, model, progress)
+    model.replay_buffer.attach_demonstrations(demos, config.demo_fraction)
+    return dict(policy=config.demo_policy, episodes=config.demo_episodes,
+                transitions=int(demos.size()),
+                safe_landing=sum(o == "safe_landing" for o in outcomes) / len(outcomes))
+
+
 # -- the trained agent as a policy (same interface as the baselines) -----------------------------
 class SACAgent:
     """A trained SAC model acting in the default env: pools the frame stack and holds each
@@ -594,9 +604,7 @@ def train(config: TrainConfig, out: str | Path, resume: bool = False, progress: 
         th.set_num_threads(config.torch_threads)
         model = SAC.load(out / "checkpoint.zip", env=env, device="cpu",
                          custom_objects=dict(replay_buffer_class=ShiftAugmentedReplayBuffer))
-        model.load_replay_buffer(out / "replay_buffer.pkl")
-        if config.bc_weight > 0:
-            BehaviourCloning(model, config.bc_weight)
+        model.load_replay_buffer(out / "replay_buffer.pkl")     # demonstrations included
     else:
         if (out / "checkpoint.zip").exists():
             raise ValueError(f"{out} already holds a run; use --resume or another --out")
@@ -605,18 +613,13 @@ def train(config: TrainConfig, out: str | Path, resume: bool = False, progress: 
         (out / "config.json").write_text(json.dumps(config.to_dict(), indent=1))
         model = build_model(config, env, tensorboard_log=str(out / "tensorboard"))
         if config.demo_policy:
-            demos, outcomes = collect_demonstrations(config, model, progress)
-            model.replay_buffer.attach_demonstrations(demos, config.demo_fraction)
-            state["demonstrations"] = dict(
-                policy=config.demo_policy, episodes=config.demo_episodes,
-                transitions=int(demos.size()),
-                safe_landing=sum(o == "safe_landing" for o in outcomes) / len(outcomes))
+            state["demonstrations"] = add_demonstrations(config, model, progress)
             if progress:
-                print(f"demonstrations: {config.demo_episodes} episodes of {config.demo_policy}, "
-                      f"{demos.size()} transitions, safe landings "
-                      f"{state['demonstrations']['safe_landing']:.0%}")
-        if config.bc_weight > 0:
-            BehaviourCloning(model, config.bc_weight)
+                d = state["demonstrations"]
+                print(f"demonstrations: {d['episodes']} episodes of {d['policy']}, "
+                      f"{d['transitions']} transitions, safe landings {d['safe_landing']:.0%}")
+    if config.bc_weight > 0:                 # a hook on the optimizer: not saved, so set each time
+        BehaviourCloning(model, config.bc_weight)
     remaining = config.total_steps - model.num_timesteps
     if remaining > 0:
         model.learn(remaining, callback=_callbacks(config, out, state, progress),
