@@ -19,7 +19,10 @@ Policies
   hazards are repulsive sources acting on the desired heading; it reads the true hazard map
   and the vehicle state (a privileged, map-aware reference, not a vision policy).
 * ``ImageHeuristicPolicy`` ("image-heuristic"): sees only the frames: turns away from the
-  side of the latest frame holding more hazard and circles over clear ground.
+  side of the latest frame holding more hazard and circles over clear ground (memoryless).
+* ``CircleHeuristicPolicy`` ("circle-heuristic"): sees only the frames, remembers a little:
+  flies the image heuristic until the latest frame shows, clear and whole, the disc that a
+  full-brake circle started now would sweep, then circles there until touchdown.
 
 ``BASELINES`` maps each name to a factory ``f(seed=0)``; ``make_baseline(name, seed)`` builds
 one.
@@ -34,7 +37,7 @@ from typing import Callable, Protocol, runtime_checkable
 import numpy as np
 
 __all__ = ["Policy", "StraightPolicy", "RandomPolicy", "VectorFieldPolicy",
-           "ImageHeuristicPolicy", "BASELINES", "make_baseline", "differential_brakes"]
+           "ImageHeuristicPolicy", "CircleHeuristicPolicy", "BASELINES", "make_baseline", "differential_brakes"]
 
 
 @runtime_checkable
@@ -388,11 +391,140 @@ class ImageHeuristicPolicy:
         return differential_brakes(self.gain * diff)
 
 
+class CircleHeuristicPolicy(ImageHeuristicPolicy):
+    """The image heuristic, plus a commitment to a circle whose ground it has seen clear.
+
+    A steady full one-sided brake flies a stationary circle (no wind): measured with the
+    Table 1 vehicle from trim (``tests/test_baselines_eval.py`` re-measures it), the circle's
+    centre lies ``circle_ahead`` = 7.8 m ahead of and ``circle_side`` = 13.9 m beside the point
+    C where the brake is pulled (on the braked side), and C and the payload then stay within
+    ``circle_reach`` = 15.6 m of that centre (roll-in included) until touchdown.
+
+    Every step, for each side (``loiter_side`` first), the policy checks the disc of radius
+    r = ``circle_reach`` + ``margin`` around that centre in the latest frame: when all of it
+    lies inside the frame and none of it is hazard, it pulls that brake fully and keeps it
+    there for the rest of the episode (``committed``): the payload lands inside a disc seen
+    clear.  Before it commits it is ``ImageHeuristicPolicy`` (avoidance, and its loiter rule
+    once too low to fit a disc in the frame).
+
+    Height from the frames alone.  A hazard pixel of eq. 16 has G = ceil(255 (1 - eta h/h_0)),
+    so h/h_0 >= b = (1 - G/255) / eta, read from the brightest value of the latest frame (held
+    by at least ``min_pixels`` pixels, so that average-pooled edge pixels do not bias it).  The
+    first frame is taken at h = h_0, so after t seconds h_0 (1 - h/h_0) = S(t), the height lost,
+    and S(t) >= ``min_sink`` t for one-sided brakes (measured: >= 3.76 m/s from 0.5 s on, for
+    straight, image- and circle-heuristic and vector-field flights).  Hence
+
+        h >= h_lo = max(h_0,min, min_sink t / (1 - b)) b,
+
+    with h_0,min the lowest spawn height (Table 1: 100 m).  Between frames showing a hazard,
+    h_lo is lowered by ``max_sink`` [m/s] per elapsed second.  Checking the disc as if C were
+    at h_lo <= h checks a disc of the true ground that contains the needed one (its centre and
+    radius both scale by h/h_lo >= 1, and |centre| <= r), so a commitment is safe whatever h_0
+    was.  ``fovy``, ``eta``, the spawn heights and the decision period (control timestep times
+    any ``ActionRepeat`` wrapper's ``repeat``) are read from the env at ``reset``: camera and
+    task constants, not state; elapsed time is counted in calls of ``act``.
+
+    Arguments (besides ``ImageHeuristicPolicy``'s):
+        circle_ahead, circle_side, circle_reach   the full-brake circle above [m]
+        margin      extra radius of the checked disc [m] (r must be >= |centre|: >= 0.4 m)
+        min_sink    lower bound on the mean sink rate since release [m/s] (see above)
+        max_sink    upper bound on the sink rate [m/s] (measured 4.5 at full brake)
+        min_pixels  pixels that must hold the brightest value to read the height from it
+    """
+
+    name = "circle-heuristic"
+
+    def __init__(self, seed: int = 0, *, circle_ahead: float = 7.8, circle_side: float = 13.9,
+                 circle_reach: float = 15.6, margin: float = 2.0, min_sink: float = 3.6,
+                 max_sink: float = 5.0,
+                 min_pixels: int = 4, **image_heuristic):
+        super().__init__(seed, **image_heuristic)
+        self.circle_ahead = float(circle_ahead)
+        self.circle_side = float(circle_side)
+        self.radius = float(circle_reach) + float(margin)
+        if self.radius < math.hypot(self.circle_ahead, self.circle_side):
+            raise ValueError(f"margin {margin!r} too small: circle_reach + margin must be at "
+                             f"least the centre's distance {math.hypot(circle_ahead, circle_side):.2f} m")
+        self.min_sink = float(min_sink)
+        self.max_sink = float(max_sink)
+        self.min_pixels = int(min_pixels)
+        self.fovy, self.eta, self.h0_min, self.period = 60.0, 0.5, 100.0, 0.1
+        self.committed = 0
+        self._h_lo = None
+        self._calls = 0
+
+    def reset(self, env) -> None:
+        """Read the camera and task constants of ``env`` (if given); forget the commitment."""
+        if env is not None:
+            base = _unwrapped(env)
+            cfg = base.task.config
+            self.fovy, self.eta = float(cfg.fovy), float(cfg.eta)
+            self.h0_min = float(cfg.spawn_height[0])
+            repeat, e = 1, env
+            while e is not None:
+                repeat *= int(getattr(e, "repeat", 1))
+                e = getattr(e, "env", None)
+            self.period = float(cfg.control_timestep) * repeat
+        self.committed = 0
+        self._h_lo = None
+        self._calls = 0
+
+    def height_lower_bound(self, frame: np.ndarray) -> float | None:
+        """h_lo [m] from the latest frame (or the last one decayed by ``max_sink``); None if no
+        frame has shown a hazard yet."""
+        top = int(frame.max())
+        if top > 1 and np.count_nonzero(frame == top) >= self.min_pixels and self.eta > 0:
+            b = min(1.0, max(0.0, 1.0 - top / 255.0) / self.eta)
+            lost = self.min_sink * self._calls * self.period
+            h0 = self.h0_min if b >= 1.0 else max(self.h0_min, lost / (1.0 - b))
+            self._h_lo = h0 * b
+        elif self._h_lo is not None:
+            self._h_lo = max(0.0, self._h_lo - self.max_sink * self.period)
+        return self._h_lo
+
+    def _pixel_offsets(self, shape):
+        key = ("offsets", shape)
+        if key not in self._cache:
+            rows, cols = shape
+            f = 0.5 * rows / math.tan(math.radians(self.fovy) / 2.0)
+            right = (np.arange(cols) + 0.5 - cols / 2.0) / f
+            ahead = rows / 2.0 / f - (np.arange(rows) + 0.5) / f
+            self._cache[key] = (np.meshgrid(ahead, right, indexing="ij"),
+                                (rows / 2.0 / f, cols / 2.0 / f))
+        return self._cache[key]
+
+    def circle_clear(self, hazard: np.ndarray, side: int, h: float) -> bool:
+        """Whether the disc a ``side`` (+1 left, -1 right) circle would sweep lies wholly in
+        the frame and clear, with C taken at height ``h`` [m]."""
+        (ahead, right), (half_ahead, half_right) = self._pixel_offsets(hazard.shape)
+        ca, cr = self.circle_ahead, -side * self.circle_side
+        r = self.radius
+        if abs(cr) + r > h * half_right or abs(ca) + r > h * half_ahead:
+            return False
+        inside = (h * ahead - ca) ** 2 + (h * right - cr) ** 2 <= r * r
+        return not hazard[inside].any()
+
+    def act(self, obs, env=None) -> np.ndarray:
+        frame = np.asarray(obs)[-1]
+        h = self.height_lower_bound(frame)
+        self._calls += 1
+        if not self.committed and h is not None and h > 0:
+            hazard = frame > 1
+            for side in (self.loiter_side, -self.loiter_side):
+                if self.circle_clear(hazard, side, h):
+                    self.committed = side
+                    break
+        if self.committed:
+            return differential_brakes(float(self.committed))     # full brake: the measured circle
+        return super().act(obs, env)
+
+
 BASELINES: dict[str, Callable[..., Policy]] = {
     StraightPolicy.name: StraightPolicy,
     RandomPolicy.name: RandomPolicy,
     VectorFieldPolicy.name: VectorFieldPolicy,
     ImageHeuristicPolicy.name: ImageHeuristicPolicy,
+    CircleHeuristicPolicy.name: CircleHeuristicPolicy,
 }
 
 
