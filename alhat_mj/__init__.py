@@ -2,13 +2,22 @@
 
 Importing the package registers the Gymnasium environment ``alhat_mj/ParafoilALHAT-v0``
 (Gymnasium 1.x loads no entry-point plugins, so registration happens here).
+
+Offscreen rendering: on Linux without a display, ``MUJOCO_GL`` defaults to ``egl`` (set before
+MuJoCo or dm_control is imported; they read it once); an explicit ``MUJOCO_GL`` is kept.
 """
 
 __version__ = "0.1.0"
 
-import gymnasium as _gym
+import os as _os
+import sys as _sys
 
-from .envs import ENV_ID
+if _sys.platform.startswith("linux") and not _os.environ.get("DISPLAY"):
+    _os.environ.setdefault("MUJOCO_GL", "egl")
+
+import gymnasium as _gym  # noqa: E402
+
+from .envs import ENV_ID  # noqa: E402
 
 if ENV_ID not in _gym.registry:
     _gym.register(id=ENV_ID, entry_point="alhat_mj.envs:ParafoilALHATEnv")

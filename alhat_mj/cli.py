@@ -8,6 +8,7 @@ import math
 import sys
 from pathlib import Path
 
+from .baselines import BASELINES
 from .glide import DEMO_SCHEDULE, schedule_function
 
 __all__ = ["main"]
@@ -222,7 +223,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     ev = sub.add_parser("evaluate", help="deterministic evaluation on seeded episodes, with honest statistics")
     ev.add_argument("--policy", default=None, metavar="NAME_OR_PATH",
-                    help="a baseline (straight, random, vector-field, image-heuristic) or a saved "
+                    help=f"a baseline ({', '.join(BASELINES)}) or a saved "
                          "policy folder / model.zip (default: the shipped policy)")
     ev.add_argument("--episodes", type=int, default=100, help="episodes (default 100)")
     ev.add_argument("--seed", type=int, default=1000, help="seeds S, S+1, ... (default 1000)")

@@ -126,6 +126,11 @@ class MujocoCamera:
         self.option = mujoco.MjvOption()
         for g in range(len(self.option.geomgroup)):
             self.option.geomgroup[g] = 1 if g in groups else 0
+        # nothing else is drawn: the vehicle's sites sit at C, i.e. at the camera, and drawn
+        # (groups 0-2 are on by default) they occluded a wedge of the frame (up to ~2% of it)
+        for other in (self.option.sitegroup, self.option.jointgroup, self.option.tendongroup,
+                      self.option.actuatorgroup, self.option.flexgroup, self.option.skingroup):
+            other[:] = 0
         self.group = groups[0]
         # footprint half-diagonal per metre of height, for culling far hazards
         self._reach = footprint_reach(size, fovy_deg)

@@ -10,8 +10,9 @@ import numpy as np
 import pytest
 
 import alhat_mj  # noqa: F401  (registers the env id)
-from alhat_mj.baselines import (BASELINES, ImageHeuristicPolicy, Policy, RandomPolicy,
-                                StraightPolicy, VectorFieldPolicy, make_baseline)
+from alhat_mj.baselines import (BASELINES, CircleHeuristicPolicy, ImageHeuristicPolicy, Policy,
+                                RandomPolicy, StraightPolicy, VectorFieldPolicy,
+                                differential_brakes, make_baseline)
 from alhat_mj.envs import ENV_ID
 from alhat_mj.evaluation import (EpisodeRecord, EvaluationResult, evaluate, format_table,
                                  wilson_interval)
@@ -64,7 +65,8 @@ def test_wilson_interval_bad_input(k, n, name):
 
 # -- policies ---------------------------------------------------------------------------------
 def test_registry_and_unknown_name():
-    assert set(BASELINES) == {"straight", "random", "vector-field", "image-heuristic"}
+    assert set(BASELINES) == {"straight", "random", "vector-field", "image-heuristic",
+                              "circle-heuristic"}
     for name in BASELINES:
         policy = make_baseline(name, seed=3)
         assert policy.name == name and isinstance(policy, Policy)
@@ -110,6 +112,107 @@ def test_image_heuristic_reads_only_the_frames():
     # clear ground: circles (loiters) on one brake
     clear = policy.act(np.ones((4, 32, 32), np.uint8), None)
     assert sorted(clear.tolist()) == [0.0, 1.0]
+
+
+# -- circle heuristic -------------------------------------------------------------------------
+def test_full_brake_circle_matches_the_circle_heuristic_constants(env):
+    """Re-measures the circle the heuristic relies on: after 4 s of straight flight one brake
+    is pulled fully; for 15 s (more than a turn) C and the payload stay within circle_reach of
+    the centre circle_ahead ahead and circle_side to the braked side of where it was pulled."""
+    policy = CircleHeuristicPolicy()
+    base = env.unwrapped
+    for seed, side in [(1, 1), (2, -1), (3, 1)]:
+        env.reset(seed=seed)
+        for _ in range(40):
+            env.step(np.zeros(2, np.float32))
+        c0 = base.physics.confluence_position()[:2].copy()
+        ahead = np.array(base.physics.heading())
+        right = np.array([ahead[1], -ahead[0]])
+        centre = c0 + policy.circle_ahead * ahead - side * policy.circle_side * right
+        dist = []
+        for _ in range(150):
+            *_, terminated, truncated, _ = env.step(differential_brakes(side))
+            for point in (base.physics.confluence_position(), base.physics.payload_position()):
+                dist.append(np.linalg.norm(point[:2] - centre))
+            if terminated or truncated:
+                break
+        assert len(dist) > 200                           # most of a turn was flown
+        assert max(dist) <= 15.6 + 0.3, (seed, max(dist))
+        assert min(dist) >= 10.0, (seed, min(dist))       # a circle around it, not near it
+
+
+def test_circle_heuristic_height_bound_holds_along_episodes():
+    """h_lo never exceeds the true height of C: in the eval env and in the training env
+    (pooled frames, action repeat 2, whose decision period reset() must find)."""
+    from alhat_mj.training import ActionRepeat, PooledObservation
+    plain = gym.make(ENV_ID, observation_backend="analytic", image_size=(64, 64))
+    wrapped = ActionRepeat(PooledObservation(gym.make(ENV_ID, observation_backend="analytic",
+                                                      image_size=(64, 64)), 2), 2)
+    for env, period in ((plain, 0.1), (wrapped, 0.2)):
+        policy = CircleHeuristicPolicy()
+        committed = 0
+        for seed in (5, 6):
+            obs, _ = env.reset(seed=seed)
+            policy.reset(env)
+            assert policy.period == pytest.approx(period)
+            base = env.unwrapped
+            done, bounds = False, 0
+            while not done:
+                action = policy.act(obs, env)
+                h = base.physics.confluence_position()[2]
+                if policy._h_lo is not None:
+                    assert policy._h_lo <= h + 1e-9, (seed, policy._h_lo, h)
+                    bounds += 1
+                obs, _, terminated, truncated, info = env.step(action)
+                done = terminated or truncated
+            assert bounds > 50
+            committed += bool(policy.committed)
+            if policy.committed:
+                assert info["outcome"] == "safe_landing"
+        assert committed >= 1
+        env.close()
+
+
+def _frame_with_corner_hazard(value, size=64):
+    obs = np.ones((4, size, size), np.uint8)
+    obs[-1, -6:, -6:] = value                       # behind, right: outside both discs
+    return obs
+
+
+def test_circle_heuristic_commits_to_a_clear_disc_and_keeps_it():
+    policy = CircleHeuristicPolicy()
+    policy.reset(None)                                 # Table 1 constants, no env needed
+    # h/h_0 = 1 (value 128): h_lo = 99.6 m, the frame spans +-57 m: the left disc fits, clear
+    np.testing.assert_array_equal(policy.act(_frame_with_corner_hazard(128), None), [1.0, 0.0])
+    assert policy.committed == 1
+    assert policy._h_lo == pytest.approx(100 * (1 - 128 / 255) / 0.5)
+    # committed: keeps circling whatever it sees
+    np.testing.assert_array_equal(policy.act(np.full((4, 64, 64), 200, np.uint8), None), [1.0, 0.0])
+    # the left disc blocked by a hazard on the left: commits to the right circle
+    policy.reset(None)
+    obs = _frame_with_corner_hazard(128)
+    obs[-1, :, :24] = 128
+    np.testing.assert_array_equal(policy.act(obs, None), [0.0, 1.0])
+    assert policy.committed == -1
+    # both blocked (hazard straight ahead in both discs): no commitment, the image heuristic
+    policy.reset(None)
+    obs = _frame_with_corner_hazard(128)
+    obs[-1, 10:28, 8:56] = 128
+    assert policy.act(obs, None).tolist() == ImageHeuristicPolicy().act(obs, None).tolist()
+    assert policy.committed == 0
+    # too low for the disc to fit in the frame (h/h_0 = 0.3 at release: h_lo = 30 m)
+    policy.reset(None)
+    policy.act(_frame_with_corner_hazard(int(np.ceil(255 * (1 - 0.5 * 0.3)))), None)
+    assert policy.committed == 0 and policy._h_lo == pytest.approx(30.0, abs=0.5)
+    # no hazard seen yet: no height, no commitment
+    policy.reset(None)
+    policy.act(np.ones((4, 64, 64), np.uint8), None)
+    assert policy.committed == 0 and policy._h_lo is None
+
+
+def test_circle_heuristic_margin_must_cover_the_centre_offset():
+    with pytest.raises(ValueError, match="margin 0.0"):
+        CircleHeuristicPolicy(margin=0.0)
 
 
 def test_straight_is_zero_and_random_reseeds_per_episode(env):

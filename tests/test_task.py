@@ -236,6 +236,27 @@ def test_backends_agree_on_random_states():
     assert np.mean(agreement) > 0.995
 
 
+def test_camera_frames_in_flight_match_the_analytic_ones():
+    """The rendered frames of a flying vehicle agree with eq. 16 at the same state: nothing of
+    the vehicle is drawn (its sites sit at C, the camera position; drawn, they hid a wedge of
+    up to 4.4% of the frame — measured 95.6% minimum agreement before they were switched off,
+    99.8% after)."""
+    import gymnasium as gym
+    import alhat_mj  # noqa: F401
+    env = gym.make("alhat_mj/ParafoilALHAT-v0", observation_backend="camera")
+    base = env.unwrapped
+    obs, _ = env.reset(seed=3)
+    agreement = []
+    for t in range(60):
+        obs, *_ = env.step(np.array([0.6, 0.0], np.float32) if t % 20 < 10 else np.zeros(2, np.float32))
+        task = base.task
+        ana = task._analytic.hazard_mask(task.hazards, base.physics.confluence_position(),
+                                         base.physics.heading())
+        agreement.append(np.mean((obs[-1] > 1) == ana))
+    env.close()
+    assert min(agreement) >= 0.995, min(agreement)
+
+
 SEED_SCRIPT = """
 import hashlib, numpy as np
 from alhat_mj import suite
