@@ -54,6 +54,7 @@ def load_policy(name_or_path: str | Path | None = None, env_kwargs: dict | None 
         pool = int(meta["pool"])
         repeat = int(meta["action_repeat"])
         expected = tuple(meta["env_observation_shape"])
+        history = tuple(int(k) for k in (meta.get("config") or {}).get("history", ()))
     except (ValueError, KeyError, TypeError) as exc:
         raise PolicyLoadError(f"policy {folder}: metadata.json is unreadable ({exc})") from None
     actual = _env_observation_shape(env_kwargs)
@@ -72,11 +73,11 @@ def load_policy(name_or_path: str | Path | None = None, env_kwargs: dict | None 
         raise PolicyLoadError(f"policy {model_file} could not be loaded: "
                               f"{type(exc).__name__}: {exc}") from None
     c, h, w = expected
-    want = (c, h // pool, w // pool)
+    want = (c + len(history), h // pool, w // pool)
     if tuple(model.observation_space.shape) != want:
         raise PolicyLoadError(f"policy {model_file}: the model expects {tuple(model.observation_space.shape)}"
                               f" but its metadata implies {want}")
-    return SACAgent(model, pool, repeat, name=meta.get("name", folder.name))
+    return SACAgent(model, pool, repeat, name=meta.get("name", folder.name), history=history)
 
 
 def ship_policy(run: str | Path, dest: str | Path = SHIPPED_POLICY, which: str = "best_model.zip",

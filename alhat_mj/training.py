@@ -4,6 +4,10 @@ The recipe (``TrainConfig``; the shipped one is ``training/configs/default.toml`
 
 * observation: the env's uint8 (4, 64, 64) frame stack, average-pooled by ``pool`` (2 -> 32 x 32)
   before it is stored (``PooledObservation``); no vehicle state, as in the paper;
+* optional memory of earlier frames (``history``, env steps back from the latest frame, e.g.
+  (10, 30) = 1 s and 3 s ago; ``FrameHistory``): those frames are put in front of the stack, so
+  the agent remembers what it saw, still frames only (the env's eq. 17 stack is unchanged;
+  the agent keeps the older frames, in training and in evaluation alike);
 * action repeat ``action_repeat`` (each decision holds for that many 0.1 s env steps, rewards
   summed);
 * encoder (``FrameEncoder``): 3 convolutions (16-32-32 channels, the first two strided, the
@@ -36,6 +40,7 @@ The recipe (``TrainConfig``; the shipped one is ``training/configs/default.toml`
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import json
 import math
@@ -53,7 +58,7 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from stable_baselines3.sac.policies import SACPolicy
 
 __all__ = ["TrainConfig", "FrameEncoder", "DrQSACPolicy", "ShiftAugmentedReplayBuffer",
-           "PooledObservation", "ActionRepeat", "make_train_env", "collect_demonstrations", "add_demonstrations",
+           "PooledObservation", "FrameHistory", "HistoryObservation", "ActionRepeat", "make_train_env", "collect_demonstrations", "add_demonstrations",
            "BehaviourCloning"]
 
 
@@ -69,6 +74,9 @@ class TrainConfig:
     env: dict = field(default_factory=lambda: {"observation_backend": "analytic"})
     action_repeat: int = 2
     pool: int = 2
+    #: earlier frames the agent keeps in front of the stack: env steps back from the latest
+    #: frame, increasing (() = none, the paper's observation)
+    history: tuple[int, ...] = ()
     buffer_size: int = 100_000
     batch_size: int = 128
     learning_rate: float = 3e-4
@@ -147,6 +155,12 @@ class TrainConfig:
             if self.demo_episodes and seeds.start <= hi and seeds.stop - 1 >= lo:
                 raise ValueError(f"training parameter demo_seed {self.demo_seed} (with "
                                  f"demo_episodes {self.demo_episodes}) overlaps the {what}")
+        history = tuple(self.history) if isinstance(self.history, (list, tuple)) else None
+        if history is None or any(isinstance(k, bool) or not isinstance(k, int) or k < 1
+                                  for k in history) or list(history) != sorted(set(history)):
+            raise ValueError(f"training parameter history must be increasing integers >= 1 "
+                             f"(env steps back), got {self.history!r}")
+        object.__setattr__(self, "history", history)
         object.__setattr__(self, "channels", tuple(self.channels))
         object.__setattr__(self, "net_arch", tuple(self.net_arch))
         if len(self.channels) != 3:
@@ -177,6 +191,7 @@ class TrainConfig:
         d = dataclasses.asdict(self)
         d["channels"] = list(self.channels)
         d["net_arch"] = list(self.net_arch)
+        d["history"] = list(self.history)
         return d
 
 
@@ -205,6 +220,51 @@ def pool_frames(obs: np.ndarray, factor: int) -> np.ndarray:
     return np.rint(blocks.mean(axis=(2, 4))).astype(np.uint8)
 
 
+class FrameHistory:
+    """The agent's memory of its own latest frames: ``observation(obs)`` puts the frames seen
+    ``lags`` env steps before the latest one in front of the stack ``obs`` (oldest first, so
+    ``obs[-1]`` stays the latest frame).  ``reset(obs)`` fills the memory with the first frame,
+    as eq. 17's stack is filled at reset; ``push(obs)`` records every env step's frame."""
+
+    def __init__(self, lags):
+        self.lags = tuple(sorted(lags, reverse=True))
+        self._frames = collections.deque(maxlen=(max(lags) + 1) if lags else 1)
+
+    def reset(self, obs: np.ndarray) -> None:
+        self._frames.clear()
+        for _ in range(self._frames.maxlen):
+            self._frames.append(obs[-1])
+
+    def push(self, obs: np.ndarray) -> None:
+        self._frames.append(obs[-1])
+
+    def observation(self, obs: np.ndarray) -> np.ndarray:
+        if not self.lags:
+            return obs
+        older = np.stack([self._frames[-1 - lag] for lag in self.lags])
+        return np.concatenate([older, obs])
+
+
+class HistoryObservation(gym.Wrapper):
+    """``FrameHistory`` as a wrapper of the env (inside ``ActionRepeat``: it sees every step)."""
+
+    def __init__(self, env: gym.Env, lags):
+        super().__init__(env)
+        self.history = FrameHistory(lags)
+        c, h, w = env.observation_space.shape
+        self.observation_space = gym.spaces.Box(0, 255, (c + len(self.history.lags), h, w), np.uint8)
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        self.history.reset(obs)
+        return self.history.observation(obs), info
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        self.history.push(obs)
+        return self.history.observation(obs), reward, terminated, truncated, info
+
+
 class ActionRepeat(gym.Wrapper):
     """Hold each action for ``repeat`` env steps, summing the rewards."""
 
@@ -229,6 +289,8 @@ def make_train_env(config: TrainConfig, **overrides) -> gym.Env:
     kwargs = dict(config.env)
     kwargs.update(overrides)
     env = gym.make(ENV_ID, **kwargs)
+    if config.history:
+        env = HistoryObservation(env, config.history)
     env = PooledObservation(env, config.pool)
     return ActionRepeat(env, config.action_repeat)
 
@@ -433,14 +495,16 @@ def add_demonstrations(config: TrainConfig, model, progress: bool = True) -> dic
 
 # -- the trained agent as a policy (same interface as the baselines) -----------------------------
 class SACAgent:
-    """A trained SAC model acting in the default env: pools the frame stack and holds each
-    decision for ``action_repeat`` env steps, exactly as in training."""
+    """A trained SAC model acting in the default env: keeps the earlier frames of ``history``,
+    pools the frame stack and holds each decision for ``action_repeat`` env steps, exactly as in
+    training (``act`` must be called every env step, as ``evaluate`` does)."""
 
-    def __init__(self, model, pool: int, action_repeat: int, name: str = "sac"):
+    def __init__(self, model, pool: int, action_repeat: int, name: str = "sac", history=()):
         self.model = model
         self.pool = pool
         self.action_repeat = action_repeat
         self.name = name
+        self.history = FrameHistory(history)
         self._count = 0
         self._action = None
 
@@ -449,8 +513,14 @@ class SACAgent:
         self._action = None
 
     def act(self, obs, env=None) -> np.ndarray:
+        obs = np.asarray(obs)
+        if self._count == 0:
+            self.history.reset(obs)
+        else:
+            self.history.push(obs)
         if self._count % self.action_repeat == 0:
-            action, _ = self.model.predict(pool_frames(np.asarray(obs), self.pool), deterministic=True)
+            stacked = self.history.observation(obs)
+            action, _ = self.model.predict(pool_frames(stacked, self.pool), deterministic=True)
             self._action = np.clip(np.asarray(action, dtype=np.float32), 0.0, 1.0)
         self._count += 1
         return self._action
@@ -499,7 +569,7 @@ def _callbacks(config: TrainConfig, out: Path, state: dict, progress: bool):
             return True
 
         def _validate(self, n: int) -> None:
-            agent = SACAgent(self.model, config.pool, config.action_repeat)
+            agent = SACAgent(self.model, config.pool, config.action_repeat, history=config.history)
             result = evaluate(agent, episodes=config.eval_episodes, seed=config.eval_seed,
                               env_kwargs=dict(config.env))
             s = result.summary()

@@ -3,9 +3,11 @@
 import json
 import zipfile
 
+import gymnasium as gym
 import numpy as np
 import pytest
 
+from alhat_mj import ENV_ID
 from alhat_mj.cli import main
 from alhat_mj.evaluation import evaluate
 from alhat_mj.policies import PolicyLoadError, load_policy, ship_policy
@@ -186,3 +188,63 @@ def test_bc_weight_needs_demonstrations():
         TrainConfig(bc_weight=0.4)
     with pytest.raises(ValueError, match="bc_weight"):
         TrainConfig(bc_weight=-1.0, demo_policy="straight", demo_episodes=1)
+
+
+# -- frame history (the agent's memory of its own frames) -----------------------------------------
+def test_frame_history_puts_the_lagged_frames_in_front():
+    from alhat_mj.training import FrameHistory
+    hist = FrameHistory((3, 1))
+    frames = [np.full((4, 2, 2), k, np.uint8) for k in range(6)]
+    hist.reset(frames[0])
+    np.testing.assert_array_equal(hist.observation(frames[0])[:, 0, 0], [0, 0, 0, 0, 0, 0])
+    for k in range(1, 6):
+        hist.push(frames[k])
+    out = hist.observation(frames[5])
+    assert out.shape == (6, 2, 2)
+    np.testing.assert_array_equal(out[:2, 0, 0], [2, 4])      # 3 and 1 steps before frame 5
+    np.testing.assert_array_equal(out[2:], frames[5])          # the stack itself, latest last
+    assert FrameHistory(()).observation(frames[5]) is frames[5]
+
+
+@pytest.mark.parametrize("history", [[0], [3, 2], [2, 2], "10", [1.5]])
+def test_history_validated(history):
+    with pytest.raises(ValueError, match="history"):
+        TrainConfig(history=history)
+
+
+def test_history_run_trains_ships_and_acts_like_in_training(tmp_path):
+    """A run with a frame memory: the training env and the shipped agent build the same
+    observation (the agent's memory is rebuilt from the frames it is shown every env step)."""
+    from alhat_mj.training import SACAgent, make_train_env
+    cfg = TrainConfig(total_steps=40, learning_starts=20, buffer_size=200, batch_size=16,
+                      eval_every=40, eval_episodes=1, checkpoint_every=40, env=ENV,
+                      torch_threads=1, history=(2, 6))
+    model = train(cfg, tmp_path / "run", progress=False)
+    assert model.observation_space.shape[0] == 4 + 2
+    policy = load_policy(ship_policy(tmp_path / "run", tmp_path / "policy"), ENV)
+    assert policy.history.lags == (6, 2)
+    # the agent's input equals the training env's observation at every decision
+    train_env = make_train_env(cfg)
+    plain = gym.make(ENV_ID, **ENV)
+    obs_t, _ = train_env.reset(seed=3)
+    obs, _ = plain.reset(seed=3)
+    seen = []
+
+    class Spy:
+        def predict(self, o, deterministic):
+            seen.append(o)
+            return np.zeros(2, np.float32), None
+
+    agent = SACAgent(Spy(), cfg.pool, cfg.action_repeat, history=cfg.history)
+    agent.reset()
+    action = np.array([0.3, 0.0], np.float32)
+    for decision in range(12):
+        agent.act(obs)                                  # a decision: the model is asked
+        np.testing.assert_array_equal(seen[-1], obs_t)
+        obs, *_ = plain.step(action)
+        agent.act(obs)                                  # held (action repeat 2)
+        obs, *_ = plain.step(action)
+        obs_t, *_ = train_env.step(action)
+    assert len(seen) == 12
+    train_env.close()
+    plain.close()
