@@ -101,6 +101,6 @@ def ship_policy(run: str | Path, dest: str | Path = SHIPPED_POLICY, which: str =
                 provenance=state.get("provenance"), best_validation=state.get("best"),
                 trained_decisions=state.get("num_timesteps"), wall_s=state.get("wall_s"),
                 peak_rss_mb=state.get("peak_rss_mb"), recipe=recipe,
-                demonstrations=state.get("demonstrations"))
+                demonstrations=state.get("demonstrations"), resumed=state.get("resumed", []))
     (dest / "metadata.json").write_text(json.dumps(meta, indent=1))
     return dest

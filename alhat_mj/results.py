@@ -96,6 +96,9 @@ def compare_recipes(recipes: dict[str, tuple[Path, dict]]) -> str:
             demo += f", BC weight {config['bc_weight']}"
         if config.get("drq") is False:
             demo += ", DrQ off"
+        if config.get("history"):
+            dt = float((config.get("env") or {}).get("control_timestep", 0.1))
+            demo += f", frames of {', '.join(f'{k * dt:g}' for k in config['history'])} s ago kept"
         lines.append(f"| {name} (action repeat {config.get('action_repeat', '?')}{demo}) "
                      f"| {config.get('eval_episodes', '?')} | {last['env_steps']} "
                      f"| {100 * float(best['safe_landing']):.0f} ({best['env_steps']}) "

@@ -675,6 +675,8 @@ def train(config: TrainConfig, out: str | Path, resume: bool = False, progress: 
         model = SAC.load(out / "checkpoint.zip", env=env, device="cpu",
                          custom_objects=dict(replay_buffer_class=ShiftAugmentedReplayBuffer))
         model.load_replay_buffer(out / "replay_buffer.pkl")     # demonstrations included
+        state.setdefault("resumed", []).append(dict(at_decisions=int(model.num_timesteps),
+                                                    provenance=provenance()))
     else:
         if (out / "checkpoint.zip").exists():
             raise ValueError(f"{out} already holds a run; use --resume or another --out")

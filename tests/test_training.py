@@ -137,6 +137,8 @@ def test_demonstrations_collected_and_kept_apart(tmp_path):
     resumed = train(cfg.replace(total_steps=60), tmp_path, resume=True, progress=False)
     assert resumed.replay_buffer.demos.size() == demo["transitions"]
     assert resumed.replay_buffer.size() == 60
+    (record,) = json.loads((tmp_path / "state.json").read_text())["resumed"]
+    assert record["at_decisions"] == 40 and "commit" in record["provenance"]
     meta = json.loads((ship_policy(tmp_path, tmp_path / "policy", recipe="x.toml")
                        / "metadata.json").read_text())
     assert meta["recipe"] == "x.toml" and meta["demonstrations"] == demo
