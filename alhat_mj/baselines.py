@@ -483,13 +483,16 @@ class CircleHeuristicPolicy(ImageHeuristicPolicy):
         return self._h_lo
 
     def _pixel_offsets(self, shape):
-        key = ("offsets", shape)
+        """Per metre of height: (ahead, right) ground offsets of every pixel centre from C
+        (eq. 16, ``observation.ground_points`` with C at 1 m heading +x, so right = -y), and
+        the frame's half extents (ahead, right)."""
+        from .observation import focal_length, ground_points
+        key = ("offsets", shape, self.fovy)
         if key not in self._cache:
             rows, cols = shape
-            f = 0.5 * rows / math.tan(math.radians(self.fovy) / 2.0)
-            right = (np.arange(cols) + 0.5 - cols / 2.0) / f
-            ahead = rows / 2.0 / f - (np.arange(rows) + 0.5) / f
-            self._cache[key] = (np.meshgrid(ahead, right, indexing="ij"),
+            points = ground_points(shape, self.fovy, (0.0, 0.0, 1.0), (1.0, 0.0))
+            f = focal_length(rows, self.fovy)
+            self._cache[key] = ((points[..., 0], -points[..., 1]),
                                 (rows / 2.0 / f, cols / 2.0 / f))
         return self._cache[key]
 

@@ -127,7 +127,7 @@ class MujocoCamera:
         for g in range(len(self.option.geomgroup)):
             self.option.geomgroup[g] = 1 if g in groups else 0
         # nothing else is drawn: the vehicle's sites sit at C, i.e. at the camera, and drawn
-        # (groups 0-2 are on by default) they occluded a wedge of the frame (up to ~2% of it)
+        # (groups 0-2 are on by default) they occluded a wedge of the frame (measured: up to 4.4%)
         for other in (self.option.sitegroup, self.option.jointgroup, self.option.tendongroup,
                       self.option.actuatorgroup, self.option.flexgroup, self.option.skingroup):
             other[:] = 0
