@@ -95,10 +95,18 @@ def ship_policy(run: str | Path, dest: str | Path = SHIPPED_POLICY, which: str =
     shutil.copyfile(run / which, dest / "model.zip")
     if (run / "curve.csv").is_file():
         shutil.copyfile(run / "curve.csv", dest / "curve.csv")
+    # the validation row of the model shipped: best_model.zip -> the run's best; model_N.zip ->
+    # the row at N decisions (runs keep one model per point of their curve)
+    curve = state.get("curve") or []
+    validation = state.get("best") if which == "best_model.zip" else None
+    if which.startswith("model_") and which.endswith(".zip"):
+        at = which[len("model_"):-len(".zip")]
+        validation = next((r for r in curve if str(r.get("decisions")) == at), None)
     meta = dict(name="sac", source=str(which), config=config, seed=cfg.seed,
                 env_kwargs=cfg.env, env_observation_shape=list(_env_observation_shape(cfg.env)),
                 pool=cfg.pool, action_repeat=cfg.action_repeat,
                 provenance=state.get("provenance"), best_validation=state.get("best"),
+                validation=validation,
                 trained_decisions=state.get("num_timesteps"), wall_s=state.get("wall_s"),
                 peak_rss_mb=state.get("peak_rss_mb"), recipe=recipe,
                 demonstrations=state.get("demonstrations"), resumed=state.get("resumed", []))

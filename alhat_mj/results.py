@@ -99,6 +99,8 @@ def compare_recipes(recipes: dict[str, tuple[Path, dict]]) -> str:
         if config.get("history"):
             dt = float((config.get("env") or {}).get("control_timestep", 0.1))
             demo += f", frames of {', '.join(f'{k * dt:g}' for k in config['history'])} s ago kept"
+        if config.get("seed"):
+            demo += f", seed {config['seed']}"
         lines.append(f"| {name} (action repeat {config.get('action_repeat', '?')}{demo}) "
                      f"| {config.get('eval_episodes', '?')} | {last['env_steps']} "
                      f"| {100 * float(best['safe_landing']):.0f} ({best['env_steps']}) "
@@ -151,13 +153,16 @@ def run_results(policy_dir: Path, episodes: int = 200, seed: int = 1000, out: Pa
     meta = json.loads(meta_file.read_text()) if meta_file.is_file() else {}
     if meta:
         best = meta.get("best_validation") or {}
+        shipped = meta.get("validation") or {}
         prov = meta.get("provenance") or {}
         lines += ["", f"The shipped policy (`{_relative(meta_file)}`): {meta.get('source')} of a run of "
                   f"{meta.get('trained_decisions')} decisions ({(meta.get('trained_decisions') or 0) * meta['action_repeat']} "
                   f"env steps) with `{meta.get('recipe') or 'training/configs/default.toml'}`, seed {meta.get('seed')}, "
                   f"{(meta.get('wall_s') or 0) / 60:.0f} min of wall time on this 2-core machine, peak "
-                  f"memory {(meta.get('peak_rss_mb') or 0) / 1024:.2f} GB; best validation "
-                  f"{100 * best.get('safe_landing', float('nan')):.0f} % at {best.get('decisions')} decisions; "
+                  f"memory {(meta.get('peak_rss_mb') or 0) / 1024:.2f} GB; "
+                  + (f"this model's validation {100 * shipped['safe_landing']:.0f} % at {shipped['decisions']} "
+                     f"decisions, the run's best " if shipped and shipped != best else "best validation ")
+                  + f"{100 * best.get('safe_landing', float('nan')):.0f} % at {best.get('decisions')} decisions; "
                   f"trained at commit {str(prov.get('commit'))[:10]}"
                   f"{' (with uncommitted changes)' if prov.get('dirty') else ''}."]
     curve = Path(policy_dir) / "curve.csv"

@@ -578,6 +578,9 @@ def _callbacks(config: TrainConfig, out: Path, state: dict, progress: bool):
                        safe_landing=s["safe_landing"], safe_low=s["safe_landing_ci95"][0],
                        safe_high=s["safe_landing_ci95"][1], mean_return=s["mean_return"])
             state.setdefault("curve", []).append(row)
+            # every validated model is kept, so that a run's models can be compared on further
+            # validation seeds (50 episodes tell 90 % from 98 % only roughly); ~7 MB each
+            self.model.save(out / f"model_{n}.zip")
             self.logger.record("eval/safe_landing", s["safe_landing"])
             self.logger.record("eval/mean_return", s["mean_return"])
             best = state.get("best")
@@ -648,8 +651,10 @@ def train(config: TrainConfig, out: str | Path, resume: bool = False, progress: 
     """Train (or, with ``resume``, continue the run in ``out``); returns the model.
 
     ``out`` receives: config.json, tensorboard/, checkpoint.zip + replay_buffer.pkl +
-    state.json (every ``checkpoint_every`` decisions and at the end), best_model.zip (best
-    validation safe-landing rate), curve.csv (validation curve), final_model.zip.
+    state.json (every ``checkpoint_every`` decisions and at the end), model_N.zip (the model
+    validated at N decisions, one per point of the curve), best_model.zip (best validation
+    safe-landing rate, ties broken by mean return), curve.csv (validation curve),
+    final_model.zip.
     """
     from stable_baselines3 import SAC
 

@@ -152,5 +152,8 @@ def test_recipe_comparison_from_archived_curves(tmp_path):
     assert "| variant (action repeat 2, demonstrations: 3 x straight) | 7 | 60 | 75 (40) | 60-75 | 60 |" in table
     png = plot_curve(run / "curve.csv", tmp_path / "c.png", {"variant": recipes["variant"][0]})
     assert png.stat().st_size > 1000
+    (run / "config.json").write_text('{"action_repeat": 2, "eval_episodes": 7, "seed": 3}')
+    archive_curve(run, "seeded", tmp_path / "curves")
+    assert "| seeded (action repeat 2, seed 3) | 7 |" in compare_recipes(recipe_curves(tmp_path / "curves"))
     with pytest.raises(ValueError, match="no curve.csv"):
         archive_curve(tmp_path, "x", tmp_path / "curves")

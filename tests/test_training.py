@@ -30,7 +30,7 @@ def run(tmp_path_factory):
 def test_run_folder_contents(run):
     cfg, out = run
     for name in ("config.json", "checkpoint.zip", "replay_buffer.pkl", "state.json",
-                 "best_model.zip", "curve.csv", "final_model.zip"):
+                 "best_model.zip", "curve.csv", "final_model.zip", "model_60.zip", "model_120.zip"):
         assert (out / name).is_file(), name
     assert any((out / "tensorboard").rglob("events.out.tfevents.*"))
     state = json.loads((out / "state.json").read_text())
@@ -54,6 +54,10 @@ def test_ship_reload_evaluate_deterministic(run, tmp_path):
     assert meta["env_observation_shape"] == [4, 32, 32] and meta["pool"] == 2
     assert meta["recipe"] == "training/configs/default.toml" and meta["demonstrations"] is None
     assert meta["provenance"]["commit"] is None or len(meta["provenance"]["commit"]) == 40
+    assert meta["validation"] == meta["best_validation"] and meta["source"] == "best_model.zip"
+    # a model validated part-way is shipped with its own validation row
+    early = json.loads((ship_policy(out, tmp_path / "early", which="model_60.zip") / "metadata.json").read_text())
+    assert early["validation"]["decisions"] == 60 and early["source"] == "model_60.zip"
     agent = load_policy(dest, ENV)
     a = evaluate(agent, episodes=1, seed=7, env_kwargs=ENV)
     b = evaluate(load_policy(dest, ENV), episodes=1, seed=7, env_kwargs=ENV)
