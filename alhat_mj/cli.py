@@ -74,10 +74,19 @@ def _positive(name, value):
         raise ValueError(f"--{name} must be >= 1, got {value}")
 
 
+def _one_inference_thread() -> None:
+    """Run the policy network on one torch thread. Measured on this 2-core machine (10 episodes,
+    analytic backend): alone, 1 and 2 threads take the same time; two evaluations side by side
+    take 8.3 s each with 1 thread and 23.8 s each with torch's default 2 (oversubscription)."""
+    import torch
+    torch.set_num_threads(1)
+
+
 def cmd_evaluate(args) -> int:
     from .evaluation import evaluate, format_table
     from .policies import load_policy
     _positive("episodes", args.episodes)
+    _one_inference_thread()
     env_kwargs = dict(observation_backend=args.backend)
     policy = load_policy(args.policy, env_kwargs)
     result = evaluate(policy, episodes=args.episodes, seed=args.seed, env_kwargs=env_kwargs,
@@ -92,6 +101,7 @@ def cmd_results(args) -> int:
     from .policies import SHIPPED_POLICY
     from .results import run_results
     _positive("episodes", args.episodes)
+    _one_inference_thread()
     policy = None if args.baselines_only else (Path(args.policy) if args.policy else SHIPPED_POLICY)
     if policy is None and not args.out:
         raise ValueError("--baselines-only needs --out")
@@ -108,6 +118,7 @@ def cmd_results(args) -> int:
 
 def cmd_render(args) -> int:
     from .results import render_episode
+    _one_inference_thread()
     video, plot, rec = render_episode(args.policy, args.seed, Path(args.out),
                                       Path(args.plot) if args.plot else None, tuple(args.size))
     print(f"seed {args.seed}: {rec.outcome_text()}; video {video}" + (f", plot {plot}" if plot else ""))
@@ -117,6 +128,7 @@ def cmd_render(args) -> int:
 def cmd_demo(args) -> int:
     from .results import demo
     _positive("episodes", args.episodes)
+    _one_inference_thread()
     print(demo(args.episodes, args.seed, Path(args.out), args.videos))
     return 0
 
