@@ -97,7 +97,8 @@ def compare_recipes(recipes: dict[str, tuple[Path, dict]]) -> str:
         if config.get("drq") is False:
             demo += ", DrQ off"
         if config.get("history"):
-            dt = float((config.get("env") or {}).get("control_timestep", 0.1))
+            from .task import TaskConfig
+            dt = float((config.get("env") or {}).get("control_timestep", TaskConfig.control_timestep))
             demo += f", frames of {', '.join(f'{k * dt:g}' for k in config['history'])} s ago kept"
         if config.get("seed"):
             demo += f", seed {config['seed']}"
