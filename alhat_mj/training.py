@@ -44,6 +44,7 @@ import collections
 import dataclasses
 import json
 import math
+import shutil
 import time
 import tomllib
 from dataclasses import dataclass, field
@@ -586,7 +587,7 @@ def _callbacks(config: TrainConfig, out: Path, state: dict, progress: bool):
             best = state.get("best")
             if best is None or (s["safe_landing"], s["mean_return"]) > (best["safe_landing"], best["mean_return"]):
                 state["best"] = row
-                self.model.save(out / "best_model.zip")
+                shutil.copyfile(out / f"model_{n}.zip", out / "best_model.zip")   # the same bytes
             write_curve(state["curve"], out / "curve.csv")
             if self.bar is not None:
                 self.bar.write(f"validation at {n} decisions: safe {s['safe_landing']:.0%} "

@@ -35,6 +35,8 @@ def test_run_folder_contents(run):
     assert any((out / "tensorboard").rglob("events.out.tfevents.*"))
     state = json.loads((out / "state.json").read_text())
     assert state["num_timesteps"] == 120 and len(state["curve"]) == 2
+    best = out / f"model_{state['best']['decisions']}.zip"
+    assert (out / "best_model.zip").read_bytes() == best.read_bytes()
     assert state["provenance"]["env_id"] == "alhat_mj/ParafoilALHAT-v0"
     assert state["peak_rss_mb"] > 0
 
