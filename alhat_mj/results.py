@@ -100,6 +100,8 @@ def compare_recipes(recipes: dict[str, tuple[Path, dict]]) -> str:
             from .task import TaskConfig
             dt = float((config.get("env") or {}).get("control_timestep", TaskConfig.control_timestep))
             demo += f", frames of {', '.join(f'{k * dt:g}' for k in config['history'])} s ago kept"
+        if config.get("last_action"):
+            demo += ", last command seen"
         if config.get("seed"):
             demo += f", seed {config['seed']}"
         lines.append(f"| {name} (action repeat {config.get('action_repeat', '?')}{demo}) "

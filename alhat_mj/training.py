@@ -8,6 +8,11 @@ The recipe (``TrainConfig``; the shipped one is ``training/configs/default.toml`
   (10, 30) = 1 s and 3 s ago; ``FrameHistory``): those frames are put in front of the stack, so
   the agent remembers what it saw, still frames only (the env's eq. 17 stack is unchanged;
   the agent keeps the older frames, in training and in evaluation alike);
+* optional sight of its own last command (``last_action``; ``LastActionObservation``): two
+  constant planes holding the brakes (dL, dR) the agent commanded at its previous decision
+  (rint(255 d), zero at reset) are put in front of the frames, so a commitment made seconds
+  earlier (a teacher's full-brake circle) is visible in the input; not vehicle state, the
+  agent's own output;
 * action repeat ``action_repeat`` (each decision holds for that many 0.1 s env steps, rewards
   summed);
 * encoder (``FrameEncoder``): 3 convolutions (16-32-32 channels, the first two strided, the
@@ -59,7 +64,7 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from stable_baselines3.sac.policies import SACPolicy
 
 __all__ = ["TrainConfig", "FrameEncoder", "DrQSACPolicy", "ShiftAugmentedReplayBuffer",
-           "PooledObservation", "FrameHistory", "HistoryObservation", "ActionRepeat", "make_train_env", "collect_demonstrations", "add_demonstrations",
+           "PooledObservation", "FrameHistory", "HistoryObservation", "ActionRepeat", "LastActionObservation", "action_planes", "make_train_env", "collect_demonstrations", "add_demonstrations",
            "BehaviourCloning"]
 
 
@@ -78,6 +83,8 @@ class TrainConfig:
     #: earlier frames the agent keeps in front of the stack: env steps back from the latest
     #: frame, increasing (() = none, the paper's observation)
     history: tuple[int, ...] = ()
+    #: show the agent the brake command of its previous decision (2 constant planes in front)
+    last_action: bool = False
     buffer_size: int = 100_000
     batch_size: int = 128
     learning_rate: float = 3e-4
@@ -162,6 +169,9 @@ class TrainConfig:
             raise ValueError(f"training parameter history must be increasing integers >= 1 "
                              f"(env steps back), got {self.history!r}")
         object.__setattr__(self, "history", history)
+        if not isinstance(self.last_action, bool):
+            raise ValueError(f"training parameter last_action must be true or false, got "
+                             f"{self.last_action!r}")
         object.__setattr__(self, "channels", tuple(self.channels))
         object.__setattr__(self, "net_arch", tuple(self.net_arch))
         if len(self.channels) != 3:
@@ -283,9 +293,40 @@ class ActionRepeat(gym.Wrapper):
         return obs, total, terminated, truncated, info
 
 
+def action_planes(action, shape) -> np.ndarray:
+    """(2, h, w) uint8 planes holding the brake command ``action`` = (dL, dR) in [0, 1] as
+    rint(255 d) (None: zeros, brakes off)."""
+    planes = np.zeros((2, *shape), np.uint8)
+    if action is not None:
+        a = np.clip(np.asarray(action, dtype=np.float64).reshape(2), 0.0, 1.0)
+        planes[:] = np.rint(255.0 * a).astype(np.uint8)[:, None, None]
+    return planes
+
+
+class LastActionObservation(gym.Wrapper):
+    """Put the brake command of the previous decision in front of the observation as two
+    constant planes (``action_planes``; zeros after reset).  Outermost wrapper (outside
+    ``ActionRepeat``), so "previous" is the previous decision; ``obs[-1]`` stays the latest
+    frame."""
+
+    def __init__(self, env: gym.Env):
+        super().__init__(env)
+        c, h, w = env.observation_space.shape
+        self.observation_space = gym.spaces.Box(0, 255, (c + 2, h, w), np.uint8)
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        return np.concatenate([action_planes(None, obs.shape[1:]), obs]), info
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        return (np.concatenate([action_planes(action, obs.shape[1:]), obs]), reward,
+                terminated, truncated, info)
+
+
 def make_train_env(config: TrainConfig, **overrides) -> gym.Env:
     """The training env: the registered env with ``config.env`` task parameters, pooled
-    observations and action repeat."""
+    observations and action repeat (and the frame memory and last command, if configured)."""
     from . import ENV_ID  # noqa: F401  (registration)
     kwargs = dict(config.env)
     kwargs.update(overrides)
@@ -293,7 +334,8 @@ def make_train_env(config: TrainConfig, **overrides) -> gym.Env:
     if config.history:
         env = HistoryObservation(env, config.history)
     env = PooledObservation(env, config.pool)
-    return ActionRepeat(env, config.action_repeat)
+    env = ActionRepeat(env, config.action_repeat)
+    return LastActionObservation(env) if config.last_action else env
 
 
 # -- network ------------------------------------------------------------------------------------
@@ -496,12 +538,15 @@ def add_demonstrations(config: TrainConfig, model, progress: bool = True) -> dic
 
 # -- the trained agent as a policy (same interface as the baselines) -----------------------------
 class SACAgent:
-    """A trained SAC model acting in the default env: keeps the earlier frames of ``history``,
+    """A trained SAC model acting in the default env: keeps the earlier frames of ``history``
+    (and, with ``last_action``, shows the model its previous command),
     pools the frame stack and holds each decision for ``action_repeat`` env steps, exactly as in
     training (``act`` must be called every env step, as ``evaluate`` does)."""
 
-    def __init__(self, model, pool: int, action_repeat: int, name: str = "sac", history=()):
+    def __init__(self, model, pool: int, action_repeat: int, name: str = "sac", history=(),
+                 last_action: bool = False):
         self.model = model
+        self.last_action = bool(last_action)
         self.pool = pool
         self.action_repeat = action_repeat
         self.name = name
@@ -520,8 +565,10 @@ class SACAgent:
         else:
             self.history.push(obs)
         if self._count % self.action_repeat == 0:
-            stacked = self.history.observation(obs)
-            action, _ = self.model.predict(pool_frames(stacked, self.pool), deterministic=True)
+            pooled = pool_frames(self.history.observation(obs), self.pool)
+            if self.last_action:
+                pooled = np.concatenate([action_planes(self._action, pooled.shape[1:]), pooled])
+            action, _ = self.model.predict(pooled, deterministic=True)
             self._action = np.clip(np.asarray(action, dtype=np.float32), 0.0, 1.0)
         self._count += 1
         return self._action
@@ -570,7 +617,8 @@ def _callbacks(config: TrainConfig, out: Path, state: dict, progress: bool):
             return True
 
         def _validate(self, n: int) -> None:
-            agent = SACAgent(self.model, config.pool, config.action_repeat, history=config.history)
+            agent = SACAgent(self.model, config.pool, config.action_repeat, history=config.history,
+                             last_action=config.last_action)
             result = evaluate(agent, episodes=config.eval_episodes, seed=config.eval_seed,
                               env_kwargs=dict(config.env))
             s = result.summary()

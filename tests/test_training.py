@@ -256,3 +256,58 @@ def test_history_run_trains_ships_and_acts_like_in_training(tmp_path):
     assert len(seen) == 12
     train_env.close()
     plain.close()
+
+
+# -- last command (the agent sees the brakes it commanded at its previous decision) ---------------
+def test_action_planes_hold_the_command():
+    from alhat_mj.training import action_planes
+    planes = action_planes([0.0, 1.0], (3, 4))
+    assert planes.shape == (2, 3, 4) and planes.dtype == np.uint8
+    assert (planes[0] == 0).all() and (planes[1] == 255).all()
+    np.testing.assert_array_equal(action_planes([0.5, 2.0], (1, 1))[:, 0, 0], [128, 255])
+    assert not action_planes(None, (2, 2)).any()
+
+
+def test_last_action_validated():
+    with pytest.raises(ValueError, match="last_action"):
+        TrainConfig(last_action=1)
+
+
+def test_last_action_run_trains_ships_and_acts_like_in_training(tmp_path):
+    """With ``last_action`` the training env and the shipped agent both put the previous
+    decision's command in front of the frames (zeros at reset), so the agent's input equals the
+    training env's observation at every decision."""
+    from alhat_mj.training import SACAgent, make_train_env
+    cfg = TrainConfig(total_steps=40, learning_starts=20, buffer_size=200, batch_size=16,
+                      eval_every=40, eval_episodes=1, checkpoint_every=40, env=ENV,
+                      torch_threads=1, history=(2,), last_action=True)
+    model = train(cfg, tmp_path / "run", progress=False)
+    assert model.observation_space.shape[0] == 2 + 4 + 1
+    policy = load_policy(ship_policy(tmp_path / "run", tmp_path / "policy"), ENV)
+    assert policy.last_action and policy.history.lags == (2,)
+    train_env = make_train_env(cfg)
+    plain = gym.make(ENV_ID, **ENV)
+    obs_t, _ = train_env.reset(seed=4)
+    obs, _ = plain.reset(seed=4)
+    assert not obs_t[:2].any()
+    commands = [np.array([0.2 * (k % 5), 1.0 - 0.1 * k], np.float32) for k in range(8)]
+    seen = []
+
+    class Spy:
+        def predict(self, o, deterministic):
+            seen.append(o)
+            return commands[len(seen) - 1], None
+
+    agent = SACAgent(Spy(), cfg.pool, cfg.action_repeat, history=cfg.history, last_action=True)
+    agent.reset()
+    for k in range(8):
+        action = agent.act(obs)                         # a decision: the model is asked
+        np.testing.assert_array_equal(seen[-1], obs_t)
+        np.testing.assert_array_equal(action, np.clip(commands[k], 0, 1))
+        obs, *_ = plain.step(action)
+        agent.act(obs)                                  # held (action repeat 2)
+        obs, *_ = plain.step(action)
+        obs_t, *_ = train_env.step(action)
+        np.testing.assert_array_equal(obs_t[:2, 0, 0], np.rint(255 * np.clip(commands[k].astype(float), 0, 1)))
+    train_env.close()
+    plain.close()
