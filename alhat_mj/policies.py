@@ -56,6 +56,7 @@ def load_policy(name_or_path: str | Path | None = None, env_kwargs: dict | None 
         expected = tuple(meta["env_observation_shape"])
         history = tuple(int(k) for k in (meta.get("config") or {}).get("history", ()))
         last_action = bool((meta.get("config") or {}).get("last_action", False))
+        critic_state = bool((meta.get("config") or {}).get("critic_state", False))
     except (ValueError, KeyError, TypeError) as exc:
         raise PolicyLoadError(f"policy {folder}: metadata.json is unreadable ({exc})") from None
     actual = _env_observation_shape(env_kwargs)
@@ -74,12 +75,12 @@ def load_policy(name_or_path: str | Path | None = None, env_kwargs: dict | None 
         raise PolicyLoadError(f"policy {model_file} could not be loaded: "
                               f"{type(exc).__name__}: {exc}") from None
     c, h, w = expected
-    want = (2 * last_action + c + len(history), h // pool, w // pool)
+    want = (critic_state + 2 * last_action + c + len(history), h // pool, w // pool)
     if tuple(model.observation_space.shape) != want:
         raise PolicyLoadError(f"policy {model_file}: the model expects {tuple(model.observation_space.shape)}"
                               f" but its metadata implies {want}")
     return SACAgent(model, pool, repeat, name=meta.get("name", folder.name), history=history,
-                    last_action=last_action)
+                    last_action=last_action, state_plane=critic_state)
 
 
 def ship_policy(run: str | Path, dest: str | Path = SHIPPED_POLICY, which: str = "best_model.zip",

@@ -102,6 +102,8 @@ def compare_recipes(recipes: dict[str, tuple[Path, dict]]) -> str:
             demo += f", frames of {', '.join(f'{k * dt:g}' for k in config['history'])} s ago kept"
         if config.get("last_action"):
             demo += ", last command seen"
+        if config.get("critic_state"):
+            demo += ", critic sees the state"
         if config.get("seed"):
             demo += f", seed {config['seed']}"
         lines.append(f"| {name} (action repeat {config.get('action_repeat', '?')}{demo}) "

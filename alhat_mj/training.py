@@ -13,6 +13,11 @@ The recipe (``TrainConfig``; the shipped one is ``training/configs/default.toml`
   (rint(255 d), zero at reset) are put in front of the frames, so a commitment made seconds
   earlier (a teacher's full-brake circle) is visible in the input; not vehicle state, the
   agent's own output;
+* optional asymmetric critic (``critic_state``; Pinto et al. 2018): the critics also see a
+  privileged state (``alhat_mj.privileged``: clearances of the glide's end points, height,
+  range, turn rate), packed into one extra plane in front of the observation; the actor's
+  encoder drops that plane and the shipped agent feeds zeros there, so the policy still sees
+  frames only (needs ``drq = false``: with DrQ the actor would read the critic's encoder);
 * action repeat ``action_repeat`` (each decision holds for that many 0.1 s env steps, rewards
   summed);
 * encoder (``FrameEncoder``): 3 convolutions (16-32-32 channels, the first two strided, the
@@ -64,7 +69,8 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from stable_baselines3.sac.policies import SACPolicy
 
 __all__ = ["TrainConfig", "FrameEncoder", "DrQSACPolicy", "ShiftAugmentedReplayBuffer",
-           "PooledObservation", "FrameHistory", "HistoryObservation", "ActionRepeat", "LastActionObservation", "action_planes", "make_train_env", "collect_demonstrations", "add_demonstrations",
+           "PooledObservation", "FrameHistory", "HistoryObservation", "ActionRepeat", "LastActionObservation", "action_planes",
+           "AsymmetricSACPolicy", "make_train_env", "collect_demonstrations", "add_demonstrations",
            "BehaviourCloning"]
 
 
@@ -85,6 +91,8 @@ class TrainConfig:
     history: tuple[int, ...] = ()
     #: show the agent the brake command of its previous decision (2 constant planes in front)
     last_action: bool = False
+    #: asymmetric critic: the critics also see ``privileged.privileged_state`` (not the actor)
+    critic_state: bool = False
     buffer_size: int = 100_000
     batch_size: int = 128
     learning_rate: float = 3e-4
@@ -169,9 +177,13 @@ class TrainConfig:
             raise ValueError(f"training parameter history must be increasing integers >= 1 "
                              f"(env steps back), got {self.history!r}")
         object.__setattr__(self, "history", history)
-        if not isinstance(self.last_action, bool):
-            raise ValueError(f"training parameter last_action must be true or false, got "
-                             f"{self.last_action!r}")
+        for name in ("last_action", "critic_state", "drq"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"training parameter {name} must be true or false, got "
+                                 f"{getattr(self, name)!r}")
+        if self.critic_state and self.drq:
+            raise ValueError("training parameter critic_state = true needs drq = false (with "
+                             "DrQ the actor reads the critic's encoder, and so the state)")
         object.__setattr__(self, "channels", tuple(self.channels))
         object.__setattr__(self, "net_arch", tuple(self.net_arch))
         if len(self.channels) != 3:
@@ -335,16 +347,30 @@ def make_train_env(config: TrainConfig, **overrides) -> gym.Env:
         env = HistoryObservation(env, config.history)
     env = PooledObservation(env, config.pool)
     env = ActionRepeat(env, config.action_repeat)
-    return LastActionObservation(env) if config.last_action else env
+    if config.last_action:
+        env = LastActionObservation(env)
+    if config.critic_state:
+        from .privileged import StatePlane
+        env = StatePlane(env, period=env.unwrapped.task.config.control_timestep
+                         * config.action_repeat)
+    return env
 
 
 # -- network ------------------------------------------------------------------------------------
 class FrameEncoder(BaseFeaturesExtractor):
-    """3 convolutions (the first two strided) -> Linear -> LayerNorm -> tanh."""
+    """3 convolutions (the first two strided) -> Linear -> LayerNorm -> tanh.
 
-    def __init__(self, observation_space: gym.spaces.Box, channels=(16, 32, 32), features_dim: int = 50):
-        super().__init__(observation_space, features_dim)
-        c = observation_space.shape[0]
+    With ``state_features`` > 0 channel 0 is the privileged state plane
+    (``alhat_mj.privileged``): the convolutions see only the channels after it; with
+    ``sees_state`` (the critics' encoders) the ``state_features`` numbers are appended to the
+    features, without it (the actor's) the plane is ignored."""
+
+    def __init__(self, observation_space: gym.spaces.Box, channels=(16, 32, 32), features_dim: int = 50,
+                 state_features: int = 0, sees_state: bool = False):
+        self.skip = 1 if state_features else 0
+        self.state_features = int(state_features) if sees_state else 0
+        super().__init__(observation_space, features_dim + self.state_features)
+        c = observation_space.shape[0] - self.skip
         c1, c2, c3 = channels
         self.convs = th.nn.Sequential(
             th.nn.Conv2d(c, c1, 3, stride=2, padding=1), th.nn.ReLU(),
@@ -352,13 +378,17 @@ class FrameEncoder(BaseFeaturesExtractor):
             th.nn.Conv2d(c2, c3, 3, stride=1, padding=1), th.nn.ReLU(),
             th.nn.Flatten())
         with th.no_grad():
-            n = self.convs(th.zeros(1, *observation_space.shape)).shape[1]
+            n = self.convs(th.zeros(1, c, *observation_space.shape[1:])).shape[1]
         self.head = th.nn.Sequential(th.nn.Linear(n, features_dim), th.nn.LayerNorm(features_dim),
                                      th.nn.Tanh())
 
     def forward(self, obs: th.Tensor) -> th.Tensor:
         # SB3 already scales uint8 image observations to [0, 1]
-        return self.head(self.convs(obs))
+        features = self.head(self.convs(obs[:, self.skip:]))
+        if self.state_features:
+            from .privileged import read_state_plane
+            features = th.cat([features, read_state_plane(obs, self.state_features)], dim=1)
+        return features
 
 
 class _Detached(th.nn.Module):
@@ -388,14 +418,27 @@ class DrQSACPolicy(SACPolicy):
         self.critic_target.set_training_mode(False)
 
 
+class AsymmetricSACPolicy(SACPolicy):
+    """SAC policy whose critics (and target critics) see the privileged state plane
+    (``FrameEncoder`` with ``sees_state``) while the actor's encoder ignores it."""
+
+    def make_critic(self, features_extractor=None):
+        if features_extractor is None:
+            features_extractor = self.features_extractor_class(
+                self.observation_space, **self.features_extractor_kwargs, sees_state=True)
+        return super().make_critic(features_extractor)
+
+
 class ShiftAugmentedReplayBuffer(NStepReplayBuffer):
     """Random-shift augmentation (pad ``shift`` px by edge replication, random crop) of the
     sampled observations and next observations (DrQ; Kostrikov et al. 2020), on top of
-    stable-baselines3's n-step returns."""
+    stable-baselines3's n-step returns.  The first ``fixed_channels`` channels (the privileged
+    state plane) are not shifted."""
 
-    def __init__(self, *args, shift: int = 2, **kwargs):
+    def __init__(self, *args, shift: int = 2, fixed_channels: int = 0, **kwargs):
         super().__init__(*args, **kwargs)
         self.shift = shift
+        self.fixed_channels = int(fixed_channels)
         self.demos: NStepReplayBuffer | None = None
         self.demo_fraction = 0.0
 
@@ -408,6 +451,12 @@ class ShiftAugmentedReplayBuffer(NStepReplayBuffer):
     def _augment(self, x: th.Tensor) -> th.Tensor:
         if self.shift == 0:
             return x
+        k = getattr(self, "fixed_channels", 0)    # buffers pickled before it existed: 0
+        if k:
+            return th.cat([x[:, :k], self._shift(x[:, k:])], dim=1)
+        return self._shift(x)
+
+    def _shift(self, x: th.Tensor) -> th.Tensor:
         n, c, h, w = x.shape
         s = self.shift
         padded = th.nn.functional.pad(x.float(), (s, s, s, s), mode="replicate")
@@ -472,21 +521,27 @@ def build_model(config: TrainConfig, env: gym.Env, tensorboard_log: str | None =
     """A stable-baselines3 SAC model for ``config`` on ``env``."""
     from stable_baselines3 import SAC
     th.set_num_threads(config.torch_threads)
+    from .privileged import N_FEATURES
+    extractor = dict(channels=config.channels, features_dim=config.features_dim)
+    if config.critic_state:
+        extractor["state_features"] = N_FEATURES
     policy_kwargs = dict(
         features_extractor_class=FrameEncoder,
-        features_extractor_kwargs=dict(channels=config.channels, features_dim=config.features_dim),
+        features_extractor_kwargs=extractor,
         net_arch=list(config.net_arch),
         share_features_extractor=False,
         normalize_images=True,
     )
     return SAC(
-        DrQSACPolicy if config.drq else "CnnPolicy", env,
+        (DrQSACPolicy if config.drq else AsymmetricSACPolicy if config.critic_state
+         else "CnnPolicy"), env,
         learning_rate=config.learning_rate, buffer_size=config.buffer_size,
         learning_starts=config.learning_starts, batch_size=config.batch_size, tau=config.tau,
         gamma=config.gamma, train_freq=config.train_freq, gradient_steps=config.gradient_steps,
         ent_coef=config.ent_coef,
         replay_buffer_class=ShiftAugmentedReplayBuffer,
-        replay_buffer_kwargs=dict(shift=config.shift, n_steps=config.n_steps, gamma=config.gamma),
+        replay_buffer_kwargs=dict(shift=config.shift, n_steps=config.n_steps, gamma=config.gamma,
+                                  fixed_channels=int(config.critic_state)),
         policy_kwargs=policy_kwargs, tensorboard_log=tensorboard_log, seed=config.seed,
         device="cpu", verbose=0)
 
@@ -544,9 +599,12 @@ class SACAgent:
     training (``act`` must be called every env step, as ``evaluate`` does)."""
 
     def __init__(self, model, pool: int, action_repeat: int, name: str = "sac", history=(),
-                 last_action: bool = False):
+                 last_action: bool = False, state_plane: bool = False):
         self.model = model
         self.last_action = bool(last_action)
+        #: the model was trained with an asymmetric critic: feed a zero state plane, which its
+        #: actor ignores (``FrameEncoder``)
+        self.state_plane = bool(state_plane)
         self.pool = pool
         self.action_repeat = action_repeat
         self.name = name
@@ -568,6 +626,9 @@ class SACAgent:
             pooled = pool_frames(self.history.observation(obs), self.pool)
             if self.last_action:
                 pooled = np.concatenate([action_planes(self._action, pooled.shape[1:]), pooled])
+            if self.state_plane:
+                from .privileged import state_plane
+                pooled = np.concatenate([state_plane(None, pooled.shape[1:]), pooled])
             action, _ = self.model.predict(pooled, deterministic=True)
             self._action = np.clip(np.asarray(action, dtype=np.float32), 0.0, 1.0)
         self._count += 1
@@ -618,7 +679,7 @@ def _callbacks(config: TrainConfig, out: Path, state: dict, progress: bool):
 
         def _validate(self, n: int) -> None:
             agent = SACAgent(self.model, config.pool, config.action_repeat, history=config.history,
-                             last_action=config.last_action)
+                             last_action=config.last_action, state_plane=config.critic_state)
             result = evaluate(agent, episodes=config.eval_episodes, seed=config.eval_seed,
                               env_kwargs=dict(config.env))
             s = result.summary()

@@ -311,3 +311,74 @@ def test_last_action_run_trains_ships_and_acts_like_in_training(tmp_path):
         np.testing.assert_array_equal(obs_t[:2, 0, 0], np.rint(255 * np.clip(commands[k].astype(float), 0, 1)))
     train_env.close()
     plain.close()
+
+
+# -- asymmetric critic (the critics see the privileged state, the actor does not) ----------------
+def test_critic_state_needs_own_encoders():
+    with pytest.raises(ValueError, match="critic_state"):
+        TrainConfig(critic_state=True, drq=True)
+    with pytest.raises(ValueError, match="critic_state"):
+        TrainConfig(critic_state="yes", drq=False)
+
+
+def test_state_plane_round_trip_and_features_follow_the_map():
+    from alhat_mj.privileged import N_FEATURES, read_state_plane, state_plane
+    from alhat_mj.training import make_train_env
+    f = np.linspace(0, 1, N_FEATURES)
+    plane = state_plane(f, (32, 32))
+    np.testing.assert_allclose(read_state_plane(plane[None] / 255.0)[0], f, atol=0.5 / 255)
+    assert not plane.reshape(-1)[N_FEATURES:].any() and not state_plane(None, (2, 2)).any()
+    env = make_train_env(TrainConfig(env=ENV, critic_state=True, drq=False))
+    obs, _ = env.reset(seed=7)
+    base = env.unwrapped
+    feats = read_state_plane(obs[None].astype(float) / 255.0)[0]
+    # feature 3: clearance of the payload's ground point, (d + 30) / 60
+    d = base.task.hazards.clearance(base.physics.payload_position()[:2])
+    assert abs((feats[3] * 60 - 30) - np.clip(d, -30, 30)) < 2.0
+    assert abs(feats[0] * 150 - base.physics.payload_bottom()) < 1.0
+    env.close()
+
+
+def test_critic_state_run_actor_ignores_the_state_and_agent_matches_training(tmp_path):
+    """The actor's output does not depend on the state plane, the critics' does; the shipped
+    agent feeds the model the training env's observation with the plane zeroed."""
+    import torch as th
+    from alhat_mj.training import SACAgent, make_train_env
+    cfg = TrainConfig(total_steps=40, learning_starts=20, buffer_size=200, batch_size=16,
+                      eval_every=40, eval_episodes=1, checkpoint_every=40, env=ENV,
+                      torch_threads=1, critic_state=True, drq=False)
+    model = train(cfg, tmp_path / "run", progress=False)
+    assert model.observation_space.shape[0] == 1 + 4
+    obs = th.rand(3, *model.observation_space.shape)
+    other = obs.clone()
+    other[:, 0] = th.rand_like(other[:, 0])
+    with th.no_grad():
+        th.testing.assert_close(model.actor(obs, deterministic=True),
+                                model.actor(other, deterministic=True))
+        a = th.zeros(3, 2)
+        assert not th.allclose(model.critic(obs, a)[0], model.critic(other, a)[0])
+    policy = load_policy(ship_policy(tmp_path / "run", tmp_path / "policy"), ENV)
+    assert policy.state_plane
+    train_env = make_train_env(cfg)
+    plain = gym.make(ENV_ID, **ENV)
+    obs_t, _ = train_env.reset(seed=3)
+    obs, _ = plain.reset(seed=3)
+    seen = []
+
+    class Spy:
+        def predict(self, o, deterministic):
+            seen.append(o)
+            return np.array([0.4, 0.0], np.float32), None
+
+    agent = SACAgent(Spy(), cfg.pool, cfg.action_repeat, state_plane=True)
+    agent.reset()
+    for _ in range(6):
+        action = agent.act(obs)
+        assert obs_t[0].any() and not seen[-1][0].any()
+        np.testing.assert_array_equal(seen[-1][1:], obs_t[1:])
+        obs, *_ = plain.step(action)
+        agent.act(obs)
+        obs, *_ = plain.step(action)
+        obs_t, *_ = train_env.step(action)
+    train_env.close()
+    plain.close()
