@@ -68,10 +68,12 @@ from stable_baselines3.common.buffers import NStepReplayBuffer
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from stable_baselines3.sac.policies import SACPolicy
 
-__all__ = ["TrainConfig", "FrameEncoder", "DrQSACPolicy", "ShiftAugmentedReplayBuffer",
-           "PooledObservation", "FrameHistory", "HistoryObservation", "ActionRepeat", "LastActionObservation", "action_planes",
-           "AsymmetricSACPolicy", "make_train_env", "collect_demonstrations", "add_demonstrations",
-           "BehaviourCloning"]
+from .privileged import N_FEATURES, StatePlane, read_state_plane, state_plane
+
+__all__ = ["TrainConfig", "FrameEncoder", "DrQSACPolicy", "AsymmetricSACPolicy",
+           "ShiftAugmentedReplayBuffer", "PooledObservation", "FrameHistory", "HistoryObservation",
+           "ActionRepeat", "LastActionObservation", "action_planes", "make_train_env",
+           "collect_demonstrations", "add_demonstrations", "BehaviourCloning"]
 
 
 @dataclass(frozen=True)
@@ -350,7 +352,6 @@ def make_train_env(config: TrainConfig, **overrides) -> gym.Env:
     if config.last_action:
         env = LastActionObservation(env)
     if config.critic_state:
-        from .privileged import StatePlane
         env = StatePlane(env, period=env.unwrapped.task.config.control_timestep
                          * config.action_repeat)
     return env
@@ -386,7 +387,6 @@ class FrameEncoder(BaseFeaturesExtractor):
         # SB3 already scales uint8 image observations to [0, 1]
         features = self.head(self.convs(obs[:, self.skip:]))
         if self.state_features:
-            from .privileged import read_state_plane
             features = th.cat([features, read_state_plane(obs, self.state_features)], dim=1)
         return features
 
@@ -521,7 +521,6 @@ def build_model(config: TrainConfig, env: gym.Env, tensorboard_log: str | None =
     """A stable-baselines3 SAC model for ``config`` on ``env``."""
     from stable_baselines3 import SAC
     th.set_num_threads(config.torch_threads)
-    from .privileged import N_FEATURES
     extractor = dict(channels=config.channels, features_dim=config.features_dim)
     if config.critic_state:
         extractor["state_features"] = N_FEATURES
@@ -627,7 +626,6 @@ class SACAgent:
             if self.last_action:
                 pooled = np.concatenate([action_planes(self._action, pooled.shape[1:]), pooled])
             if self.state_plane:
-                from .privileged import state_plane
                 pooled = np.concatenate([state_plane(None, pooled.shape[1:]), pooled])
             action, _ = self.model.predict(pooled, deterministic=True)
             self._action = np.clip(np.asarray(action, dtype=np.float32), 0.0, 1.0)
