@@ -220,10 +220,44 @@ def test_history_validated(history):
         TrainConfig(history=history)
 
 
+def _decisions_beside_training(cfg, commands, seed, **agent_options):
+    """Fly ``SACAgent`` (its model a spy answering ``commands`` in turn) in the plain env
+    beside the training env of ``cfg``, both given the agent's actions; yield, per decision,
+    (what the model was shown, the training env's observation then, the agent's action, the
+    training env's next observation)."""
+    from alhat_mj.training import SACAgent, make_train_env
+    train_env = make_train_env(cfg)
+    plain = gym.make(ENV_ID, **ENV)
+    obs_t, _ = train_env.reset(seed=seed)
+    obs, _ = plain.reset(seed=seed)
+    seen = []
+
+    class Spy:
+        def predict(self, o, deterministic):
+            seen.append(o)
+            return commands[len(seen) - 1], None
+
+    agent = SACAgent(Spy(), cfg.pool, cfg.action_repeat, history=cfg.history, **agent_options)
+    agent.reset()
+    try:
+        for _ in commands:
+            action = agent.act(obs)                     # a decision: the model is asked
+            shown = seen[-1]
+            obs, *_ = plain.step(action)
+            agent.act(obs)                              # held (action repeat 2)
+            obs, *_ = plain.step(action)
+            next_t, *_ = train_env.step(action)
+            yield shown, obs_t, action, next_t
+            obs_t = next_t
+        assert len(seen) == len(commands)
+    finally:
+        train_env.close()
+        plain.close()
+
+
 def test_history_run_trains_ships_and_acts_like_in_training(tmp_path):
     """A run with a frame memory: the training env and the shipped agent build the same
     observation (the agent's memory is rebuilt from the frames it is shown every env step)."""
-    from alhat_mj.training import SACAgent, make_train_env
     cfg = TrainConfig(total_steps=40, learning_starts=20, buffer_size=200, batch_size=16,
                       eval_every=40, eval_episodes=1, checkpoint_every=40, env=ENV,
                       torch_threads=1, history=(2, 6))
@@ -232,30 +266,9 @@ def test_history_run_trains_ships_and_acts_like_in_training(tmp_path):
     policy = load_policy(ship_policy(tmp_path / "run", tmp_path / "policy"), ENV)
     assert policy.history.lags == (6, 2)
     # the agent's input equals the training env's observation at every decision
-    train_env = make_train_env(cfg)
-    plain = gym.make(ENV_ID, **ENV)
-    obs_t, _ = train_env.reset(seed=3)
-    obs, _ = plain.reset(seed=3)
-    seen = []
-
-    class Spy:
-        def predict(self, o, deterministic):
-            seen.append(o)
-            return np.zeros(2, np.float32), None
-
-    agent = SACAgent(Spy(), cfg.pool, cfg.action_repeat, history=cfg.history)
-    agent.reset()
-    action = np.array([0.3, 0.0], np.float32)
-    for decision in range(12):
-        agent.act(obs)                                  # a decision: the model is asked
-        np.testing.assert_array_equal(seen[-1], obs_t)
-        obs, *_ = plain.step(action)
-        agent.act(obs)                                  # held (action repeat 2)
-        obs, *_ = plain.step(action)
-        obs_t, *_ = train_env.step(action)
-    assert len(seen) == 12
-    train_env.close()
-    plain.close()
+    commands = [np.array([0.3, 0.0], np.float32)] * 12
+    for shown, obs_t, _, _ in _decisions_beside_training(cfg, commands, seed=3):
+        np.testing.assert_array_equal(shown, obs_t)
 
 
 # -- last command (the agent sees the brakes it commanded at its previous decision) ---------------
@@ -277,7 +290,6 @@ def test_last_action_run_trains_ships_and_acts_like_in_training(tmp_path):
     """With ``last_action`` the training env and the shipped agent both put the previous
     decision's command in front of the frames (zeros at reset), so the agent's input equals the
     training env's observation at every decision."""
-    from alhat_mj.training import SACAgent, make_train_env
     cfg = TrainConfig(total_steps=40, learning_starts=20, buffer_size=200, batch_size=16,
                       eval_every=40, eval_episodes=1, checkpoint_every=40, env=ENV,
                       torch_threads=1, history=(2,), last_action=True)
@@ -285,32 +297,14 @@ def test_last_action_run_trains_ships_and_acts_like_in_training(tmp_path):
     assert model.observation_space.shape[0] == 2 + 4 + 1
     policy = load_policy(ship_policy(tmp_path / "run", tmp_path / "policy"), ENV)
     assert policy.last_action and policy.history.lags == (2,)
-    train_env = make_train_env(cfg)
-    plain = gym.make(ENV_ID, **ENV)
-    obs_t, _ = train_env.reset(seed=4)
-    obs, _ = plain.reset(seed=4)
-    assert not obs_t[:2].any()
     commands = [np.array([0.2 * (k % 5), 1.0 - 0.1 * k], np.float32) for k in range(8)]
-    seen = []
-
-    class Spy:
-        def predict(self, o, deterministic):
-            seen.append(o)
-            return commands[len(seen) - 1], None
-
-    agent = SACAgent(Spy(), cfg.pool, cfg.action_repeat, history=cfg.history, last_action=True)
-    agent.reset()
-    for k in range(8):
-        action = agent.act(obs)                         # a decision: the model is asked
-        np.testing.assert_array_equal(seen[-1], obs_t)
+    decisions = _decisions_beside_training(cfg, commands, seed=4, last_action=True)
+    for k, (shown, obs_t, action, next_t) in enumerate(decisions):
+        if k == 0:
+            assert not obs_t[:2].any()                  # zeros at reset
+        np.testing.assert_array_equal(shown, obs_t)
         np.testing.assert_array_equal(action, np.clip(commands[k], 0, 1))
-        obs, *_ = plain.step(action)
-        agent.act(obs)                                  # held (action repeat 2)
-        obs, *_ = plain.step(action)
-        obs_t, *_ = train_env.step(action)
-        np.testing.assert_array_equal(obs_t[:2, 0, 0], np.rint(255 * np.clip(commands[k].astype(float), 0, 1)))
-    train_env.close()
-    plain.close()
+        np.testing.assert_array_equal(next_t[:2, 0, 0], np.rint(255 * np.clip(commands[k].astype(float), 0, 1)))
 
 
 # -- asymmetric critic (the critics see the privileged state, the actor does not) ----------------
@@ -343,7 +337,6 @@ def test_critic_state_run_actor_ignores_the_state_and_agent_matches_training(tmp
     """The actor's output does not depend on the state plane, the critics' does; the shipped
     agent feeds the model the training env's observation with the plane zeroed."""
     import torch as th
-    from alhat_mj.training import SACAgent, make_train_env
     cfg = TrainConfig(total_steps=40, learning_starts=20, buffer_size=200, batch_size=16,
                       eval_every=40, eval_episodes=1, checkpoint_every=40, env=ENV,
                       torch_threads=1, critic_state=True, drq=False)
@@ -359,26 +352,7 @@ def test_critic_state_run_actor_ignores_the_state_and_agent_matches_training(tmp
         assert not th.allclose(model.critic(obs, a)[0], model.critic(other, a)[0])
     policy = load_policy(ship_policy(tmp_path / "run", tmp_path / "policy"), ENV)
     assert policy.state_plane
-    train_env = make_train_env(cfg)
-    plain = gym.make(ENV_ID, **ENV)
-    obs_t, _ = train_env.reset(seed=3)
-    obs, _ = plain.reset(seed=3)
-    seen = []
-
-    class Spy:
-        def predict(self, o, deterministic):
-            seen.append(o)
-            return np.array([0.4, 0.0], np.float32), None
-
-    agent = SACAgent(Spy(), cfg.pool, cfg.action_repeat, state_plane=True)
-    agent.reset()
-    for _ in range(6):
-        action = agent.act(obs)
-        assert obs_t[0].any() and not seen[-1][0].any()
-        np.testing.assert_array_equal(seen[-1][1:], obs_t[1:])
-        obs, *_ = plain.step(action)
-        agent.act(obs)
-        obs, *_ = plain.step(action)
-        obs_t, *_ = train_env.step(action)
-    train_env.close()
-    plain.close()
+    commands = [np.array([0.4, 0.0], np.float32)] * 6
+    for shown, obs_t, _, _ in _decisions_beside_training(cfg, commands, seed=3, state_plane=True):
+        assert obs_t[0].any() and not shown[0].any()
+        np.testing.assert_array_equal(shown[1:], obs_t[1:])
