@@ -54,9 +54,10 @@ def load_policy(name_or_path: str | Path | None = None, env_kwargs: dict | None 
         pool = int(meta["pool"])
         repeat = int(meta["action_repeat"])
         expected = tuple(meta["env_observation_shape"])
-        history = tuple(int(k) for k in (meta.get("config") or {}).get("history", ()))
-        last_action = bool((meta.get("config") or {}).get("last_action", False))
-        critic_state = bool((meta.get("config") or {}).get("critic_state", False))
+        config = meta.get("config") or {}
+        history = tuple(int(k) for k in config.get("history", ()))
+        last_action = bool(config.get("last_action", False))
+        critic_state = bool(config.get("critic_state", False))
     except (ValueError, KeyError, TypeError) as exc:
         raise PolicyLoadError(f"policy {folder}: metadata.json is unreadable ({exc})") from None
     actual = _env_observation_shape(env_kwargs)

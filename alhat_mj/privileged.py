@@ -36,6 +36,7 @@ the boundary, which is what the critic needs (the sign and a rough size).
 
 from __future__ import annotations
 
+import functools
 import inspect
 import math
 
@@ -55,25 +56,31 @@ def _clearances(hazards, points) -> np.ndarray:
     return _ellipse_geometry(hazards, points)[0].min(axis=1)
 
 
+@functools.cache
+def _full_brake_circle() -> tuple[float, float, float]:
+    """(centre ahead, centre to the side, reach) [m] of the full-brake circle: the defaults of
+    ``CircleHeuristicPolicy``, where they are measured."""
+    from .baselines import CircleHeuristicPolicy
+    params = inspect.signature(CircleHeuristicPolicy.__init__).parameters
+    return tuple(float(params[k].default) for k in ("circle_ahead", "circle_side", "circle_reach"))
+
+
 def privileged_state(env, prev_psi: float | None, period: float) -> tuple[np.ndarray, float]:
     """(the ``N_FEATURES`` features of the module docstring scaled to [0, 1], heading psi
     [rad]) of the unwrapped env's current state; ``prev_psi`` is the heading at the previous
     decision (None: omega = 0), ``period`` the decision period [s]."""
-    from .baselines import CircleHeuristicPolicy, VectorFieldPolicy
+    from .baselines import VectorFieldPolicy, _wrap
     base = env.unwrapped
     physics, hazards, cfg = base.physics, base.task.hazards, base.task.config
     h = np.asarray(physics.heading(), dtype=float)
     psi = math.atan2(h[1], h[0])
-    omega = 0.0 if prev_psi is None else (
-        (psi - prev_psi + math.pi) % (2 * math.pi) - math.pi) / period
+    omega = 0.0 if prev_psi is None else _wrap(psi - prev_psi) / period
     glide = VectorFieldPolicy().glide_range(physics)
     z_b = max(physics.payload_bottom(), 0.0)
     position = physics.payload_position()[:2]
     ang = psi + _TURNS
     ends = position[None, :] + glide * np.stack([np.cos(ang), np.sin(ang)], axis=1)
-    circle = inspect.signature(CircleHeuristicPolicy.__init__).parameters
-    ahead, side_offset, reach = (circle[k].default for k in ("circle_ahead", "circle_side",
-                                                            "circle_reach"))
+    ahead, side_offset, reach = _full_brake_circle()
     c = physics.confluence_position()[:2]
     left = np.array([-h[1], h[0]])
     centres = np.stack([c + ahead * h + side * side_offset * left for side in (1.0, -1.0)])
