@@ -58,6 +58,8 @@ def load_policy(name_or_path: str | Path | None = None, env_kwargs: dict | None 
         history = tuple(int(k) for k in config.get("history", ()))
         last_action = bool(config.get("last_action", False))
         critic_state = bool(config.get("critic_state", False))
+        residual = str(config.get("residual", ""))
+        residual_scale = float(config.get("residual_scale", 0.5))
     except (ValueError, KeyError, TypeError) as exc:
         raise PolicyLoadError(f"policy {folder}: metadata.json is unreadable ({exc})") from None
     actual = _env_observation_shape(env_kwargs)
@@ -68,7 +70,10 @@ def load_policy(name_or_path: str | Path | None = None, env_kwargs: dict | None 
         raise PolicyLoadError(f"policy {model_file} is not a valid zip file (corrupt or truncated)")
     from stable_baselines3 import SAC
 
-    from .training import ShiftAugmentedReplayBuffer, SACAgent
+    from .training import RESIDUAL_BASES, ShiftAugmentedReplayBuffer, SACAgent
+    if residual and residual not in RESIDUAL_BASES:
+        raise PolicyLoadError(f"policy {folder}: metadata names the residual base {residual!r}, "
+                              f"not one of {list(RESIDUAL_BASES)}")
     try:
         model = SAC.load(model_file, device="cpu",
                          custom_objects=dict(replay_buffer_class=ShiftAugmentedReplayBuffer))
@@ -76,12 +81,15 @@ def load_policy(name_or_path: str | Path | None = None, env_kwargs: dict | None 
         raise PolicyLoadError(f"policy {model_file} could not be loaded: "
                               f"{type(exc).__name__}: {exc}") from None
     c, h, w = expected
-    want = (critic_state + 2 * last_action + c + len(history), h // pool, w // pool)
+    want = (critic_state + 2 * last_action + 2 * bool(residual) + c + len(history), h // pool,
+            w // pool)
     if tuple(model.observation_space.shape) != want:
         raise PolicyLoadError(f"policy {model_file}: the model expects {tuple(model.observation_space.shape)}"
                               f" but its metadata implies {want}")
+    base = make_baseline(residual, seed=int(meta.get("seed", 0))) if residual else None
     return SACAgent(model, pool, repeat, name=meta.get("name", folder.name), history=history,
-                    last_action=last_action, state_plane=critic_state)
+                    last_action=last_action, state_plane=critic_state, residual=base,
+                    residual_scale=residual_scale)
 
 
 def ship_policy(run: str | Path, dest: str | Path = SHIPPED_POLICY, which: str = "best_model.zip",

@@ -13,6 +13,14 @@ The recipe (``TrainConfig``; the shipped one is ``training/configs/default.toml`
   (rint(255 d), zero at reset) are put in front of the frames, so a commitment made seconds
   earlier (a teacher's full-brake circle) is visible in the input; not vehicle state, the
   agent's own output;
+* optional residual policy learning (``residual``, ``residual_scale``; Silver et al. 2018,
+  Johannink et al. 2019): a frames-only baseline (``RESIDUAL_BASES``) flies the vehicle and the
+  agent's action r in [-1, 1]^2 corrects its command b: the env receives
+  clip(b + ``residual_scale`` r, 0, 1) (``ResidualAction``).  b is put in front of the
+  observation as two constant planes (``action_planes``), so the agent sees what it corrects;
+  the baseline sees the same frames and nothing else (its ``act`` gets no env), so the policy
+  is still frames only.  Demonstrations are stored as the residual that reproduces the
+  teacher's command (zero when the teacher is the base);
 * optional asymmetric critic (``critic_state``; Pinto et al. 2018): the critics also see a
   privileged state (``alhat_mj.privileged``: clearances of the glide's end points, height,
   range, turn rate), packed into one extra plane in front of the observation; the actor's
@@ -72,7 +80,8 @@ from .privileged import N_FEATURES, StatePlane, read_state_plane, state_plane
 
 __all__ = ["TrainConfig", "FrameEncoder", "DrQSACPolicy", "AsymmetricSACPolicy",
            "ShiftAugmentedReplayBuffer", "PooledObservation", "FrameHistory", "HistoryObservation",
-           "ActionRepeat", "LastActionObservation", "action_planes", "make_train_env",
+           "ActionRepeat", "LastActionObservation", "action_planes", "ResidualAction",
+           "RESIDUAL_BASES", "residual_command", "make_train_env", "agent_for",
            "collect_demonstrations", "add_demonstrations", "BehaviourCloning"]
 
 
@@ -95,6 +104,11 @@ class TrainConfig:
     last_action: bool = False
     #: asymmetric critic: the critics also see ``privileged.privileged_state`` (not the actor)
     critic_state: bool = False
+    #: residual policy learning: the frames-only baseline (one of ``RESIDUAL_BASES``) whose
+    #: command the agent corrects ("" = none: the agent commands the brakes itself)
+    residual: str = ""
+    #: brake correction per unit of the agent's action in ``residual`` mode, in (0, 1]
+    residual_scale: float = 0.5
     buffer_size: int = 100_000
     batch_size: int = 128
     learning_rate: float = 3e-4
@@ -183,6 +197,16 @@ class TrainConfig:
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"training parameter {name} must be true or false, got "
                                  f"{getattr(self, name)!r}")
+        if self.residual not in ("", *RESIDUAL_BASES):
+            raise ValueError(f"training parameter residual must be \"\" or one of the frames-only "
+                             f"baselines {list(RESIDUAL_BASES)}, got {self.residual!r}")
+        if not (isinstance(self.residual_scale, (int, float)) and not isinstance(self.residual_scale, bool)
+                and 0 < self.residual_scale <= 1):
+            raise ValueError(f"training parameter residual_scale must be in (0, 1], got "
+                             f"{self.residual_scale!r}")
+        if self.residual and self.last_action:
+            raise ValueError("training parameter residual needs last_action = false (the last "
+                             "action would be a correction, not a brake command)")
         if self.critic_state and self.drq:
             raise ValueError("training parameter critic_state = true needs drq = false (with "
                              "DrQ the actor reads the critic's encoder, and so the state)")
@@ -338,6 +362,57 @@ class LastActionObservation(gym.Wrapper):
                 terminated, truncated, info)
 
 
+#: the baselines that see only the frames (and so may fly under a residual agent)
+RESIDUAL_BASES = ("straight", "image-heuristic", "circle-heuristic")
+
+
+def residual_command(base, residual, scale: float) -> np.ndarray:
+    """The brakes clip(b + scale r, 0, 1) (float32) for the base command b and the agent's
+    correction r (clipped to [-1, 1])."""
+    r = np.clip(np.asarray(residual, dtype=np.float32).reshape(2), -1.0, 1.0)
+    return np.clip(np.asarray(base, dtype=np.float32) + np.float32(scale) * r, 0.0, 1.0)
+
+
+class ResidualAction(gym.Wrapper):
+    """Residual policy learning: the frames-only baseline ``base`` decides b from the same
+    observation, the agent's action r in [-1, 1]^2 corrects it (``residual_command``), and b is
+    shown in front of the observation as two constant planes (``action_planes``).  Outside
+    ``ActionRepeat``: the base decides once per decision, with its decision period read from
+    the wrappers inside (as a demonstration teacher does in the training env).  The base's
+    ``act`` gets no env: it cannot read the state."""
+
+    def __init__(self, env: gym.Env, base, scale: float):
+        super().__init__(env)
+        self.base, self.scale = base, float(scale)
+        c, h, w = env.observation_space.shape
+        self.observation_space = gym.spaces.Box(0, 255, (c + 2, h, w), np.uint8)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
+        #: the base's command for the next step (set from the latest observation)
+        self.base_action = np.zeros(2, np.float32)
+
+    def _show(self, obs):
+        self.base_action = np.asarray(self.base.act(obs, None), dtype=np.float32)
+        return np.concatenate([action_planes(self.base_action, obs.shape[1:]), obs])
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        self.base.reset(self.env)
+        return self._show(obs), info
+
+    def step(self, action):
+        command = residual_command(self.base_action, action, self.scale)
+        obs, reward, terminated, truncated, info = self.env.step(command)
+        return self._show(obs), reward, terminated, truncated, info
+
+
+class _Decisions:
+    """An env seen as through ``ActionRepeat``: what a base policy's ``reset`` reads (the env,
+    its ``unwrapped`` and ``repeat``), so that it counts time in decisions as in training."""
+
+    def __init__(self, env, repeat: int):
+        self.env, self.repeat, self.unwrapped = env, int(repeat), getattr(env, "unwrapped", env)
+
+
 def make_train_env(config: TrainConfig, **overrides) -> gym.Env:
     """The training env: the registered env with ``config.env`` task parameters, pooled
     observations and action repeat (and the frame memory and last command, if configured)."""
@@ -347,8 +422,12 @@ def make_train_env(config: TrainConfig, **overrides) -> gym.Env:
     env = gym.make(ENV_ID, **kwargs)
     if config.history:
         env = HistoryObservation(env, config.history)
-    env = PooledObservation(env, config.pool)
     env = ActionRepeat(env, config.action_repeat)
+    if config.residual:          # the base sees the frames at full resolution
+        from .baselines import make_baseline
+        env = ResidualAction(env, make_baseline(config.residual, seed=config.seed),
+                             config.residual_scale)
+    env = PooledObservation(env, config.pool)   # of the last frame of each decision
     if config.last_action:
         env = LastActionObservation(env)
     if config.critic_state:
@@ -549,7 +628,8 @@ def collect_demonstrations(config: TrainConfig, model, progress: bool = True):
     """Fly ``config.demo_episodes`` episodes of the training env (seeds ``config.demo_seed``,
     ...) with the baseline ``config.demo_policy``; returns (an n-step buffer holding exactly
     their transitions, the list of outcomes).  Actions are stored scaled to the policy's
-    [-1, 1] box, as SAC stores its own."""
+    [-1, 1] box, as SAC stores its own (with ``residual``: the correction of the base's command
+    that gives the teacher's, so zero when the teacher is the base)."""
     from .baselines import make_baseline
 
     teacher = make_baseline(config.demo_policy, seed=config.demo_seed)
@@ -565,6 +645,9 @@ def collect_demonstrations(config: TrainConfig, model, progress: bool = True):
         done = False
         while not done:
             action = np.asarray(teacher.act(obs, env), dtype=np.float32)
+            if config.residual:      # the correction that turns the base's command into this one
+                base = _find_wrapper(env, ResidualAction)
+                action = np.clip((action - base.base_action) / base.scale, -1.0, 1.0)
             next_obs, reward, terminated, truncated, info = env.step(action)
             done = terminated or truncated
             rows.append((obs, next_obs, model.policy.scale_action(action), reward, done,
@@ -578,6 +661,12 @@ def collect_demonstrations(config: TrainConfig, model, progress: bool = True):
         buffer.add(o[None], no[None], a[None], np.array([r]), np.array([d]),
                    [{"TimeLimit.truncated": timeout}])
     return buffer, outcomes
+
+
+def _find_wrapper(env, kind):
+    while not isinstance(env, kind):
+        env = env.env
+    return env
 
 
 def add_demonstrations(config: TrainConfig, model, progress: bool = True) -> dict:
@@ -598,8 +687,13 @@ class SACAgent:
     training (``act`` must be called every env step, as ``evaluate`` does)."""
 
     def __init__(self, model, pool: int, action_repeat: int, name: str = "sac", history=(),
-                 last_action: bool = False, state_plane: bool = False):
+                 last_action: bool = False, state_plane: bool = False, residual=None,
+                 residual_scale: float = 0.5):
         self.model = model
+        #: residual mode: the frames-only base policy whose command the model corrects
+        #: (``ResidualAction``), and the correction's scale
+        self.residual = residual
+        self.residual_scale = float(residual_scale)
         self.last_action = bool(last_action)
         #: the model was trained with an asymmetric critic: feed a zero state plane, which its
         #: actor ignores (``FrameEncoder``)
@@ -614,6 +708,8 @@ class SACAgent:
     def reset(self, env=None) -> None:
         self._count = 0
         self._action = None
+        if self.residual is not None:
+            self.residual.reset(None if env is None else _Decisions(env, self.action_repeat))
 
     def act(self, obs, env=None) -> np.ndarray:
         obs = np.asarray(obs)
@@ -622,15 +718,32 @@ class SACAgent:
         else:
             self.history.push(obs)
         if self._count % self.action_repeat == 0:
-            pooled = pool_frames(self.history.observation(obs), self.pool)
+            full = self.history.observation(obs)
+            if self.residual is not None:
+                base = np.asarray(self.residual.act(full, None), dtype=np.float32)
+                full = np.concatenate([action_planes(base, full.shape[1:]), full])
+            pooled = pool_frames(full, self.pool)
             if self.last_action:
                 pooled = np.concatenate([action_planes(self._action, pooled.shape[1:]), pooled])
             if self.state_plane:
                 pooled = np.concatenate([state_plane(None, pooled.shape[1:]), pooled])
             action, _ = self.model.predict(pooled, deterministic=True)
+            if self.residual is not None:
+                action = residual_command(base, action, self.residual_scale)
             self._action = np.clip(np.asarray(action, dtype=np.float32), 0.0, 1.0)
         self._count += 1
         return self._action
+
+
+def agent_for(model, config: TrainConfig, name: str = "sac") -> SACAgent:
+    """``model`` acting as trained with ``config`` (memory, planes, residual base)."""
+    base = None
+    if config.residual:
+        from .baselines import make_baseline
+        base = make_baseline(config.residual, seed=config.seed)
+    return SACAgent(model, config.pool, config.action_repeat, name=name, history=config.history,
+                    last_action=config.last_action, state_plane=config.critic_state,
+                    residual=base, residual_scale=config.residual_scale)
 
 
 # -- training loop -------------------------------------------------------------------------------
@@ -676,8 +789,7 @@ def _callbacks(config: TrainConfig, out: Path, state: dict, progress: bool):
             return True
 
         def _validate(self, n: int) -> None:
-            agent = SACAgent(self.model, config.pool, config.action_repeat, history=config.history,
-                             last_action=config.last_action, state_plane=config.critic_state)
+            agent = agent_for(self.model, config)
             result = evaluate(agent, episodes=config.eval_episodes, seed=config.eval_seed,
                               env_kwargs=dict(config.env))
             s = result.summary()
