@@ -387,10 +387,13 @@ class ResidualAction(gym.Wrapper):
         c, h, w = env.observation_space.shape
         self.observation_space = gym.spaces.Box(0, 255, (c + 2, h, w), np.uint8)
         self.action_space = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
-        #: the base's command for the next step (set from the latest observation)
+        #: the observation the base saw last (the frames at full resolution) and its command
+        #: for the next step
+        self.base_obs = None
         self.base_action = np.zeros(2, np.float32)
 
     def _show(self, obs):
+        self.base_obs = obs
         self.base_action = np.asarray(self.base.act(obs, None), dtype=np.float32)
         return np.concatenate([action_planes(self.base_action, obs.shape[1:]), obs])
 
@@ -628,8 +631,9 @@ def collect_demonstrations(config: TrainConfig, model, progress: bool = True):
     """Fly ``config.demo_episodes`` episodes of the training env (seeds ``config.demo_seed``,
     ...) with the baseline ``config.demo_policy``; returns (an n-step buffer holding exactly
     their transitions, the list of outcomes).  Actions are stored scaled to the policy's
-    [-1, 1] box, as SAC stores its own (with ``residual``: the correction of the base's command
-    that gives the teacher's, so zero when the teacher is the base)."""
+    [-1, 1] box, as SAC stores its own.  With ``residual`` the teacher sees what the base sees
+    (the full-resolution frames) and the correction of the base's command that gives the
+    teacher's is stored (zero when the teacher is the base)."""
     from .baselines import make_baseline
 
     teacher = make_baseline(config.demo_policy, seed=config.demo_seed)
@@ -643,11 +647,13 @@ def collect_demonstrations(config: TrainConfig, model, progress: bool = True):
         obs, _ = env.reset(seed=config.demo_seed + i)
         teacher.reset(env)
         done = False
+        residual = _find_wrapper(env, ResidualAction) if config.residual else None
         while not done:
-            action = np.asarray(teacher.act(obs, env), dtype=np.float32)
-            if config.residual:      # the correction that turns the base's command into this one
-                base = _find_wrapper(env, ResidualAction)
-                action = np.clip((action - base.base_action) / base.scale, -1.0, 1.0)
+            if residual is None:
+                action = np.asarray(teacher.act(obs, env), dtype=np.float32)
+            else:    # the teacher sees what the base sees; stored: the correction to its command
+                action = np.asarray(teacher.act(residual.base_obs, env), dtype=np.float32)
+                action = np.clip((action - residual.base_action) / residual.scale, -1.0, 1.0)
             next_obs, reward, terminated, truncated, info = env.step(action)
             done = terminated or truncated
             rows.append((obs, next_obs, model.policy.scale_action(action), reward, done,

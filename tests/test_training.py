@@ -222,7 +222,8 @@ def test_history_validated(history):
 
 def _decisions_beside_training(cfg, commands, seed, **agent_options):
     """Fly ``SACAgent`` (its model a spy answering ``commands`` in turn) in the plain env
-    beside the training env of ``cfg``, both given the agent's actions; yield, per decision,
+    beside the training env of ``cfg``, both given the agent's actions (a residual training env
+    the model's command, which it turns into the brakes itself); yield, per decision,
     (what the model was shown, the training env's observation then, the agent's action, the
     training env's next observation)."""
     from alhat_mj.training import SACAgent, make_train_env
@@ -238,15 +239,16 @@ def _decisions_beside_training(cfg, commands, seed, **agent_options):
             return commands[len(seen) - 1], None
 
     agent = SACAgent(Spy(), cfg.pool, cfg.action_repeat, history=cfg.history, **agent_options)
-    agent.reset()
+    agent.reset(plain.unwrapped)
     try:
-        for _ in commands:
+        for command in commands:
             action = agent.act(obs)                     # a decision: the model is asked
             shown = seen[-1]
             obs, *_ = plain.step(action)
             agent.act(obs)                              # held (action repeat 2)
             obs, *_ = plain.step(action)
-            next_t, *_ = train_env.step(action)
+            # a residual training env takes the model's correction, the others the brakes
+            next_t, *_ = train_env.step(command if cfg.residual else action)
             yield shown, obs_t, action, next_t
             obs_t = next_t
         assert len(seen) == len(commands)
@@ -356,3 +358,101 @@ def test_critic_state_run_actor_ignores_the_state_and_agent_matches_training(tmp
     for shown, obs_t, _, _ in _decisions_beside_training(cfg, commands, seed=3, state_plane=True):
         assert obs_t[0].any() and not shown[0].any()
         np.testing.assert_array_equal(shown[1:], obs_t[1:])
+
+
+# -- residual policy learning (the agent corrects a frames-only baseline's command) ---------------
+@pytest.mark.parametrize("changes, match", [
+    (dict(residual="vector-field"), "residual"),         # privileged: reads the state
+    (dict(residual="circle-heuristic", residual_scale=0.0), "residual_scale"),
+    (dict(residual="circle-heuristic", residual_scale=1.5), "residual_scale"),
+    (dict(residual="circle-heuristic", last_action=True), "last_action"),
+])
+def test_residual_parameters_validated(changes, match):
+    with pytest.raises(ValueError, match=match):
+        TrainConfig(**changes)
+
+
+def test_residual_command_adds_the_scaled_correction_and_clips():
+    from alhat_mj.training import residual_command
+    np.testing.assert_allclose(residual_command([0.5, 1.0], [0.5, -1.0], 0.5), [0.75, 0.5])
+    np.testing.assert_allclose(residual_command([1.0, 0.0], [1.0, -1.0], 0.5), [1.0, 0.0])
+    np.testing.assert_allclose(residual_command([0.2, 0.2], [3.0, -3.0], 1.0), [1.0, 0.0])
+
+
+def test_zero_correction_flies_the_base_exactly():
+    """A residual training env given zero corrections flies the episode its base flies in the
+    plain training env (same return, outcome, length), and shows the base's command."""
+    from alhat_mj.baselines import make_baseline
+    from alhat_mj.training import ResidualAction, make_train_env
+    cfg = TrainConfig(env=ENV, history=(10,), residual="circle-heuristic")
+    runs = []
+    for residual in (True, False):
+        env = make_train_env(cfg if residual else cfg.replace(residual=""))
+        base = make_baseline("circle-heuristic")
+        obs, _ = env.reset(seed=11)
+        base.reset(env)
+        total, done, n, commands = 0.0, False, 0, []
+        while not done:
+            if residual:
+                wrapper = env
+                while not isinstance(wrapper, ResidualAction):
+                    wrapper = wrapper.env
+                commands.append(wrapper.base_action.copy())
+                np.testing.assert_array_equal(obs[:2, 0, 0], np.rint(255 * commands[-1]))
+                action = np.zeros(2, np.float32)
+            else:
+                action = base.act(obs, env)
+                commands.append(action)
+            obs, reward, terminated, truncated, info = env.step(action)
+            total, done, n = total + reward, terminated or truncated, n + 1
+        runs.append((info["outcome"], total, n, np.array(commands)))
+        env.close()
+    (o1, r1, n1, c1), (o2, r2, n2, c2) = runs
+    assert (o1, n1) == (o2, n2) and r1 == r2 and n1 > 50
+    np.testing.assert_array_equal(c1, c2)
+    assert c1.max() == 1.0                        # it commits to a full-brake circle
+
+
+def test_residual_demonstrations_are_the_corrections_of_the_base():
+    """Demonstrations in residual mode store the correction that turns the base's command into
+    the teacher's, the teacher seeing the frames the base sees (full resolution): zero when the
+    teacher is the base; the teacher's brakes themselves over the straight base (b = 0) with
+    scale 1, i.e. the stored actions of an unpooled plain env mapped back from SAC's [-1, 1]
+    box."""
+    from alhat_mj.training import build_model, collect_demonstrations, make_train_env
+    kw = dict(env=ENV, buffer_size=100, demo_policy="circle-heuristic", demo_episodes=1,
+              demo_seed=100_003)
+    stored = {}
+    for name, cfg in (("plain", TrainConfig(**kw, pool=1)),
+                      ("self", TrainConfig(**kw, residual="circle-heuristic")),
+                      ("straight", TrainConfig(**kw, residual="straight", residual_scale=1.0))):
+        model = build_model(cfg, make_train_env(cfg))
+        buf, (outcome,) = collect_demonstrations(cfg, model, progress=False)
+        stored[name] = buf.actions[:buf.size(), 0]
+    assert not stored["self"].any() and len(stored["self"]) > 20
+    np.testing.assert_allclose(stored["straight"], (stored["plain"] + 1) / 2, atol=1e-6)
+    assert stored["straight"].max() == 1.0
+
+
+def test_residual_run_trains_ships_and_acts_like_in_training(tmp_path):
+    """A residual run ships a policy that builds its base again; at every decision the agent
+    shows the model what the training env shows (the base's command in front), and flies
+    clip(b + scale r, 0, 1) for the model's correction r."""
+    from alhat_mj.baselines import CircleHeuristicPolicy
+    from alhat_mj.training import residual_command
+    cfg = TrainConfig(total_steps=40, learning_starts=20, buffer_size=200, batch_size=16,
+                      eval_every=40, eval_episodes=1, checkpoint_every=40, env=ENV,
+                      torch_threads=1, history=(4,), residual="circle-heuristic",
+                      residual_scale=0.5, demo_policy="circle-heuristic", demo_episodes=1,
+                      bc_weight=0.4)
+    model = train(cfg, tmp_path / "run", progress=False)
+    assert model.observation_space.shape[0] == 2 + 1 + 4
+    policy = load_policy(ship_policy(tmp_path / "run", tmp_path / "policy"), ENV)
+    assert isinstance(policy.residual, CircleHeuristicPolicy) and policy.residual_scale == 0.5
+    commands = [np.array([0.8 - 0.2 * k, -0.5 + 0.1 * k], np.float32) for k in range(12)]
+    decisions = _decisions_beside_training(cfg, commands, seed=5, residual=CircleHeuristicPolicy(),
+                                           residual_scale=0.5)
+    for k, (shown, obs_t, action, _) in enumerate(decisions):
+        np.testing.assert_array_equal(shown, obs_t)
+        base = shown[:2, 0, 0] / 255.0
+        np.testing.assert_allclose(action, residual_command(base, commands[k], 0.5), atol=0.003)
