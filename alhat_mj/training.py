@@ -418,7 +418,8 @@ class _Decisions:
 
 def make_train_env(config: TrainConfig, **overrides) -> gym.Env:
     """The training env: the registered env with ``config.env`` task parameters, pooled
-    observations and action repeat (and the frame memory and last command, if configured)."""
+    observations and action repeat (and the frame memory, residual base, last command and
+    state plane, if configured)."""
     from . import ENV_ID  # noqa: F401  (registration)
     kwargs = dict(config.env)
     kwargs.update(overrides)

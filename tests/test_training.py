@@ -380,14 +380,15 @@ def test_residual_command_adds_the_scaled_correction_and_clips():
 
 
 def test_zero_correction_flies_the_base_exactly():
-    """A residual training env given zero corrections flies the episode its base flies in the
-    plain training env (same return, outcome, length), and shows the base's command."""
+    """A residual training env given zero corrections flies the episode its base flies in an
+    unpooled plain training env (the base sees the full-resolution frames in both: same return,
+    outcome, length, commands), and shows the base's command."""
     from alhat_mj.baselines import make_baseline
     from alhat_mj.training import ResidualAction, make_train_env
     cfg = TrainConfig(env=ENV, history=(10,), residual="circle-heuristic")
     runs = []
     for residual in (True, False):
-        env = make_train_env(cfg if residual else cfg.replace(residual=""))
+        env = make_train_env(cfg if residual else cfg.replace(residual="", pool=1))
         base = make_baseline("circle-heuristic")
         obs, _ = env.reset(seed=11)
         base.reset(env)
