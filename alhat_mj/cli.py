@@ -235,8 +235,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     ev = sub.add_parser("evaluate", help="deterministic evaluation on seeded episodes, with honest statistics")
     ev.add_argument("--policy", default=None, metavar="NAME_OR_PATH",
-                    help=f"a baseline ({', '.join(BASELINES)}) or a saved "
-                         "policy folder / model.zip (default: the shipped policy)")
+                    help=f"a baseline ({', '.join(BASELINES)}), a saved "
+                         "policy folder / model.zip, or a training run's folder (its best "
+                         "model) / one of its model_N.zip (default: the shipped policy)")
     ev.add_argument("--episodes", type=int, default=100, help="episodes (default 100)")
     ev.add_argument("--seed", type=int, default=1000, help="seeds S, S+1, ... (default 1000)")
     ev.add_argument("--backend", choices=("camera", "analytic"), default="camera",

@@ -13,7 +13,7 @@ import json
 import zipfile
 from pathlib import Path
 
-__all__ = ["PolicyLoadError", "SHIPPED_POLICY", "load_policy", "ship_policy"]
+__all__ = ["PolicyLoadError", "SHIPPED_POLICY", "load_policy", "run_metadata", "ship_policy"]
 
 #: the shipped trained policy (committed)
 SHIPPED_POLICY = Path(__file__).resolve().parent.parent / "policies" / "sac_default"
@@ -33,7 +33,9 @@ def load_policy(name_or_path: str | Path | None = None, env_kwargs: dict | None 
     """A policy object (``name``, ``reset(env)``, ``act(obs, env)``).
 
     ``name_or_path``: a baseline name (``alhat_mj.baselines.BASELINES``), a saved SAC policy
-    folder or its ``model.zip``, or None for the shipped policy.  ``env_kwargs`` are the task
+    folder or its ``model.zip``, a training run's folder (its ``best_model.zip``) or one of its
+    models (``model_N.zip``, ``final_model.zip``, ...; metadata from the run's config and
+    state, as ``ship_policy`` would write them), or None for the shipped policy.  ``env_kwargs`` are the task
     parameters of the env it will act in (to check the observation shape).
     """
     from .baselines import BASELINES, make_baseline
@@ -41,16 +43,22 @@ def load_policy(name_or_path: str | Path | None = None, env_kwargs: dict | None 
         return make_baseline(str(name_or_path), seed=seed)
     path = Path(name_or_path) if name_or_path is not None else SHIPPED_POLICY
     folder = path.parent if path.suffix == ".zip" else path
-    model_file = path if path.suffix == ".zip" else path / "model.zip"
+    run = _is_run(folder) and not (folder / "metadata.json").is_file()
+    model_file = (path if path.suffix == ".zip" else
+                  path / ("best_model.zip" if run else "model.zip"))
     if not model_file.is_file():
         known = ", ".join(sorted(BASELINES))
         raise PolicyLoadError(f"policy {str(name_or_path)!r} is neither a baseline ({known}) nor "
                               f"a saved policy: {model_file} does not exist")
     meta_file = folder / "metadata.json"
-    if not meta_file.is_file():
-        raise PolicyLoadError(f"policy {folder}: metadata.json is missing next to {model_file.name}")
+    if not meta_file.is_file() and not run:
+        raise PolicyLoadError(f"policy {folder}: metadata.json is missing next to {model_file.name}"
+                              f" (and it is not a training run's folder)")
     try:
-        meta = json.loads(meta_file.read_text())
+        # a training run's model (best_model.zip, model_N.zip, ...): its metadata as shipping
+        # it would write them
+        meta = (run_metadata(folder, model_file.name) if run else
+                json.loads(meta_file.read_text()))
         pool = int(meta["pool"])
         repeat = int(meta["action_repeat"])
         expected = tuple(meta["env_observation_shape"])
@@ -61,7 +69,8 @@ def load_policy(name_or_path: str | Path | None = None, env_kwargs: dict | None 
         residual = str(config.get("residual", ""))
         residual_scale = float(config.get("residual_scale", 0.5))
     except (ValueError, KeyError, TypeError) as exc:
-        raise PolicyLoadError(f"policy {folder}: metadata.json is unreadable ({exc})") from None
+        what = "the run's config.json / state.json are" if run else "metadata.json is"
+        raise PolicyLoadError(f"policy {folder}: {what} unreadable ({exc})") from None
     actual = _env_observation_shape(env_kwargs)
     if actual != expected:
         raise PolicyLoadError(f"policy {folder} was trained for observations of shape "
@@ -92,21 +101,20 @@ def load_policy(name_or_path: str | Path | None = None, env_kwargs: dict | None 
                     residual_scale=residual_scale)
 
 
-def ship_policy(run: str | Path, dest: str | Path = SHIPPED_POLICY, which: str = "best_model.zip",
-                recipe: str = "training/configs/default.toml") -> Path:
-    """Copy a run's model into ``dest`` with its metadata (config, the recipe file it came
-    from, seed, env, commit, demonstrations, curve)."""
-    import shutil
+def _is_run(folder: Path) -> bool:
+    """Whether ``folder`` is a training run's output folder (``alhat_mj.training.train``)."""
+    return (folder / "config.json").is_file() and (folder / "state.json").is_file()
 
+
+def run_metadata(run: str | Path, which: str = "best_model.zip",
+                 recipe: str = "training/configs/default.toml") -> dict:
+    """The metadata of the model ``which`` of the training run in ``run`` (config, the recipe
+    file it came from, seed, env, commit, demonstrations, its validation row)."""
     from .training import TrainConfig
-    run, dest = Path(run), Path(dest)
+    run = Path(run)
     config = json.loads((run / "config.json").read_text())
     state = json.loads((run / "state.json").read_text())
     cfg = TrainConfig(**config)
-    dest.mkdir(parents=True, exist_ok=True)
-    shutil.copyfile(run / which, dest / "model.zip")
-    if (run / "curve.csv").is_file():
-        shutil.copyfile(run / "curve.csv", dest / "curve.csv")
     # the validation row of the model shipped: best_model.zip -> the run's best; model_N.zip ->
     # the row at N decisions (runs keep one model per point of their curve)
     curve = state.get("curve") or []
@@ -122,5 +130,19 @@ def ship_policy(run: str | Path, dest: str | Path = SHIPPED_POLICY, which: str =
                 trained_decisions=state.get("num_timesteps"), wall_s=state.get("wall_s"),
                 peak_rss_mb=state.get("peak_rss_mb"), recipe=recipe,
                 demonstrations=state.get("demonstrations"), resumed=state.get("resumed", []))
+    return meta
+
+
+def ship_policy(run: str | Path, dest: str | Path = SHIPPED_POLICY, which: str = "best_model.zip",
+                recipe: str = "training/configs/default.toml") -> Path:
+    """Copy a run's model ``which`` into ``dest`` with its metadata (``run_metadata``) and the
+    run's curve."""
+    import shutil
+    run, dest = Path(run), Path(dest)
+    meta = run_metadata(run, which, recipe)
+    dest.mkdir(parents=True, exist_ok=True)
+    shutil.copyfile(run / which, dest / "model.zip")
+    if (run / "curve.csv").is_file():
+        shutil.copyfile(run / "curve.csv", dest / "curve.csv")
     (dest / "metadata.json").write_text(json.dumps(meta, indent=1))
     return dest

@@ -68,6 +68,25 @@ def test_ship_reload_evaluate_deterministic(run, tmp_path):
                                     "time_limit")
 
 
+def test_a_run_and_its_models_load_without_shipping(run, tmp_path):
+    """``--policy RUN`` loads the run's best model and ``--policy RUN/model_N.zip`` that model,
+    acting exactly as the shipped copy; a folder that is neither a run nor shipped is refused."""
+    cfg, out = run
+    shipped = evaluate(load_policy(ship_policy(out, tmp_path / "p60", which="model_60.zip"), ENV),
+                       episodes=1, seed=7, env_kwargs=ENV)
+    direct = evaluate(load_policy(out / "model_60.zip", ENV), episodes=1, seed=7, env_kwargs=ENV)
+    assert direct.to_dict()["records"] == shipped.to_dict()["records"]
+    best = evaluate(load_policy(out, ENV), episodes=1, seed=7, env_kwargs=ENV)
+    shipped_best = evaluate(load_policy(ship_policy(out, tmp_path / "pb"), ENV), episodes=1,
+                            seed=7, env_kwargs=ENV)
+    assert best.to_dict()["records"] == shipped_best.to_dict()["records"]
+    loose = tmp_path / "loose"
+    loose.mkdir()
+    (loose / "model.zip").write_bytes((out / "model_60.zip").read_bytes())
+    with pytest.raises(PolicyLoadError, match="metadata.json is missing.*not a training run"):
+        load_policy(loose, ENV)
+
+
 def test_wrong_observation_shape_refused(run, tmp_path):
     dest = ship_policy(run[1], tmp_path / "policy")
     with pytest.raises(PolicyLoadError, match=r"trained for observations of shape \(4, 32, 32\)"):
