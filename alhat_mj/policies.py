@@ -54,6 +54,7 @@ def load_policy(name_or_path: str | Path | None = None, env_kwargs: dict | None 
     if not meta_file.is_file() and not run:
         raise PolicyLoadError(f"policy {folder}: metadata.json is missing next to {model_file.name}"
                               f" (and it is not a training run's folder)")
+    from .training import TrainConfig
     try:
         # a training run's model (best_model.zip, model_N.zip, ...): its metadata as shipping
         # it would write them
@@ -62,12 +63,9 @@ def load_policy(name_or_path: str | Path | None = None, env_kwargs: dict | None 
         pool = int(meta["pool"])
         repeat = int(meta["action_repeat"])
         expected = tuple(meta["env_observation_shape"])
-        config = meta.get("config") or {}
-        history = tuple(int(k) for k in config.get("history", ()))
-        last_action = bool(config.get("last_action", False))
-        critic_state = bool(config.get("critic_state", False))
-        residual = str(config.get("residual", ""))
-        residual_scale = float(config.get("residual_scale", 0.5))
+        # the training config (validated; keys a policy predates take their defaults)
+        config = TrainConfig(**{**(meta.get("config") or {}), "pool": pool,
+                                "action_repeat": repeat})
     except (ValueError, KeyError, TypeError) as exc:
         what = "the run's config.json / state.json are" if run else "metadata.json is"
         raise PolicyLoadError(f"policy {folder}: {what} unreadable ({exc})") from None
@@ -79,10 +77,7 @@ def load_policy(name_or_path: str | Path | None = None, env_kwargs: dict | None 
         raise PolicyLoadError(f"policy {model_file} is not a valid zip file (corrupt or truncated)")
     from stable_baselines3 import SAC
 
-    from .training import RESIDUAL_BASES, ShiftAugmentedReplayBuffer, SACAgent
-    if residual and residual not in RESIDUAL_BASES:
-        raise PolicyLoadError(f"policy {folder}: metadata names the residual base {residual!r}, "
-                              f"not one of {list(RESIDUAL_BASES)}")
+    from .training import ShiftAugmentedReplayBuffer, agent_for
     try:
         model = SAC.load(model_file, device="cpu",
                          custom_objects=dict(replay_buffer_class=ShiftAugmentedReplayBuffer))
@@ -90,15 +85,12 @@ def load_policy(name_or_path: str | Path | None = None, env_kwargs: dict | None 
         raise PolicyLoadError(f"policy {model_file} could not be loaded: "
                               f"{type(exc).__name__}: {exc}") from None
     c, h, w = expected
-    want = (critic_state + 2 * last_action + 2 * bool(residual) + c + len(history), h // pool,
-            w // pool)
+    want = (config.critic_state + 2 * config.last_action + 2 * bool(config.residual) + c
+            + len(config.history), h // pool, w // pool)
     if tuple(model.observation_space.shape) != want:
         raise PolicyLoadError(f"policy {model_file}: the model expects {tuple(model.observation_space.shape)}"
                               f" but its metadata implies {want}")
-    base = make_baseline(residual, seed=int(meta.get("seed", 0))) if residual else None
-    return SACAgent(model, pool, repeat, name=meta.get("name", folder.name), history=history,
-                    last_action=last_action, state_plane=critic_state, residual=base,
-                    residual_scale=residual_scale)
+    return agent_for(model, config, name=meta.get("name", folder.name))
 
 
 def _is_run(folder: Path) -> bool:

@@ -106,7 +106,7 @@ def compare_recipes(recipes: dict[str, tuple[Path, dict]]) -> str:
             demo += ", critic sees the state"
         if config.get("residual"):
             demo += (f", corrects {config['residual']} "
-                     f"(scale {config.get('residual_scale', 0.5):g})")
+                     f"(scale {config['residual_scale']:g})")
         if config.get("seed"):
             demo += f", seed {config['seed']}"
         lines.append(f"| {name} (action repeat {config.get('action_repeat', '?')}{demo}) "

@@ -639,6 +639,7 @@ def collect_demonstrations(config: TrainConfig, model, progress: bool = True):
 
     teacher = make_baseline(config.demo_policy, seed=config.demo_seed)
     env = make_train_env(config)
+    residual = _find_wrapper(env, ResidualAction) if config.residual else None
     rows, outcomes = [], []
     episodes = range(config.demo_episodes)
     if progress:
@@ -648,7 +649,6 @@ def collect_demonstrations(config: TrainConfig, model, progress: bool = True):
         obs, _ = env.reset(seed=config.demo_seed + i)
         teacher.reset(env)
         done = False
-        residual = _find_wrapper(env, ResidualAction) if config.residual else None
         while not done:
             if residual is None:
                 action = np.asarray(teacher.act(obs, env), dtype=np.float32)
