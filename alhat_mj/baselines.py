@@ -1,7 +1,8 @@
 """Non-learned baseline policies of the landing task, behind one small policy protocol.
 
-Protocol (``Policy``): a policy has a ``name``, ``reset(env)`` — called after every
-``env.reset`` with the *unwrapped* ``ParafoilALHATEnv`` — and ``act(obs, env)``, which maps
+Protocol (``Policy``): a policy has a ``name``, ``reset(env, repeat=None)`` — called after every
+``env.reset`` with the *unwrapped* ``ParafoilALHATEnv`` (``repeat``: see ``Policy.reset``) — and
+``act(obs, env)``, which maps
 the frame stack ``obs`` (uint8 (n_o, V, U), ``alhat_mj.envs``) to the brake commands
 ``np.float32 [left, right]`` in [0, 1].  Evaluation (``alhat_mj.evaluation``) and rendering
 drive every policy through it.
@@ -36,6 +37,8 @@ from typing import Callable, Protocol, runtime_checkable
 
 import numpy as np
 
+from .task import TaskConfig
+
 __all__ = ["Policy", "StraightPolicy", "RandomPolicy", "VectorFieldPolicy",
            "ImageHeuristicPolicy", "CircleHeuristicPolicy", "BASELINES", "make_baseline", "differential_brakes"]
 
@@ -46,8 +49,12 @@ class Policy(Protocol):
 
     name: str
 
-    def reset(self, env) -> None:
-        """Called after each ``env.reset``; ``env`` is the unwrapped ``ParafoilALHATEnv``."""
+    def reset(self, env, repeat: int | None = None) -> None:
+        """Called after each ``env.reset``; ``env`` is the unwrapped ``ParafoilALHATEnv``.
+        ``repeat``: the policy is asked once per decision of ``repeat`` control steps (an agent
+        trained with action repeat drives a residual base so); None: every control step, or as
+        often as the ``ActionRepeat`` wrappers around ``env`` say.  Only policies that count
+        time (the circle heuristic) use it."""
 
     def act(self, obs: np.ndarray, env) -> np.ndarray:
         """Brake commands (left, right), float32 shape (2,), in [0, 1]."""
@@ -79,7 +86,7 @@ class StraightPolicy:
     def __init__(self, seed: int = 0):
         del seed
 
-    def reset(self, env) -> None:
+    def reset(self, env, repeat: int | None = None) -> None:
         pass
 
     def act(self, obs, env) -> np.ndarray:
@@ -100,7 +107,7 @@ class RandomPolicy:
         self.seed = int(seed)
         self.rng = np.random.default_rng(self.seed)
 
-    def reset(self, env) -> None:
+    def reset(self, env, repeat: int | None = None) -> None:
         env = _unwrapped(env)
         centres = np.ascontiguousarray(env.task.hazards.centers, dtype=np.float64)
         key = zlib.crc32(centres.tobytes()) ^ zlib.crc32(
@@ -213,7 +220,7 @@ class VectorFieldPolicy:
         self._side: float | None = None
         self.last_target: np.ndarray | None = None    # p of step 1 (diagnostics)
 
-    def reset(self, env) -> None:
+    def reset(self, env, repeat: int | None = None) -> None:
         self._prev_psi = None
         self._side = None
         self.last_target = None
@@ -359,7 +366,7 @@ class ImageHeuristicPolicy:
         self.loiter_side = 1 if loiter_side >= 0 else -1
         self._cache: dict = {}
 
-    def reset(self, env) -> None:
+    def reset(self, env, repeat: int | None = None) -> None:
         """Nothing of ``env`` is read (the policy is memoryless)."""
 
     def _weights(self, shape):
@@ -421,8 +428,9 @@ class CircleHeuristicPolicy(ImageHeuristicPolicy):
     at h_lo <= h checks a disc of the true ground that contains the needed one (its centre and
     radius both scale by h/h_lo >= 1, and |centre| <= r), so a commitment is safe whatever h_0
     was.  ``fovy``, ``eta``, the spawn heights and the decision period (control timestep times
-    any ``ActionRepeat`` wrapper's ``repeat``) are read from the env at ``reset``: camera and
-    task constants, not state; elapsed time is counted in calls of ``act``.
+    ``reset``'s ``repeat``, or else any ``ActionRepeat`` wrapper's) are read from the env at
+    ``reset`` (without one, from the default ``TaskConfig``): camera and task constants, not
+    state; elapsed time is counted in calls of ``act``.
 
     Arguments (besides ``ImageHeuristicPolicy``'s):
         circle_ahead, circle_side, circle_reach   the full-brake circle above [m]
@@ -448,23 +456,22 @@ class CircleHeuristicPolicy(ImageHeuristicPolicy):
         self.min_sink = float(min_sink)
         self.max_sink = float(max_sink)
         self.min_pixels = int(min_pixels)
-        self.fovy, self.eta, self.h0_min, self.period = 60.0, 0.5, 100.0, 0.1
-        self.committed = 0
-        self._h_lo = None
-        self._calls = 0
+        self.reset(None)
 
-    def reset(self, env) -> None:
-        """Read the camera and task constants of ``env`` (if given); forget the commitment."""
-        if env is not None:
-            base = _unwrapped(env)
-            cfg = base.task.config
-            self.fovy, self.eta = float(cfg.fovy), float(cfg.eta)
-            self.h0_min = float(cfg.spawn_height[0])
+    def reset(self, env, repeat: int | None = None) -> None:
+        """Read the camera and task constants of ``env`` (without one: the default
+        ``TaskConfig``'s) and the decision period (``Policy.reset``); forget the commitment."""
+        cfg = TaskConfig() if env is None else _unwrapped(env).task.config
+        self.fovy, self.eta = float(cfg.fovy), float(cfg.eta)
+        self.h0_min = float(cfg.spawn_height[0])
+        if repeat is None:
             repeat, e = 1, env
             while e is not None:
                 repeat *= int(getattr(e, "repeat", 1))
                 e = getattr(e, "env", None)
-            self.period = float(cfg.control_timestep) * repeat
+        elif int(repeat) != repeat or repeat < 1:
+            raise ValueError(f"repeat must be a positive whole number of control steps, got {repeat!r}")
+        self.period = float(cfg.control_timestep) * int(repeat)
         self.committed = 0
         self._h_lo = None
         self._calls = 0

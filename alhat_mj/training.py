@@ -408,14 +408,6 @@ class ResidualAction(gym.Wrapper):
         return self._show(obs), reward, terminated, truncated, info
 
 
-class _Decisions:
-    """An env seen as through ``ActionRepeat``: what a base policy's ``reset`` reads (the env,
-    its ``unwrapped`` and ``repeat``), so that it counts time in decisions as in training."""
-
-    def __init__(self, env, repeat: int):
-        self.env, self.repeat, self.unwrapped = env, int(repeat), getattr(env, "unwrapped", env)
-
-
 def make_train_env(config: TrainConfig, **overrides) -> gym.Env:
     """The training env: the registered env with ``config.env`` task parameters, pooled
     observations and action repeat (and the frame memory, residual base, last command and
@@ -716,7 +708,8 @@ class SACAgent:
         self._count = 0
         self._action = None
         if self.residual is not None:
-            self.residual.reset(None if env is None else _Decisions(env, self.action_repeat))
+            # the base decides once per decision, as in training (``ResidualAction``)
+            self.residual.reset(env, repeat=self.action_repeat)
 
     def act(self, obs, env=None) -> np.ndarray:
         obs = np.asarray(obs)

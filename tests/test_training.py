@@ -454,6 +454,22 @@ def test_residual_demonstrations_are_the_corrections_of_the_base():
     assert stored["straight"].max() == 1.0
 
 
+def test_residual_base_counts_time_in_decisions_with_or_without_env():
+    """The agent resets its residual base to the training decision period (control timestep x
+    action repeat) whether or not it is given the env; a bad repeat is refused by name."""
+    from alhat_mj.baselines import CircleHeuristicPolicy
+    from alhat_mj.training import SACAgent
+    env = gym.make(ENV_ID, **ENV)
+    env.reset(seed=3)
+    for given in (None, env.unwrapped):
+        agent = SACAgent(None, pool=2, action_repeat=3, residual=CircleHeuristicPolicy())
+        agent.reset(given)
+        assert agent.residual.period == pytest.approx(0.3)
+    with pytest.raises(ValueError, match="repeat must be .* got 0"):
+        CircleHeuristicPolicy().reset(None, repeat=0)
+    env.close()
+
+
 def test_residual_run_trains_ships_and_acts_like_in_training(tmp_path):
     """A residual run ships a policy that builds its base again; at every decision the agent
     shows the model what the training env shows (the base's command in front), and flies
