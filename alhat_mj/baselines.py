@@ -40,7 +40,7 @@ import numpy as np
 from .task import TaskConfig
 
 __all__ = ["Policy", "StraightPolicy", "RandomPolicy", "VectorFieldPolicy",
-           "ImageHeuristicPolicy", "CircleHeuristicPolicy", "BASELINES", "make_baseline", "differential_brakes"]
+           "SeenMapVectorFieldPolicy", "ImageHeuristicPolicy", "CircleHeuristicPolicy", "BASELINES", "make_baseline", "differential_brakes"]
 
 
 @runtime_checkable
@@ -226,6 +226,10 @@ class VectorFieldPolicy:
         self.last_target = None
 
     # -- pieces of the law ----------------------------------------------------------------
+    def known_hazards(self, env):
+        """The hazards the law steers around: the true map ``env.task.hazards``."""
+        return env.task.hazards
+
     def glide_range(self, physics) -> float:
         """L of step 1 [m]."""
         v = physics.confluence_velocity()
@@ -282,7 +286,7 @@ class VectorFieldPolicy:
         """e of steps 4-5 [rad] (> 0: turn left)."""
         env = _unwrapped(env)
         physics = env.physics
-        hazards = env.task.hazards
+        hazards = self.known_hazards(env)
         h = np.asarray(physics.heading(), dtype=float)
         glide = self.glide_range(physics)
         position = physics.payload_position()[:2]
@@ -312,6 +316,43 @@ class VectorFieldPolicy:
         self._prev_psi = psi
         error = self.heading_error(env)
         return differential_brakes(self.heading_gain * error - self.rate_gain * omega)
+
+
+class SeenMapVectorFieldPolicy(VectorFieldPolicy):
+    """The vector-field law steering around only the hazards the agent's camera has shown so
+    far in the episode: a diagnostic of how much of the law's record rests on hazards no frame
+    ever held (privileged still: it reads the state, to place what it saw without error).
+
+    A hazard is *seen* once the ground point of a pixel centre of a frame lies inside it, the
+    pixels and pose being those of the frame just observed (eq. 16 with the task's
+    ``image_size`` and ``fovy``; the analytic backend's test, ``AnalyticCamera``).  ``act``
+    must be called after every observation (as ``evaluate`` does).  Gains: ``VectorFieldPolicy``'s.
+    """
+
+    name = "vector-field-seen"
+
+    def reset(self, env, repeat: int | None = None) -> None:
+        super().reset(env, repeat)
+        self.seen: np.ndarray | None = None       # (N,) bool: hazard i shown by some frame
+
+    def known_hazards(self, env):
+        from .hazards import HazardField
+        from .observation import footprint_reach, ground_points
+        hazards, cfg, physics = env.task.hazards, env.task.config, env.physics
+        if self.seen is None:
+            self.seen = np.zeros(len(hazards), dtype=bool)
+        c = physics.confluence_position()
+        reach = np.linalg.norm(hazards.centers - c[:2], axis=1)
+        near = np.flatnonzero(~self.seen & (reach <= c[2] * footprint_reach(
+            cfg.image_size, cfg.fovy) + hazards.semi_axes.max(axis=1)))
+        if near.size:
+            points = ground_points(cfg.image_size, cfg.fovy, c, physics.heading()).reshape(-1, 2)
+            sub = HazardField(hazards.centers[near], hazards.semi_axes[near], hazards.angles[near])
+            xl, yl = sub.local_coordinates(points)
+            inside = (xl / sub.semi_axes[:, 0]) ** 2 + (yl / sub.semi_axes[:, 1]) ** 2 <= 1.0
+            self.seen[near[inside.any(axis=0)]] = True
+        m = self.seen
+        return HazardField(hazards.centers[m], hazards.semi_axes[m], hazards.angles[m])
 
 
 class ImageHeuristicPolicy:
@@ -533,6 +574,7 @@ BASELINES: dict[str, Callable[..., Policy]] = {
     StraightPolicy.name: StraightPolicy,
     RandomPolicy.name: RandomPolicy,
     VectorFieldPolicy.name: VectorFieldPolicy,
+    SeenMapVectorFieldPolicy.name: SeenMapVectorFieldPolicy,
     ImageHeuristicPolicy.name: ImageHeuristicPolicy,
     CircleHeuristicPolicy.name: CircleHeuristicPolicy,
 }

@@ -18,7 +18,8 @@ from pathlib import Path
 __all__ = ["run_results", "plot_curve", "archive_curve", "recipe_curves", "compare_recipes",
            "render_episode", "demo"]
 
-BASELINE_ORDER = ("straight", "random", "vector-field", "image-heuristic", "circle-heuristic")
+BASELINE_ORDER = ("straight", "random", "vector-field", "vector-field-seen", "image-heuristic",
+                  "circle-heuristic")
 #: validation curves (``NAME_curve.csv``) and configs (``NAME_config.json``) of the recipes
 #: compared with the shipped one
 CURVES_DIR = Path(__file__).resolve().parent.parent / "training" / "curves"
@@ -156,7 +157,10 @@ def run_results(policy_dir: Path, episodes: int = 200, seed: int = 1000, out: Pa
              f"percentage points of safe landings; SAC minus vector-field: "
              f"{100 * (sac['safe_landing'] - by['vector-field']['safe_landing']):+.1f}; SAC minus "
              f"circle-heuristic (the best frames-only law): "
-             f"{100 * (sac['safe_landing'] - by['circle-heuristic']['safe_landing']):+.1f}."]
+             f"{100 * (sac['safe_landing'] - by['circle-heuristic']['safe_landing']):+.1f}; "
+             f"vector-field-seen, the same law steering around only the hazards the camera has "
+             f"shown so far (remembered and placed without error), minus vector-field: "
+             f"{100 * (by['vector-field-seen']['safe_landing'] - by['vector-field']['safe_landing']):+.1f}."]
     meta_file = Path(policy_dir) / "metadata.json"
     meta = json.loads(meta_file.read_text()) if meta_file.is_file() else {}
     if meta:

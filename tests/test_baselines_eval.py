@@ -11,8 +11,8 @@ import pytest
 
 import alhat_mj  # noqa: F401  (registers the env id)
 from alhat_mj.baselines import (BASELINES, CircleHeuristicPolicy, ImageHeuristicPolicy, Policy,
-                                RandomPolicy, StraightPolicy, VectorFieldPolicy,
-                                differential_brakes, make_baseline)
+                                RandomPolicy, SeenMapVectorFieldPolicy, StraightPolicy,
+                                VectorFieldPolicy, differential_brakes, make_baseline)
 from alhat_mj.envs import ENV_ID
 from alhat_mj.evaluation import (EpisodeRecord, EvaluationResult, evaluate, format_table,
                                  wilson_interval)
@@ -65,8 +65,8 @@ def test_wilson_interval_bad_input(k, n, name):
 
 # -- policies ---------------------------------------------------------------------------------
 def test_registry_and_unknown_name():
-    assert set(BASELINES) == {"straight", "random", "vector-field", "image-heuristic",
-                              "circle-heuristic"}
+    assert set(BASELINES) == {"straight", "random", "vector-field", "vector-field-seen",
+                              "image-heuristic", "circle-heuristic"}
     for name in BASELINES:
         policy = make_baseline(name, seed=3)
         assert policy.name == name and isinstance(policy, Policy)
@@ -139,6 +139,43 @@ def test_full_brake_circle_matches_the_circle_heuristic_constants(env):
         assert len(dist) > 200                           # most of a turn was flown
         assert max(dist) <= 15.6 + 0.3, (seed, max(dist))
         assert min(dist) >= 10.0, (seed, min(dist))       # a circle around it, not near it
+
+
+def test_seen_map_holds_exactly_the_hazards_the_frames_showed(env):
+    """The seen-map vector field's map: every hazard pixel of every frame lies in a hazard it
+    marked seen, every hazard it marked seen held a pixel centre of some frame, the map only
+    grows, and it is far from the whole field."""
+    from alhat_mj.hazards import HazardField
+    from alhat_mj.observation import ground_points
+    policy = SeenMapVectorFieldPolicy()
+    obs, _ = env.reset(seed=11)
+    base = env.unwrapped
+    policy.reset(base)
+    cfg = base.task.config
+    hazards = base.task.hazards
+    shown = np.zeros(len(hazards), bool)
+    previous = np.zeros(len(hazards), bool)
+    done, frames_with_hazard = False, 0
+    while not done:
+        action = policy.act(obs, base)
+        physics = base.physics
+        points = ground_points(cfg.image_size, cfg.fovy, physics.confluence_position(),
+                               physics.heading()).reshape(-1, 2)
+        xl, yl = hazards.local_coordinates(points)
+        inside = (xl / hazards.semi_axes[:, 0]) ** 2 + (yl / hazards.semi_axes[:, 1]) ** 2 <= 1
+        shown |= inside.any(axis=0)
+        pixels = obs[-1].reshape(-1) > 1                  # hazard pixels of the latest frame
+        frames_with_hazard += bool(pixels.any())
+        seen = HazardField(hazards.centers[policy.seen], hazards.semi_axes[policy.seen],
+                           hazards.angles[policy.seen])
+        assert seen.contains(points[pixels]).all()
+        assert (policy.seen >= previous).all()
+        previous = policy.seen.copy()
+        obs, _, terminated, truncated, info = env.step(action)
+        done = terminated or truncated
+    np.testing.assert_array_equal(policy.seen, shown)
+    assert frames_with_hazard > 10 and 0 < policy.seen.sum() < len(hazards) / 4
+    assert info["outcome"] in OUTCOMES
 
 
 def test_circle_heuristic_height_bound_holds_along_episodes():
