@@ -37,10 +37,12 @@ from typing import Callable, Protocol, runtime_checkable
 
 import numpy as np
 
+from .observation import footprint_reach, ground_points
 from .task import TaskConfig
 
 __all__ = ["Policy", "StraightPolicy", "RandomPolicy", "VectorFieldPolicy",
-           "SeenMapVectorFieldPolicy", "ImageHeuristicPolicy", "CircleHeuristicPolicy", "BASELINES", "make_baseline", "differential_brakes"]
+           "SeenMapVectorFieldPolicy", "ImageHeuristicPolicy", "CircleHeuristicPolicy",
+           "BASELINES", "make_baseline", "differential_brakes"]
 
 
 @runtime_checkable
@@ -336,8 +338,6 @@ class SeenMapVectorFieldPolicy(VectorFieldPolicy):
         self.seen: np.ndarray | None = None       # (N,) bool: hazard i shown by some frame
 
     def known_hazards(self, env):
-        from .hazards import HazardField
-        from .observation import footprint_reach, ground_points
         hazards, cfg, physics = env.task.hazards, env.task.config, env.physics
         if self.seen is None:
             self.seen = np.zeros(len(hazards), dtype=bool)
@@ -347,12 +347,8 @@ class SeenMapVectorFieldPolicy(VectorFieldPolicy):
             cfg.image_size, cfg.fovy) + hazards.semi_axes.max(axis=1)))
         if near.size:
             points = ground_points(cfg.image_size, cfg.fovy, c, physics.heading()).reshape(-1, 2)
-            sub = HazardField(hazards.centers[near], hazards.semi_axes[near], hazards.angles[near])
-            xl, yl = sub.local_coordinates(points)
-            inside = (xl / sub.semi_axes[:, 0]) ** 2 + (yl / sub.semi_axes[:, 1]) ** 2 <= 1.0
-            self.seen[near[inside.any(axis=0)]] = True
-        m = self.seen
-        return HazardField(hazards.centers[m], hazards.semi_axes[m], hazards.angles[m])
+            self.seen[near[hazards.subset(near).membership(points).any(axis=0)]] = True
+        return hazards.subset(self.seen)
 
 
 class ImageHeuristicPolicy:

@@ -60,13 +60,20 @@ class HazardField:
         c, s = np.cos(self.angles), np.sin(self.angles)
         return c * dx + s * dy, -s * dx + c * dy
 
+    def membership(self, points) -> np.ndarray:
+        """Exact membership of eq. 14 per ellipse: (x'/a)^2 + (y'/b)^2 <= 1; (M, N) bool."""
+        xl, yl = self.local_coordinates(points)
+        return (xl / self.semi_axes[:, 0]) ** 2 + (yl / self.semi_axes[:, 1]) ** 2 <= 1.0
+
     def contains(self, points) -> np.ndarray:
-        """Exact membership of eq. 14: (x'/a)^2 + (y'/b)^2 <= 1 for some ellipse; (M,) bool."""
+        """Exact membership of eq. 14 in some ellipse; (M,) bool."""
         if len(self) == 0:
             return np.zeros(np.asarray(points).reshape(-1, 2).shape[0], dtype=bool)
-        xl, yl = self.local_coordinates(points)
-        q = (xl / self.semi_axes[:, 0]) ** 2 + (yl / self.semi_axes[:, 1]) ** 2
-        return np.any(q <= 1.0, axis=1)
+        return np.any(self.membership(points), axis=1)
+
+    def subset(self, mask) -> "HazardField":
+        """The ellipses selected by the boolean mask or index array ``mask``."""
+        return HazardField(self.centers[mask], self.semi_axes[mask], self.angles[mask])
 
     def boundary_distance(self, point) -> np.ndarray:
         """Euclidean distance [m] from one point to each ellipse's boundary, (N,).

@@ -99,7 +99,7 @@ class AnalyticCamera:
         keep = reach <= half + hazards.semi_axes.max(axis=1)
         if not keep.any():
             return np.zeros(self.size, dtype=bool)
-        near = HazardField(hazards.centers[keep], hazards.semi_axes[keep], hazards.angles[keep])
+        near = hazards.subset(keep)
         return near.contains(pts).reshape(rows, cols)
 
 

@@ -145,7 +145,6 @@ def test_seen_map_holds_exactly_the_hazards_the_frames_showed(env):
     """The seen-map vector field's map: every hazard pixel of every frame lies in a hazard it
     marked seen, every hazard it marked seen held a pixel centre of some frame, the map only
     grows, and it is far from the whole field."""
-    from alhat_mj.hazards import HazardField
     from alhat_mj.observation import ground_points
     policy = SeenMapVectorFieldPolicy()
     obs, _ = env.reset(seed=11)
@@ -161,14 +160,10 @@ def test_seen_map_holds_exactly_the_hazards_the_frames_showed(env):
         physics = base.physics
         points = ground_points(cfg.image_size, cfg.fovy, physics.confluence_position(),
                                physics.heading()).reshape(-1, 2)
-        xl, yl = hazards.local_coordinates(points)
-        inside = (xl / hazards.semi_axes[:, 0]) ** 2 + (yl / hazards.semi_axes[:, 1]) ** 2 <= 1
-        shown |= inside.any(axis=0)
+        shown |= hazards.membership(points).any(axis=0)   # every hazard, no culling
         pixels = obs[-1].reshape(-1) > 1                  # hazard pixels of the latest frame
         frames_with_hazard += bool(pixels.any())
-        seen = HazardField(hazards.centers[policy.seen], hazards.semi_axes[policy.seen],
-                           hazards.angles[policy.seen])
-        assert seen.contains(points[pixels]).all()
+        assert hazards.subset(policy.seen).contains(points[pixels]).all()
         assert (policy.seen >= previous).all()
         previous = policy.seen.copy()
         obs, _, terminated, truncated, info = env.step(action)
