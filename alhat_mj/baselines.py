@@ -37,11 +37,11 @@ from typing import Callable, Protocol, runtime_checkable
 
 import numpy as np
 
-from .observation import footprint_reach, ground_points
+from .observation import footprint_reach, ground_footprint, ground_points
 from .task import TaskConfig
 
 __all__ = ["Policy", "StraightPolicy", "RandomPolicy", "VectorFieldPolicy",
-           "SeenMapVectorFieldPolicy", "ImageHeuristicPolicy", "CircleHeuristicPolicy",
+           "SeenMapVectorFieldPolicy", "SeenGroundVectorFieldPolicy", "ImageHeuristicPolicy", "CircleHeuristicPolicy",
            "BASELINES", "make_baseline", "differential_brakes"]
 
 
@@ -232,6 +232,10 @@ class VectorFieldPolicy:
         """The hazards the law steers around: the true map ``env.task.hazards``."""
         return env.task.hazards
 
+    def ground_known(self, points) -> np.ndarray:
+        """Whether the law may aim at each world (x, y) point (M, 2): always, knowing the map."""
+        return np.ones(len(points), dtype=bool)
+
     def glide_range(self, physics) -> float:
         """L of step 1 [m]."""
         v = physics.confluence_velocity()
@@ -267,9 +271,10 @@ class VectorFieldPolicy:
         ang = psi + turns
         pts = np.asarray(position, dtype=float)[None, :] + glide * np.stack(
             [np.cos(ang), np.sin(ang)], axis=1)
-        dist = _ellipse_geometry(hazards, pts)[0].min(axis=1)
+        dist = (_ellipse_geometry(hazards, pts)[0].min(axis=1) if len(hazards)
+                else np.full(len(pts), np.inf))
         ok = (dist >= self.escape_margin) & np.all(
-            np.abs(pts) <= half_extent - self.edge_margin, axis=1)
+            np.abs(pts) <= half_extent - self.edge_margin, axis=1) & self.ground_known(pts)
         if not ok.any():
             return None
         n = len(self._ESCAPE)
@@ -295,7 +300,8 @@ class VectorFieldPolicy:
         target = position + glide * h
         self.last_target = target
         w = env.task.config.world_half_extent
-        if len(hazards) and hazards.contains(target[None])[0]:
+        if ((len(hazards) and hazards.contains(target[None])[0])
+                or not self.ground_known(target[None])[0]):
             turn = self.escape_turn(hazards, position, math.atan2(h[1], h[0]), glide, w)
             if turn is not None:
                 return turn
@@ -321,34 +327,99 @@ class VectorFieldPolicy:
 
 
 class SeenMapVectorFieldPolicy(VectorFieldPolicy):
-    """The vector-field law steering around only the hazards the agent's camera has shown so
-    far in the episode: a diagnostic of how much of the law's record rests on hazards no frame
-    ever held (privileged still: it reads the state, to place what it saw without error).
+    """The vector-field law knowing only what the agent's camera has shown so far in the
+    episode: a diagnostic of how much of the law's record rests on what no frame ever held
+    (privileged still: it reads the state, to place what it saw without error — perfect memory
+    and self-localisation).
 
-    A hazard is *seen* once the ground point of a pixel centre of a frame lies inside it, the
-    pixels and pose being those of the frame just observed (eq. 16 with the task's
-    ``image_size`` and ``fovy``; the analytic backend's test, ``AnalyticCamera``).  ``act``
-    must be called after every observation (as ``evaluate`` does).  Gains: ``VectorFieldPolicy``'s.
+    Each ``act`` (to be called after every observation, as ``evaluate`` does) first takes in the
+    frame just observed, with its pose (eq. 16 at the task's ``image_size`` and ``fovy``):
+
+    * a hazard is *seen* once the ground point of a pixel centre lies inside it (the analytic
+      backend's test, ``AnalyticCamera``); the law steers around the seen hazards only;
+    * a ground cell (``ground_cell`` [m] square, world grid over [-W, W]^2) is *observed* once
+      its centre lies inside a frame's ground footprint (``ground_footprint``).
+
+    ``unseen_ground_blocked`` = False ("vector-field-seen"): otherwise the vector-field law, which
+    aims at its straight-glide touchdown point although no frame has shown it (1.86 h ahead,
+    the frame reaching 0.58 h).  True ("vector-field-seen-ground"): an unobserved touchdown point
+    counts as blocked, like one in a hazard (step 5 of ``VectorFieldPolicy``): the law turns to
+    the smallest heading change whose touchdown point is observed and clear, which in practice
+    is ground it has flown over.  Gains: ``VectorFieldPolicy``'s.
     """
 
     name = "vector-field-seen"
 
+    def __init__(self, seed: int = 0, *, unseen_ground_blocked: bool = False,
+                 ground_cell: float = 1.0, **vector_field):
+        super().__init__(seed, **vector_field)
+        if not ground_cell > 0:
+            raise ValueError(f"ground_cell must be > 0 [m], got {ground_cell!r}")
+        self.unseen_ground_blocked = bool(unseen_ground_blocked)
+        self.ground_cell = float(ground_cell)
+
     def reset(self, env, repeat: int | None = None) -> None:
         super().reset(env, repeat)
         self.seen: np.ndarray | None = None       # (N,) bool: hazard i shown by some frame
+        self.observed: np.ndarray | None = None   # (n, n) bool: ground cell (i, j) observed
+        self._half_extent = 0.0
 
-    def known_hazards(self, env):
+    def observe(self, env) -> None:
+        """Take in the frame of the current pose: seen hazards and observed ground cells."""
         hazards, cfg, physics = env.task.hazards, env.task.config, env.physics
         if self.seen is None:
             self.seen = np.zeros(len(hazards), dtype=bool)
+            self._half_extent = w = float(cfg.world_half_extent)
+            n = int(math.ceil(2.0 * w / self.ground_cell))
+            self.observed = np.zeros((n, n), dtype=bool)
         c = physics.confluence_position()
+        heading = physics.heading()
         reach = np.linalg.norm(hazards.centers - c[:2], axis=1)
         near = np.flatnonzero(~self.seen & (reach <= c[2] * footprint_reach(
             cfg.image_size, cfg.fovy) + hazards.semi_axes.max(axis=1)))
         if near.size:
-            points = ground_points(cfg.image_size, cfg.fovy, c, physics.heading()).reshape(-1, 2)
+            points = ground_points(cfg.image_size, cfg.fovy, c, heading).reshape(-1, 2)
             self.seen[near[hazards.subset(near).membership(points).any(axis=0)]] = True
-        return hazards.subset(self.seen)
+        # observed ground: the cells whose centre lies in the footprint, within its bounding box
+        (ax, ay), (half_ahead, half_right) = heading, ground_footprint(cfg.image_size, cfg.fovy, c[2])
+        r = math.hypot(half_ahead, half_right)
+        lo = np.clip(np.floor((c[:2] - r + self._half_extent) / self.ground_cell), 0, len(self.observed))
+        hi = np.clip(np.ceil((c[:2] + r + self._half_extent) / self.ground_cell), 0, len(self.observed))
+        (i0, j0), (i1, j1) = lo.astype(int), hi.astype(int)
+        if i1 > i0 and j1 > j0:
+            x = -self._half_extent + (np.arange(i0, i1) + 0.5) * self.ground_cell - c[0]
+            y = -self._half_extent + (np.arange(j0, j1) + 0.5) * self.ground_cell - c[1]
+            along = x[:, None] * ax + y[None, :] * ay
+            across = x[:, None] * ay - y[None, :] * ax        # to the right of the heading
+            self.observed[i0:i1, j0:j1] |= ((np.abs(along) <= half_ahead)
+                                            & (np.abs(across) <= half_right))
+
+    def known_hazards(self, env):
+        return env.task.hazards.subset(self.seen)
+
+    def ground_known(self, points) -> np.ndarray:
+        if not self.unseen_ground_blocked:
+            return super().ground_known(points)
+        idx = np.floor((np.asarray(points, dtype=float) + self._half_extent)
+                       / self.ground_cell).astype(int)
+        inside = np.all((idx >= 0) & (idx < len(self.observed)), axis=1)
+        known = np.zeros(len(idx), dtype=bool)
+        known[inside] = self.observed[idx[inside, 0], idx[inside, 1]]
+        return known
+
+    def act(self, obs, env) -> np.ndarray:
+        self.observe(_unwrapped(env))
+        return super().act(obs, env)
+
+
+class SeenGroundVectorFieldPolicy(SeenMapVectorFieldPolicy):
+    """``SeenMapVectorFieldPolicy`` with ``unseen_ground_blocked`` = True."""
+
+    name = "vector-field-seen-ground"
+
+    def __init__(self, seed: int = 0, **options):
+        options.setdefault("unseen_ground_blocked", True)
+        super().__init__(seed, **options)
 
 
 class ImageHeuristicPolicy:
@@ -571,6 +642,7 @@ BASELINES: dict[str, Callable[..., Policy]] = {
     RandomPolicy.name: RandomPolicy,
     VectorFieldPolicy.name: VectorFieldPolicy,
     SeenMapVectorFieldPolicy.name: SeenMapVectorFieldPolicy,
+    SeenGroundVectorFieldPolicy.name: SeenGroundVectorFieldPolicy,
     ImageHeuristicPolicy.name: ImageHeuristicPolicy,
     CircleHeuristicPolicy.name: CircleHeuristicPolicy,
 }

@@ -31,8 +31,8 @@ from .hazards import HazardField
 
 _GEOM = int(mujoco.mjtObj.mjOBJ_GEOM)   # a plain int: comparing arrays with the enum is slow
 
-__all__ = ["ground_points", "frame_from_mask", "AnalyticCamera", "MujocoCamera", "FrameStack",
-           "heading_vector"]
+__all__ = ["ground_points", "ground_footprint", "footprint_reach", "frame_from_mask",
+           "AnalyticCamera", "MujocoCamera", "FrameStack", "heading_vector"]
 
 
 def heading_vector(canopy_rotation: np.ndarray) -> tuple[float, float]:
@@ -52,8 +52,15 @@ def focal_length(height_px: int, fovy_deg: float) -> float:
 def footprint_reach(size: tuple[int, int], fovy_deg: float) -> float:
     """Half-diagonal of the ground footprint per metre of height [m/m]: a hazard whose centre is
     farther from C than this times h plus its largest semi-axis cannot appear in the frame."""
+    return math.hypot(*ground_footprint(size, fovy_deg, 1.0))
+
+
+def ground_footprint(size: tuple[int, int], fovy_deg: float, height: float) -> tuple[float, float]:
+    """Half-extents [m] of the ground a V x U frame covers from ``height`` [m]: (along the
+    heading, across it) = (h tan(fovy/2), h tan(fovy/2) U/V) (the pixel grid's outer edges)."""
     rows, cols = size
-    return math.tan(math.radians(fovy_deg) / 2.0) * math.hypot(1.0, cols / rows)
+    half = float(height) * math.tan(math.radians(fovy_deg) / 2.0)
+    return half, half * cols / rows
 
 
 def ground_points(size: tuple[int, int], fovy_deg: float, position, heading) -> np.ndarray:

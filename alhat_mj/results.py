@@ -18,8 +18,8 @@ from pathlib import Path
 __all__ = ["run_results", "plot_curve", "archive_curve", "recipe_curves", "compare_recipes",
            "render_episode", "demo"]
 
-BASELINE_ORDER = ("straight", "random", "vector-field", "vector-field-seen", "image-heuristic",
-                  "circle-heuristic")
+BASELINE_ORDER = ("straight", "random", "vector-field", "vector-field-seen",
+                  "vector-field-seen-ground", "image-heuristic", "circle-heuristic")
 #: validation curves (``NAME_curve.csv``) and configs (``NAME_config.json``) of the recipes
 #: compared with the shipped one
 CURVES_DIR = Path(__file__).resolve().parent.parent / "training" / "curves"
@@ -158,9 +158,13 @@ def run_results(policy_dir: Path, episodes: int = 200, seed: int = 1000, out: Pa
              f"{100 * (sac['safe_landing'] - by['vector-field']['safe_landing']):+.1f}; SAC minus "
              f"circle-heuristic (the best frames-only law): "
              f"{100 * (sac['safe_landing'] - by['circle-heuristic']['safe_landing']):+.1f}; "
-             f"vector-field-seen, the same law steering around only the hazards the camera has "
-             f"shown so far (remembered and placed without error), minus vector-field: "
-             f"{100 * (by['vector-field-seen']['safe_landing'] - by['vector-field']['safe_landing']):+.1f}."]
+             f"knowing only what the camera has shown so far (remembered and placed without "
+             f"error), the vector-field law minus itself with the map: "
+             f"{100 * (by['vector-field-seen']['safe_landing'] - by['vector-field']['safe_landing']):+.1f} "
+             f"(vector-field-seen), "
+             f"{100 * (by['vector-field-seen-ground']['safe_landing'] - by['vector-field']['safe_landing']):+.1f} "
+             f"when it also refuses touchdown points on ground no frame has shown "
+             f"(vector-field-seen-ground)."]
     meta_file = Path(policy_dir) / "metadata.json"
     meta = json.loads(meta_file.read_text()) if meta_file.is_file() else {}
     if meta:

@@ -11,7 +11,8 @@ import pytest
 
 import alhat_mj  # noqa: F401  (registers the env id)
 from alhat_mj.baselines import (BASELINES, CircleHeuristicPolicy, ImageHeuristicPolicy, Policy,
-                                RandomPolicy, SeenMapVectorFieldPolicy, StraightPolicy,
+                                RandomPolicy, SeenGroundVectorFieldPolicy,
+                                SeenMapVectorFieldPolicy, StraightPolicy,
                                 VectorFieldPolicy, differential_brakes, make_baseline)
 from alhat_mj.envs import ENV_ID
 from alhat_mj.evaluation import (EpisodeRecord, EvaluationResult, evaluate, format_table,
@@ -66,7 +67,7 @@ def test_wilson_interval_bad_input(k, n, name):
 # -- policies ---------------------------------------------------------------------------------
 def test_registry_and_unknown_name():
     assert set(BASELINES) == {"straight", "random", "vector-field", "vector-field-seen",
-                              "image-heuristic", "circle-heuristic"}
+                              "vector-field-seen-ground", "image-heuristic", "circle-heuristic"}
     for name in BASELINES:
         policy = make_baseline(name, seed=3)
         assert policy.name == name and isinstance(policy, Policy)
@@ -171,6 +172,50 @@ def test_seen_map_holds_exactly_the_hazards_the_frames_showed(env):
     np.testing.assert_array_equal(policy.seen, shown)
     assert frames_with_hazard > 10 and 0 < policy.seen.sum() < len(hazards) / 4
     assert info["outcome"] in OUTCOMES
+
+
+def test_seen_ground_is_the_frame_footprint_and_blocks_the_unseen_touchdown(env):
+    """Observed ground after the first frame: the ground below C and just inside the footprint's
+    corners, not just outside its edges; the straight-glide touchdown point (1.86 h ahead) is
+    unobserved; the ground-blocking law touches down on observed ground."""
+    from alhat_mj.observation import ground_footprint
+    obs, _ = env.reset(seed=4)
+    base = env.unwrapped
+    blocked, free = SeenGroundVectorFieldPolicy(), SeenMapVectorFieldPolicy()
+    for policy in (blocked, free):
+        policy.reset(base)
+        policy.observe(base)
+    c = base.physics.confluence_position()
+    a = np.asarray(base.physics.heading())
+    right = np.array([a[1], -a[0]])
+    half_ahead, half_right = ground_footprint(base.task.config.image_size, base.task.config.fovy, c[2])
+    inside = [c[:2], c[:2] + 0.95 * (half_ahead * a + half_right * right),
+              c[:2] + 0.95 * (-half_ahead * a - half_right * right)]
+    outside = [c[:2] + 1.1 * half_ahead * a, c[:2] - 1.1 * half_right * right]
+    assert blocked.ground_known(np.array(inside)).all()
+    assert not blocked.ground_known(np.array(outside)).any()
+    assert free.ground_known(np.array(outside)).all()            # the other law aims anywhere
+    target = blocked.predicted_touchdown(base.physics)
+    assert np.linalg.norm(target - c[:2]) > 1.5 * c[2]
+    assert not blocked.ground_known(target[None])[0]
+    # flown to the ground, it touches down on ground some frame showed
+    done = False
+    while not done:
+        obs, _, terminated, truncated, info = env.step(blocked.act(obs, base))
+        done = terminated or truncated
+    assert info["outcome"] == "safe_landing"
+    assert blocked.ground_known(np.asarray(info["touchdown_position"][:2])[None])[0]
+    with pytest.raises(ValueError, match="ground_cell"):
+        SeenMapVectorFieldPolicy(ground_cell=0.0)
+
+
+def test_refusing_unseen_ground_lands_safely_where_aiming_at_it_does_not(env):
+    """Fixed seeds 0-11 (32 x 32 frames): the seen-ground law lands all 12 safely, the law that
+    aims at unseen touchdown points fewer (measured: 12 and 10)."""
+    ground = evaluate(make_baseline("vector-field-seen-ground"), episodes=12, seed=0, env=env)
+    seen = evaluate(make_baseline("vector-field-seen"), episodes=12, seed=0, env=env)
+    assert ground.summary()["safe_landing"] == 1.0
+    assert seen.summary()["safe_landing"] < 1.0
 
 
 def test_circle_heuristic_height_bound_holds_along_episodes():
