@@ -41,7 +41,8 @@ from .observation import footprint_reach, ground_footprint, ground_points
 from .task import TaskConfig
 
 __all__ = ["Policy", "StraightPolicy", "RandomPolicy", "VectorFieldPolicy",
-           "SeenMapVectorFieldPolicy", "SeenGroundVectorFieldPolicy", "ImageHeuristicPolicy", "CircleHeuristicPolicy",
+           "SeenMapVectorFieldPolicy", "SeenGroundVectorFieldPolicy", "ImageHeuristicPolicy",
+           "CircleHeuristicPolicy",
            "BASELINES", "make_baseline", "differential_brakes"]
 
 
@@ -176,7 +177,8 @@ class VectorFieldPolicy:
        straight-glide touchdown point P_xy + L (cos(psi + delta), sin(psi + delta)) at least
        ``escape_margin`` clear of every hazard and inside the edge band (candidates every
        5 deg up to +-180 deg), staying on the side chosen first while p remains inside, unless
-       the other side is ``escape_hysteresis`` closer.  Without it the field lands safely in
+       the other side is ``escape_hysteresis`` closer.  (Ground that ``ground_known`` refuses
+       counts as inside a hazard: never here, unobserved ground for a seen-map diagnostic.)  Without it the field lands safely in
        about 93% of the episodes instead of 100% (60 episodes).
     6. Turn law: ``u = clip(K_p e - K_d omega, -1, 1)`` with omega the heading rate [rad/s]
        (> 0 turning left; finite difference over one control step).  u > 0 is the left brake
@@ -357,6 +359,7 @@ class SeenMapVectorFieldPolicy(VectorFieldPolicy):
             raise ValueError(f"ground_cell must be > 0 [m], got {ground_cell!r}")
         self.unseen_ground_blocked = bool(unseen_ground_blocked)
         self.ground_cell = float(ground_cell)
+        self.reset(None)
 
     def reset(self, env, repeat: int | None = None) -> None:
         super().reset(env, repeat)
@@ -381,14 +384,16 @@ class SeenMapVectorFieldPolicy(VectorFieldPolicy):
             points = ground_points(cfg.image_size, cfg.fovy, c, heading).reshape(-1, 2)
             self.seen[near[hazards.subset(near).membership(points).any(axis=0)]] = True
         # observed ground: the cells whose centre lies in the footprint, within its bounding box
-        (ax, ay), (half_ahead, half_right) = heading, ground_footprint(cfg.image_size, cfg.fovy, c[2])
+        ax, ay = heading
+        half_ahead, half_right = ground_footprint(cfg.image_size, cfg.fovy, c[2])
         r = math.hypot(half_ahead, half_right)
-        lo = np.clip(np.floor((c[:2] - r + self._half_extent) / self.ground_cell), 0, len(self.observed))
-        hi = np.clip(np.ceil((c[:2] + r + self._half_extent) / self.ground_cell), 0, len(self.observed))
+        n, w, cell = len(self.observed), self._half_extent, self.ground_cell
+        lo = np.clip(np.floor((c[:2] - r + w) / cell), 0, n)
+        hi = np.clip(np.ceil((c[:2] + r + w) / cell), 0, n)
         (i0, j0), (i1, j1) = lo.astype(int), hi.astype(int)
         if i1 > i0 and j1 > j0:
-            x = -self._half_extent + (np.arange(i0, i1) + 0.5) * self.ground_cell - c[0]
-            y = -self._half_extent + (np.arange(j0, j1) + 0.5) * self.ground_cell - c[1]
+            x = -w + (np.arange(i0, i1) + 0.5) * cell - c[0]       # cell centres relative to C
+            y = -w + (np.arange(j0, j1) + 0.5) * cell - c[1]
             along = x[:, None] * ax + y[None, :] * ay
             across = x[:, None] * ay - y[None, :] * ax        # to the right of the heading
             self.observed[i0:i1, j0:j1] |= ((np.abs(along) <= half_ahead)

@@ -188,7 +188,8 @@ def test_seen_ground_is_the_frame_footprint_and_blocks_the_unseen_touchdown(env)
     c = base.physics.confluence_position()
     a = np.asarray(base.physics.heading())
     right = np.array([a[1], -a[0]])
-    half_ahead, half_right = ground_footprint(base.task.config.image_size, base.task.config.fovy, c[2])
+    cfg = base.task.config
+    half_ahead, half_right = ground_footprint(cfg.image_size, cfg.fovy, c[2])
     inside = [c[:2], c[:2] + 0.95 * (half_ahead * a + half_right * right),
               c[:2] + 0.95 * (-half_ahead * a - half_right * right)]
     outside = [c[:2] + 1.1 * half_ahead * a, c[:2] - 1.1 * half_right * right]
