@@ -346,8 +346,8 @@ class SeenMapVectorFieldPolicy(VectorFieldPolicy):
     aims at its straight-glide touchdown point although no frame has shown it (1.86 h ahead,
     the frame reaching 0.58 h).  True ("vector-field-seen-ground"): an unobserved touchdown point
     counts as blocked, like one in a hazard (step 5 of ``VectorFieldPolicy``): the law turns to
-    the smallest heading change whose touchdown point is observed and clear, which in practice
-    is ground it has flown over.  Gains: ``VectorFieldPolicy``'s.
+    the smallest heading change whose touchdown point is observed and clear: in practice it turns
+    back onto ground it saw earlier (seed 1003: near where it started).  Gains: ``VectorFieldPolicy``'s.
     """
 
     name = "vector-field-seen"
