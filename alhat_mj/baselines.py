@@ -37,7 +37,7 @@ from typing import Callable, Protocol, runtime_checkable
 
 import numpy as np
 
-from .observation import footprint_reach, ground_footprint, ground_points
+from .observation import footprint_candidates, ground_footprint, ground_points
 from .task import TaskConfig
 
 __all__ = ["Policy", "StraightPolicy", "RandomPolicy", "VectorFieldPolicy",
@@ -147,6 +147,15 @@ def _ellipse_geometry(hazards, points) -> tuple[np.ndarray, np.ndarray, np.ndarr
     return dist, c * gx - s * gy, s * gx + c * gy
 
 
+def _clearance(hazards, points, none: float = math.inf) -> np.ndarray:
+    """Signed distance [m] (< 0 inside) of each point (M, 2) to the nearest hazard boundary
+    (``_ellipse_geometry``); ``none`` where there is no hazard."""
+    points = np.asarray(points, dtype=float).reshape(-1, 2)
+    if len(hazards) == 0:
+        return np.full(len(points), float(none))
+    return _ellipse_geometry(hazards, points)[0].min(axis=1)
+
+
 class VectorFieldPolicy:
     """Hazards as repulsive sources on the desired heading (after Park & Bang, journal
     version); map-aware: reads ``env.task.hazards``, ``env.task.config`` and ``env.physics``
@@ -178,8 +187,9 @@ class VectorFieldPolicy:
        ``escape_margin`` clear of every hazard and inside the edge band (candidates every
        5 deg up to +-180 deg), staying on the side chosen first while p remains inside, unless
        the other side is ``escape_hysteresis`` closer.  (Ground that ``ground_known`` refuses
-       counts as inside a hazard: never here, unobserved ground for a seen-map diagnostic.)  Without it the field lands safely in
-       about 93% of the episodes instead of 100% (60 episodes).
+       counts as inside a hazard: never here, unobserved ground for a seen-map diagnostic.)
+       Without the escape the field lands safely in about 93% of the episodes instead of 100%
+       (60 episodes).
     6. Turn law: ``u = clip(K_p e - K_d omega, -1, 1)`` with omega the heading rate [rad/s]
        (> 0 turning left; finite difference over one control step).  u > 0 is the left brake
        ``u``, u < 0 the right brake ``-u``; no symmetric brake.
@@ -273,8 +283,7 @@ class VectorFieldPolicy:
         ang = psi + turns
         pts = np.asarray(position, dtype=float)[None, :] + glide * np.stack(
             [np.cos(ang), np.sin(ang)], axis=1)
-        dist = (_ellipse_geometry(hazards, pts)[0].min(axis=1) if len(hazards)
-                else np.full(len(pts), np.inf))
+        dist = _clearance(hazards, pts)
         ok = (dist >= self.escape_margin) & np.all(
             np.abs(pts) <= half_extent - self.edge_margin, axis=1) & self.ground_known(pts)
         if not ok.any():
@@ -302,8 +311,7 @@ class VectorFieldPolicy:
         target = position + glide * h
         self.last_target = target
         w = env.task.config.world_half_extent
-        if ((len(hazards) and hazards.contains(target[None])[0])
-                or not self.ground_known(target[None])[0]):
+        if hazards.contains(target[None])[0] or not self.ground_known(target[None])[0]:
             turn = self.escape_turn(hazards, position, math.atan2(h[1], h[0]), glide, w)
             if turn is not None:
                 return turn
@@ -347,7 +355,8 @@ class SeenMapVectorFieldPolicy(VectorFieldPolicy):
     the frame reaching 0.58 h).  True ("vector-field-seen-ground"): an unobserved touchdown point
     counts as blocked, like one in a hazard (step 5 of ``VectorFieldPolicy``): the law turns to
     the smallest heading change whose touchdown point is observed and clear: in practice it turns
-    back onto ground it saw earlier (seed 1003: near where it started).  Gains: ``VectorFieldPolicy``'s.
+    back onto ground it saw earlier (seed 1003: near where it started).
+    Gains: ``VectorFieldPolicy``'s.
     """
 
     name = "vector-field-seen"
@@ -377,9 +386,8 @@ class SeenMapVectorFieldPolicy(VectorFieldPolicy):
             self.observed = np.zeros((n, n), dtype=bool)
         c = physics.confluence_position()
         heading = physics.heading()
-        reach = np.linalg.norm(hazards.centers - c[:2], axis=1)
-        near = np.flatnonzero(~self.seen & (reach <= c[2] * footprint_reach(
-            cfg.image_size, cfg.fovy) + hazards.semi_axes.max(axis=1)))
+        near = np.flatnonzero(~self.seen & footprint_candidates(hazards, cfg.image_size,
+                                                                cfg.fovy, c))
         if near.size:
             points = ground_points(cfg.image_size, cfg.fovy, c, heading).reshape(-1, 2)
             self.seen[near[hazards.subset(near).membership(points).any(axis=0)]] = True
@@ -583,7 +591,8 @@ class CircleHeuristicPolicy(ImageHeuristicPolicy):
                 repeat *= int(getattr(e, "repeat", 1))
                 e = getattr(e, "env", None)
         elif int(repeat) != repeat or repeat < 1:
-            raise ValueError(f"repeat must be a positive whole number of control steps, got {repeat!r}")
+            raise ValueError(f"repeat must be a positive whole number of control steps, "
+                             f"got {repeat!r}")
         self.period = float(cfg.control_timestep) * int(repeat)
         self.committed = 0
         self._h_lo = None

@@ -31,7 +31,8 @@ from .hazards import HazardField
 
 _GEOM = int(mujoco.mjtObj.mjOBJ_GEOM)   # a plain int: comparing arrays with the enum is slow
 
-__all__ = ["ground_points", "ground_footprint", "footprint_reach", "frame_from_mask",
+__all__ = ["ground_points", "ground_footprint", "footprint_reach", "footprint_candidates",
+           "frame_from_mask",
            "AnalyticCamera", "MujocoCamera", "FrameStack", "heading_vector"]
 
 
@@ -53,6 +54,15 @@ def footprint_reach(size: tuple[int, int], fovy_deg: float) -> float:
     """Half-diagonal of the ground footprint per metre of height [m/m]: a hazard whose centre is
     farther from C than this times h plus its largest semi-axis cannot appear in the frame."""
     return math.hypot(*ground_footprint(size, fovy_deg, 1.0))
+
+
+def footprint_candidates(hazards: HazardField, size: tuple[int, int], fovy_deg: float,
+                         position) -> np.ndarray:
+    """(N,) bool: the hazards that can reach the footprint of a frame taken from ``position``
+    (x, y, h) [m] — the culling test of ``footprint_reach``, whatever the heading."""
+    reach = np.linalg.norm(hazards.centers - np.asarray(position[:2], dtype=float), axis=1)
+    return reach <= (float(position[2]) * footprint_reach(size, fovy_deg)
+                     + hazards.semi_axes.max(axis=1))
 
 
 def ground_footprint(size: tuple[int, int], fovy_deg: float, height: float) -> tuple[float, float]:
@@ -96,14 +106,10 @@ class AnalyticCamera:
 
     def hazard_mask(self, hazards: HazardField, position, heading) -> np.ndarray:
         rows, cols = self.size
-        h = float(position[2])
         pts = ground_points(self.size, self.fovy, position, heading).reshape(-1, 2)
         if len(hazards) == 0:
             return np.zeros(self.size, dtype=bool)
-        # cull ellipses that cannot reach the footprint
-        half = h * footprint_reach(self.size, self.fovy)
-        reach = np.linalg.norm(hazards.centers - np.asarray(position[:2], dtype=float), axis=1)
-        keep = reach <= half + hazards.semi_axes.max(axis=1)
+        keep = footprint_candidates(hazards, self.size, self.fovy, position)
         if not keep.any():
             return np.zeros(self.size, dtype=bool)
         near = hazards.subset(keep)

@@ -49,11 +49,8 @@ _TURNS = np.radians([0.0, 45.0, -45.0, 90.0, -90.0, 180.0])
 
 def _clearances(hazards, points) -> np.ndarray:
     """Signed distance [m] of each point to the nearest hazard boundary (+30 m if none)."""
-    from .baselines import _ellipse_geometry
-    points = np.asarray(points, dtype=float).reshape(-1, 2)
-    if len(hazards) == 0:
-        return np.full(len(points), 30.0)
-    return _ellipse_geometry(hazards, points)[0].min(axis=1)
+    from .baselines import _clearance
+    return _clearance(hazards, points, none=30.0)
 
 
 @functools.cache

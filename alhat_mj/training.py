@@ -373,6 +373,14 @@ def residual_command(base, residual, scale: float) -> np.ndarray:
     return np.clip(np.asarray(base, dtype=np.float32) + np.float32(scale) * r, 0.0, 1.0)
 
 
+def residual_base(config: TrainConfig):
+    """A new instance of ``config.residual``'s baseline (seeded with ``config.seed``), or None."""
+    if not config.residual:
+        return None
+    from .baselines import make_baseline
+    return make_baseline(config.residual, seed=config.seed)
+
+
 class ResidualAction(gym.Wrapper):
     """Residual policy learning: the frames-only baseline ``base`` decides b from the same
     observation, the agent's action r in [-1, 1]^2 corrects it (``residual_command``), and b is
@@ -420,9 +428,7 @@ def make_train_env(config: TrainConfig, **overrides) -> gym.Env:
         env = HistoryObservation(env, config.history)
     env = ActionRepeat(env, config.action_repeat)
     if config.residual:          # the base sees the frames at full resolution
-        from .baselines import make_baseline
-        env = ResidualAction(env, make_baseline(config.residual, seed=config.seed),
-                             config.residual_scale)
+        env = ResidualAction(env, residual_base(config), config.residual_scale)
     env = PooledObservation(env, config.pool)   # of the last frame of each decision
     if config.last_action:
         env = LastActionObservation(env)
@@ -737,13 +743,9 @@ class SACAgent:
 
 def agent_for(model, config: TrainConfig, name: str = "sac") -> SACAgent:
     """``model`` acting as trained with ``config`` (memory, planes, residual base)."""
-    base = None
-    if config.residual:
-        from .baselines import make_baseline
-        base = make_baseline(config.residual, seed=config.seed)
     return SACAgent(model, config.pool, config.action_repeat, name=name, history=config.history,
                     last_action=config.last_action, state_plane=config.critic_state,
-                    residual=base, residual_scale=config.residual_scale)
+                    residual=residual_base(config), residual_scale=config.residual_scale)
 
 
 # -- training loop -------------------------------------------------------------------------------
