@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 export MUJOCO_GL ?= egl
 
-.PHONY: demo glide-demo test test-slow bench install clean
+.PHONY: demo glide-demo test test-slow bench lint install clean
 
 $(BIN)/alhat: pyproject.toml constraints.txt
 	$(PYTHON) -m venv $(VENV)
@@ -30,6 +30,9 @@ test-slow: install
 
 bench: install
 	$(BIN)/alhat bench
+
+lint: install
+	$(BIN)/ruff check alhat_mj tests
 
 clean:
 	rm -rf $(VENV) build *.egg-info

@@ -17,9 +17,9 @@ if _sys.platform.startswith("linux") and not _os.environ.get("DISPLAY"):
 
 import gymnasium as _gym  # noqa: E402
 
-from .envs import ENV_ID  # noqa: E402
+from .task.envs import ENV_ID  # noqa: E402
 
 if ENV_ID not in _gym.registry:
-    _gym.register(id=ENV_ID, entry_point="alhat_mj.envs:ParafoilALHATEnv")
+    _gym.register(id=ENV_ID, entry_point="alhat_mj.task.envs:ParafoilALHATEnv")
 
 __all__ = ["ENV_ID", "__version__"]

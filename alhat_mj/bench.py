@@ -13,8 +13,7 @@ import time
 
 import mujoco
 
-from .flight import FlightConfig, FlightModel
-from .reference import ReferenceModel
+from .physics import FlightConfig, FlightModel, ReferenceModel
 
 __all__ = ["physics_bench", "task_bench", "training_bench", "run"]
 
@@ -79,7 +78,6 @@ def task_bench(steps: int = 600, repeats: int = 3) -> dict:
     import numpy as np
 
     from . import suite
-    from .reward import hazard_measure, logistic
 
     envs = {b: suite.load("parafoil", "alhat", task_kwargs=dict(random=0, observation_backend=b))
             for b in ("camera", "analytic")}
@@ -98,11 +96,35 @@ def task_bench(steps: int = 600, repeats: int = 3) -> dict:
     for _ in range(repeats):
         for b, env in envs.items():
             per_step[b].append(_time_per_call(lambda n, e=env: run_env(e, n), steps))
+    t_phys, t_frame, t_reward, t_analytic = _step_parts(envs, actions, max(50, steps // 4),
+                                                        repeats)
+    cfg = envs["camera"].task.config
+    cam = statistics.median(per_step["camera"])
+    ana = statistics.median(per_step["analytic"])
+    return {
+        "image_size": list(cfg.image_size),
+        "n_hazards": cfg.n_hazards,
+        "env_steps_per_s_camera": 1.0 / cam,
+        "env_steps_per_s_analytic": 1.0 / ana,
+        "camera_over_analytic_step_cost": cam / ana,
+        "render_ms_per_frame": t_frame * 1e3,
+        "analytic_frame_ms": t_analytic * 1e3,
+        "share_physics": t_phys / cam,
+        "share_render": t_frame / cam,
+        "share_reward": t_reward / cam,
+        "share_other": max(0.0, 1.0 - (t_phys + t_frame + t_reward) / cam),
+    }
+
+
+def _step_parts(envs: dict, actions, n: int, repeats: int) -> tuple[float, ...]:
+    """Median seconds of the parts of a camera-backend env step: physics (the control step's
+    substeps), render (one frame), reward (eqs. 18-21), and one analytic frame."""
+    from .task.reward import hazard_measure, logistic
     env = envs["camera"]
     env.reset()
     physics, task = env.physics, env.task
     cfg = task.config
-    n = max(50, steps // 4)
+    steps = len(actions)
 
     def physics_only(k):
         for i in range(k):
@@ -127,31 +149,21 @@ def task_bench(steps: int = 600, repeats: int = 3) -> dict:
     t_analytic = statistics.median(
         _time_per_call(lambda k: [task_a._frame(envs["analytic"].physics) for _ in range(k)], n)
         for _ in range(repeats))
-    cam = statistics.median(per_step["camera"])
-    ana = statistics.median(per_step["analytic"])
-    return {
-        "image_size": list(cfg.image_size),
-        "n_hazards": cfg.n_hazards,
-        "env_steps_per_s_camera": 1.0 / cam,
-        "env_steps_per_s_analytic": 1.0 / ana,
-        "camera_over_analytic_step_cost": cam / ana,
-        "render_ms_per_frame": t_frame * 1e3,
-        "analytic_frame_ms": t_analytic * 1e3,
-        "share_physics": t_phys / cam,
-        "share_render": t_frame / cam,
-        "share_reward": t_reward / cam,
-        "share_other": max(0.0, 1.0 - (t_phys + t_frame + t_reward) / cam),
-    }
+    return t_phys, t_frame, t_reward, t_analytic
 
 
-def training_bench(decisions: int = 400, gradient_steps: int = 60, config_path: str | None = None) -> dict:
-    """The default recipe's gradient steps per second and env steps per second while training
-    (decisions after the warm-up, each with its share of gradient steps), one process."""
+def training_bench(decisions: int = 400, gradient_steps: int = 60,
+                   config_path: str | None = None) -> dict:
+    """A recipe's gradient steps per second and env steps per second while training
+    (decisions after the warm-up, each with its share of gradient steps), one process.
+    ``config_path``: a TOML recipe; None: the shipped recipe (the ``TrainConfig`` defaults)."""
     from pathlib import Path
 
-    from .training import BehaviourCloning, TrainConfig, add_demonstrations, build_model, make_train_env
-    path = Path(config_path) if config_path else Path(__file__).resolve().parent.parent / "training" / "configs" / "default.toml"
-    cfg = TrainConfig.from_file(path)
+    from .learning import TrainConfig, build_model, make_train_env
+    from .learning.demonstrations import add_demonstrations
+    from .learning.replay import BehaviourCloning
+    cfg = TrainConfig.from_file(config_path) if config_path else TrainConfig()
+    name = Path(config_path).name if config_path else "default.toml"
     warm = max(cfg.batch_size + cfg.n_steps + 10, 300)
     cfg = cfg.replace(learning_starts=warm, buffer_size=max(5_000, warm + decisions + 10))
     env = make_train_env(cfg)
@@ -159,18 +171,20 @@ def training_bench(decisions: int = 400, gradient_steps: int = 60, config_path: 
     demo_rate = None
     if cfg.demo_policy:                                  # the recipe's batches mix demonstrations
         t0 = time.perf_counter()
-        episodes = add_demonstrations(cfg.replace(demo_episodes=2), model, progress=False)["episodes"]
+        demos = add_demonstrations(cfg.replace(demo_episodes=2), model, progress=False)
+        episodes = demos["episodes"]
         demo_rate = episodes / (time.perf_counter() - t0)
     if cfg.bc_weight > 0:
         BehaviourCloning(model, cfg.bc_weight)
-    model.learn(warm)                                    # fill the buffer, no updates
-    t_grad = _time_per_call(lambda n: model.train(gradient_steps=n, batch_size=cfg.batch_size),
-                            gradient_steps)
+    model.learn(warm)  # fill the buffer, no updates
+    t_grad = _time_per_call(
+        lambda n: model.train(gradient_steps=n, batch_size=cfg.batch_size), gradient_steps
+    )
     t0 = time.perf_counter()
     model.learn(decisions, reset_num_timesteps=False)
     t_dec = (time.perf_counter() - t0) / decisions
     return {
-        "config": str(path.name),
+        "config": name,
         "gradient_steps_per_s": 1.0 / t_grad,
         "decisions_per_s_training": 1.0 / t_dec,
         "env_steps_per_s_training": cfg.action_repeat / t_dec,
@@ -182,13 +196,54 @@ def training_bench(decisions: int = 400, gradient_steps: int = 60, config_path: 
 def run(quick: bool = False, sections=("physics", "task", "training")) -> dict:
     """All benchmark sections."""
     steps, repeats = (500, 3) if quick else (3000, 7)
-    out = {"machine": {"python": platform.python_version(), "mujoco": mujoco.__version__,
-                       "processor": platform.machine()}}
+    out = {
+        "machine": {
+            "python": platform.python_version(),
+            "mujoco": mujoco.__version__,
+            "processor": platform.machine(),
+        }
+    }
     if "physics" in sections:
         out["physics"] = physics_bench(steps=steps, repeats=repeats)
     if "task" in sections:
         out["task"] = task_bench(steps=200 if quick else 800, repeats=repeats if quick else 5)
     if "training" in sections:
-        out["training"] = training_bench(decisions=100 if quick else 400,
-                                         gradient_steps=20 if quick else 60)
+        out["training"] = training_bench(
+            decisions=100 if quick else 400, gradient_steps=20 if quick else 60
+        )
     return out
+
+
+def format_text(result: dict) -> str:
+    """The figures of ``run`` as the plain-text report of ``alhat bench``."""
+    lines = []
+    if "physics" in result:
+        p = result["physics"]
+        lines += [f"physics ({p['integrator']}, dt = {p['timestep_s'] * 1e3:.1f} ms)",
+                  f"  full model step          {p['full_step_us']:8.1f} us",
+                  f"  bare mj_step, same MJCF  {p['bare_step_us']:8.1f} us",
+                  f"  ratio full / bare        {p['full_over_bare']:8.2f}",
+                  f"  physics s per wall s     {p['physics_seconds_per_wall_second']:8.1f}",
+                  f"  reference engine step    {p['reference_step_us']:8.1f} us "
+                  f"({p['reference_over_full']:.1f}x the MuJoCo model)"]
+    if "task" in result:
+        t = result["task"]
+        lines += [f"landing task ({t['image_size'][0]}x{t['image_size'][1]} frames, "
+                  f"{t['n_hazards']} hazards)",
+                  f"  env steps/s, camera      {t['env_steps_per_s_camera']:8.0f}",
+                  f"  env steps/s, analytic    {t['env_steps_per_s_analytic']:8.0f}",
+                  f"  camera / analytic cost   {t['camera_over_analytic_step_cost']:8.2f}",
+                  f"  render ms per frame      {t['render_ms_per_frame']:8.2f} "
+                  f"(analytic frame {t['analytic_frame_ms']:.2f} ms)",
+                  f"  camera step shares       physics {t['share_physics']:.0%}, "
+                  f"render {t['share_render']:.0%}, reward {t['share_reward']:.0%}, "
+                  f"other {t['share_other']:.0%}"]
+    if "training" in result:
+        r = result["training"]
+        lines += [f"training ({r['config']}, {r['torch_threads']} torch thread(s))",
+                  f"  gradient steps/s         {r['gradient_steps_per_s']:8.1f}",
+                  f"  env steps/s in training  {r['env_steps_per_s_training']:8.1f} "
+                  f"({r['decisions_per_s_training']:.1f} decisions/s)"]
+        if r.get("demo_episodes_per_s"):
+            lines.append(f"  demonstration episodes/s {r['demo_episodes_per_s']:8.2f}")
+    return "\n".join(lines)

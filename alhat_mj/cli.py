@@ -1,4 +1,5 @@
-"""The ``alhat`` command: glide, glide-demo, demo, train, evaluate, results, render, bench, validate, trim."""
+"""The ``alhat`` command: glide, glide-demo, demo, train, evaluate, results, render, bench,
+validate, trim."""
 
 from __future__ import annotations
 
@@ -8,10 +9,13 @@ import math
 import sys
 from pathlib import Path
 
+from . import __version__
 from .baselines import BASELINES
-from .glide import DEMO_SCHEDULE, schedule_function
+from .physics.glide import DEMO_SCHEDULE, schedule_function
+from .task.seeds import TEST
 
 __all__ = ["main"]
+
 
 def _finite(name):
     def parse(text):
@@ -22,15 +26,21 @@ def _finite(name):
         if not math.isfinite(value):
             raise argparse.ArgumentTypeError(f"{name} must be finite, got {text!r}")
         return value
+
     return parse
 
 
 def _print_glide(result) -> None:
     r = result
     radius = "straight" if r.turn_radius is None else f"{r.turn_radius:8.2f} m"
-    print(f"engine {r.engine}, brakes L={r.brakes[0]:.2f} R={r.brakes[1]:.2f}, "
-          f"{r.duration:.0f} s, wind {r.wind} m/s")
-    print(f"  horizontal speed  {r.horizontal_speed:8.3f} m/s   (airspeed {r.horizontal_airspeed:.3f} m/s)")
+    print(
+        f"engine {r.engine}, brakes L={r.brakes[0]:.2f} R={r.brakes[1]:.2f}, "
+        f"{r.duration:.0f} s, wind {r.wind} m/s"
+    )
+    print(
+        f"  horizontal speed  {r.horizontal_speed:8.3f} m/s   "
+        f"(airspeed {r.horizontal_airspeed:.3f} m/s)"
+    )
     print(f"  sink rate         {r.sink_rate:8.3f} m/s")
     print(f"  glide ratio       {r.glide_ratio:8.3f}")
     print(f"  turn rate         {r.turn_rate:8.3f} deg/s (positive = right turn)")
@@ -40,9 +50,15 @@ def _print_glide(result) -> None:
 
 
 def cmd_glide(args) -> int:
-    from .glide import glide
-    result, _ = glide(brakes=tuple(args.brakes), duration=args.duration, engine=args.engine,
-                      wind=tuple(args.wind), timestep=args.timestep)
+    from .physics.glide import glide
+
+    result, _ = glide(
+        brakes=tuple(args.brakes),
+        duration=args.duration,
+        engine=args.engine,
+        wind=tuple(args.wind),
+        timestep=args.timestep,
+    )
     if args.json:
         print(json.dumps(result.as_dict(), indent=2))
     else:
@@ -51,8 +67,9 @@ def cmd_glide(args) -> int:
 
 
 def cmd_glide_demo(args) -> int:
-    from .glide import fly, glide, make_engine
-    from .rendering import plot_glide_tracks
+    from .physics.glide import fly, glide, make_engine
+    from .plots import plot_glide_tracks
+
     print("Steady glide of the Snowflake parafoil (60 s from trim, figures after 30 s):")
     for brakes in ((0.0, 0.0), (0.0, 1.0), (1.0, 0.0), (0.5, 0.5)):
         result, _ = glide(brakes=brakes, duration=60.0)
@@ -75,22 +92,29 @@ def _positive(name, value):
 
 
 def _one_inference_thread() -> None:
-    """Run the policy network on one torch thread. Measured on this 2-core machine (10 episodes,
-    analytic backend): alone, 1 and 2 threads take the same time; two evaluations side by side
-    take 8.3 s each with 1 thread and 23.8 s each with torch's default 2 (oversubscription)."""
+    """Run the policy network on one torch thread: as fast as two alone, and several times
+    faster when other processes share the cores (``docs/platform.md``, "torch threads under
+    load")."""
     import torch
+
     torch.set_num_threads(1)
 
 
 def cmd_evaluate(args) -> int:
     from .evaluation import evaluate, format_table
-    from .policies import load_policy
+    from .learning.policies import load_policy
+
     _positive("episodes", args.episodes)
     _one_inference_thread()
     env_kwargs = dict(observation_backend=args.backend)
     policy = load_policy(args.policy, env_kwargs)
-    result = evaluate(policy, episodes=args.episodes, seed=args.seed, env_kwargs=env_kwargs,
-                      progress=not args.no_progress)
+    result = evaluate(
+        policy,
+        episodes=args.episodes,
+        seed=args.seed,
+        env_kwargs=env_kwargs,
+        progress=not args.no_progress,
+    )
     print(format_table([result]))
     if args.json:
         print(f"written to {result.save_json(args.json)}")
@@ -98,35 +122,55 @@ def cmd_evaluate(args) -> int:
 
 
 def cmd_results(args) -> int:
-    from .policies import SHIPPED_POLICY
+    from .learning.policies import SHIPPED_POLICY
     from .results import run_results
+
     _positive("episodes", args.episodes)
     _one_inference_thread()
     policy = None if args.baselines_only else (Path(args.policy) if args.policy else SHIPPED_POLICY)
     if policy is None and not args.out:
         raise ValueError("--baselines-only needs --out")
     out = Path(args.out) if args.out else (policy if policy.is_dir() else policy.parent)
-    text = run_results(policy, args.episodes, args.seed, out,
-                       baselines_from=Path(args.baselines_from) if args.baselines_from else None)
+    text, recipes = run_results(
+        policy,
+        args.episodes,
+        args.seed,
+        out,
+        baselines_from=Path(args.baselines_from) if args.baselines_from else None,
+    )
     print(text)
     if args.write_readme:
         from .validation import write_section
+
         write_section(text, Path(args.write_readme), "results")
         print(f"written to {args.write_readme}")
+        if recipes:
+            write_section(recipes, Path(args.experiments), "recipes")
+            print(f"recipe comparison written to {args.experiments}")
     return 0
 
 
 def cmd_render(args) -> int:
     from .results import render_episode
+
     _one_inference_thread()
-    video, plot, rec = render_episode(args.policy, args.seed, Path(args.out),
-                                      Path(args.plot) if args.plot else None, tuple(args.size))
-    print(f"seed {args.seed}: {rec.outcome_text()}; video {video}" + (f", plot {plot}" if plot else ""))
+    video, plot, rec = render_episode(
+        args.policy,
+        args.seed,
+        Path(args.out),
+        Path(args.plot) if args.plot else None,
+        tuple(args.size),
+    )
+    print(
+        f"seed {args.seed}: {rec.outcome_text()}; video {video}"
+        + (f", plot {plot}" if plot else "")
+    )
     return 0
 
 
 def cmd_demo(args) -> int:
     from .results import demo
+
     _positive("episodes", args.episodes)
     _one_inference_thread()
     print(demo(args.episodes, args.seed, Path(args.out), args.videos))
@@ -134,53 +178,28 @@ def cmd_demo(args) -> int:
 
 
 def cmd_bench(args) -> int:
-    from .bench import run
+    from .bench import format_text, run
+
     result = run(quick=args.quick, sections=tuple(args.sections))
-    if args.json:
-        print(json.dumps(result, indent=2))
-        return 0
-    if "physics" in result:
-        p = result["physics"]
-        print(f"physics ({p['integrator']}, dt = {p['timestep_s'] * 1e3:.1f} ms)")
-        print(f"  full model step          {p['full_step_us']:8.1f} us")
-        print(f"  bare mj_step, same MJCF  {p['bare_step_us']:8.1f} us")
-        print(f"  ratio full / bare        {p['full_over_bare']:8.2f}")
-        print(f"  physics s per wall s     {p['physics_seconds_per_wall_second']:8.1f}")
-        print(f"  reference engine step    {p['reference_step_us']:8.1f} us "
-              f"({p['reference_over_full']:.1f}x the MuJoCo model)")
-    if "task" in result:
-        t = result["task"]
-        print(f"landing task ({t['image_size'][0]}x{t['image_size'][1]} frames, {t['n_hazards']} hazards)")
-        print(f"  env steps/s, camera      {t['env_steps_per_s_camera']:8.0f}")
-        print(f"  env steps/s, analytic    {t['env_steps_per_s_analytic']:8.0f}")
-        print(f"  camera / analytic cost   {t['camera_over_analytic_step_cost']:8.2f}")
-        print(f"  render ms per frame      {t['render_ms_per_frame']:8.2f} (analytic frame {t['analytic_frame_ms']:.2f} ms)")
-        print(f"  camera step shares       physics {t['share_physics']:.0%}, render {t['share_render']:.0%}, "
-              f"reward {t['share_reward']:.0%}, other {t['share_other']:.0%}")
-    if "training" in result:
-        r = result["training"]
-        print(f"training ({r['config']}, {r['torch_threads']} torch thread(s))")
-        print(f"  gradient steps/s         {r['gradient_steps_per_s']:8.1f}")
-        print(f"  env steps/s in training  {r['env_steps_per_s_training']:8.1f} "
-              f"({r['decisions_per_s_training']:.1f} decisions/s)")
-        if r.get("demo_episodes_per_s"):
-            print(f"  demonstration episodes/s {r['demo_episodes_per_s']:8.2f}")
+    print(json.dumps(result, indent=2) if args.json else format_text(result))
     return 0
 
 
 def cmd_validate(args) -> int:
     from .validation import report, write_readme
+
     text = report(quick=args.quick)
     print(text)
-    if args.write_readme:
-        write_readme(text, Path(args.write_readme))
-        print(f"written to {args.write_readme}")
+    if args.write:
+        write_readme(text, Path(args.write))
+        print(f"written to {args.write}")
     return 0
 
 
 def cmd_train(args) -> int:
-    from .training import TrainConfig, train
-    config = TrainConfig.from_file(args.config)
+    from .learning import TrainConfig, train
+
+    config = TrainConfig.from_file(args.config) if args.config else TrainConfig()
     changes = {}
     if args.steps is not None:
         changes["total_steps"] = args.steps
@@ -189,13 +208,16 @@ def cmd_train(args) -> int:
     config = config.replace(**changes)
     out = Path(args.resume or args.out)
     model = train(config, out, resume=args.resume is not None, progress=not args.no_progress)
-    print(f"trained {model.num_timesteps} decisions; run in {out} (best_model.zip, curve.csv, "
-          f"tensorboard/)")
+    print(
+        f"trained {model.num_timesteps} decisions; run in {out} (best_model.zip, curve.csv, "
+        f"tensorboard/)"
+    )
     return 0
 
 
 def cmd_trim(args) -> int:
-    from .trim import find_trim, write_keyframe
+    from .physics.trim import find_trim, write_keyframe
+
     if args.write:
         print(write_keyframe())
     else:
@@ -204,98 +226,215 @@ def cmd_trim(args) -> int:
     return 0
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="alhat", description=__doc__)
-    sub = parser.add_subparsers(dest="command", required=True)
-
+def _add_flight_commands(sub) -> None:
+    """glide, glide-demo, trim: the flight model."""
     g = sub.add_parser("glide", help="fly open-loop from trim and print steady-state figures")
-    g.add_argument("--brakes", nargs=2, type=_finite("brake"), default=[0.0, 0.0],
-                   metavar=("L", "R"), help="left and right brake deflection in [0, 1] (default 0 0)")
-    g.add_argument("--duration", type=_finite("duration"), default=60.0,
-                   help="flight time [s] (default 60; figures average the second half)")
-    g.add_argument("--engine", choices=("mujoco", "reference"), default="mujoco",
-                   help="MuJoCo model or the independent paper-eq.-4 reference (default mujoco)")
-    g.add_argument("--wind", nargs=3, type=_finite("wind"), default=[0.0, 0.0, 0.0],
-                   metavar=("WX", "WY", "WZ"), help="steady wind, world frame x y z-up [m/s]")
-    g.add_argument("--timestep", type=_finite("timestep"), default=None,
-                   help="physics timestep [s] (default 0.02, RK4)")
+    g.add_argument(
+        "--brakes",
+        nargs=2,
+        type=_finite("brake"),
+        default=[0.0, 0.0],
+        metavar=("L", "R"),
+        help="left and right brake deflection in [0, 1] (default 0 0)",
+    )
+    g.add_argument(
+        "--duration",
+        type=_finite("duration"),
+        default=60.0,
+        help="flight time [s] (default 60; figures average the second half)",
+    )
+    g.add_argument(
+        "--engine",
+        choices=("mujoco", "reference"),
+        default="mujoco",
+        help="MuJoCo model or the independent paper-eq.-4 reference (default mujoco)",
+    )
+    g.add_argument(
+        "--wind",
+        nargs=3,
+        type=_finite("wind"),
+        default=[0.0, 0.0, 0.0],
+        metavar=("WX", "WY", "WZ"),
+        help="steady wind, world frame x y z-up [m/s]",
+    )
+    g.add_argument(
+        "--timestep",
+        type=_finite("timestep"),
+        default=None,
+        help="physics timestep [s] (default 0.02, RK4)",
+    )
     g.add_argument("--json", action="store_true", help="print the figures as JSON")
     g.set_defaults(func=cmd_glide)
 
-    d = sub.add_parser("glide-demo", help="glide demo: figures for four brake settings and a ground-track plot")
-    d.add_argument("--out", default="renders/glide_demo.png", help="plot file (default renders/glide_demo.png)")
+    d = sub.add_parser(
+        "glide-demo", help="glide demo: figures for four brake settings and a ground-track plot"
+    )
+    d.add_argument(
+        "--out", default="renders/glide_demo.png", help="plot file (default renders/glide_demo.png)"
+    )
     d.set_defaults(func=cmd_glide_demo)
 
-    dm = sub.add_parser("demo", help="the shipped policy on 20 seeded episodes: table, video, trajectory plots")
+    t = sub.add_parser(
+        "trim", help="compute the trim state; --write stores it as the MJCF keyframe"
+    )
+    t.add_argument(
+        "--write",
+        action="store_true",
+        help="rewrite the trim keyframe in models/parafoil/parafoil.xml",
+    )
+    t.set_defaults(func=cmd_trim)
+
+
+def _add_policy_commands(sub) -> None:
+    """demo, evaluate: policies on the landing task."""
+    dm = sub.add_parser(
+        "demo", help="the shipped policy on 20 seeded episodes: table, video, trajectory plots"
+    )
     dm.add_argument("--episodes", type=int, default=20, help="episodes (default 20)")
-    dm.add_argument("--seed", type=int, default=1000, help="first episode seed (default 1000, the test seeds)")
+    dm.add_argument(
+        "--seed",
+        type=int,
+        default=TEST.start,
+        help=f"first episode seed (default {TEST.start}, the test seeds)",
+    )
     dm.add_argument("--videos", type=int, default=1, help="episodes to film (default 1)")
     dm.add_argument("--out", default="renders", help="output folder (default renders/)")
     dm.set_defaults(func=cmd_demo)
 
-    ev = sub.add_parser("evaluate", help="deterministic evaluation on seeded episodes, with honest statistics")
-    ev.add_argument("--policy", default=None, metavar="NAME_OR_PATH",
-                    help=f"a baseline ({', '.join(BASELINES)}), a saved "
-                         "policy folder / model.zip, or a training run's folder (its best "
-                         "model) / one of its model_N.zip (default: the shipped policy)")
+    ev = sub.add_parser(
+        "evaluate", help="deterministic evaluation on seeded episodes, with honest statistics"
+    )
+    ev.add_argument(
+        "--policy",
+        default=None,
+        metavar="NAME_OR_PATH",
+        help=f"a baseline ({', '.join(BASELINES)}), a saved "
+        "policy folder / model.zip, or a training run's folder (its best "
+        "model) / one of its model_N.zip (default: the shipped policy)",
+    )
     ev.add_argument("--episodes", type=int, default=100, help="episodes (default 100)")
-    ev.add_argument("--seed", type=int, default=1000, help="seeds S, S+1, ... (default 1000)")
-    ev.add_argument("--backend", choices=("camera", "analytic"), default="camera",
-                    help="observation backend (default camera)")
-    ev.add_argument("--json", metavar="FILE", default=None, help="write summary + per-episode records")
+    ev.add_argument(
+        "--seed",
+        type=int,
+        default=TEST.start,
+        help=f"seeds S, S+1, ... (default {TEST.start}, the test seeds)",
+    )
+    ev.add_argument(
+        "--backend",
+        choices=("camera", "analytic"),
+        default="camera",
+        help="observation backend (default camera)",
+    )
+    ev.add_argument(
+        "--json", metavar="FILE", default=None, help="write summary + per-episode records"
+    )
     ev.add_argument("--no-progress", action="store_true", help="no progress bar")
     ev.set_defaults(func=cmd_evaluate)
 
-    rs = sub.add_parser("results", help="the README results table: every baseline and the shipped policy on the test seeds")
-    rs.add_argument("--episodes", type=int, default=200, help="episodes per policy (default 200)")
-    rs.add_argument("--seed", type=int, default=1000, help="first test seed (default 1000)")
+
+def _add_results_commands(sub) -> None:
+    """results, render: the published tables and videos."""
+    rs = sub.add_parser("results", help="the README results table: every baseline and the "
+                        "shipped policy on the test seeds")
+    rs.add_argument("--episodes", type=int, default=TEST.count,
+                    help=f"episodes per policy (default {TEST.count})")
+    rs.add_argument("--seed", type=int, default=TEST.start,
+                    help=f"first test seed (default {TEST.start})")
     rs.add_argument("--policy", default=None, help="the SAC policy to include (default: shipped)")
-    rs.add_argument("--out", default=None, help="folder for results.json / results.md / curve.png "
-                    "(default: the policy folder)")
+    rs.add_argument("--out", default=None, help="folder for results.json / results.md / "
+                    "curve.png (default: the policy folder)")
     rs.add_argument("--write-readme", metavar="FILE", nargs="?", const="README.md", default=None,
                     help="replace the results section of FILE (default README.md)")
+    rs.add_argument("--experiments", metavar="FILE", default="training/EXPERIMENTS.md",
+                    help="with --write-readme, also replace the recipe comparison of FILE "
+                         "(default training/EXPERIMENTS.md)")
     rs.add_argument("--baselines-only", action="store_true",
                     help="evaluate only the baselines (into --out/results.json)")
-    rs.add_argument("--baselines-from", metavar="JSON", default=None,
-                    help="reuse the baseline entries (same seeds, episodes) of an earlier results.json")
+    rs.add_argument("--baselines-from", metavar="JSON", default=None, help="reuse the baseline "
+                    "entries (same seeds, episodes) of an earlier results.json")
     rs.set_defaults(func=cmd_results)
 
     rn = sub.add_parser("render", help="video (and trajectory plot) of one episode")
     rn.add_argument("--policy", default=None, metavar="NAME_OR_PATH", help="as for evaluate")
-    rn.add_argument("--seed", type=int, default=1000, help="episode seed (default 1000)")
-    rn.add_argument("--out", default="renders/episode.mp4", help="video file (default renders/episode.mp4)")
-    rn.add_argument("--plot", default=None, metavar="FILE.png", help="also draw the 2D/3D trajectory")
-    rn.add_argument("--size", nargs=2, type=int, default=[360, 480], metavar=("H", "W"),
-                    help="chase view size in pixels (default 360 480)")
+    rn.add_argument(
+        "--seed", type=int, default=TEST.start, help=f"episode seed (default {TEST.start})"
+    )
+    rn.add_argument(
+        "--out", default="renders/episode.mp4", help="video file (default renders/episode.mp4)"
+    )
+    rn.add_argument(
+        "--plot", default=None, metavar="FILE.png", help="also draw the 2D/3D trajectory"
+    )
+    rn.add_argument(
+        "--size",
+        nargs=2,
+        type=int,
+        default=[360, 480],
+        metavar=("H", "W"),
+        help="chase view size in pixels (default 360 480)",
+    )
     rn.set_defaults(func=cmd_render)
 
+
+def _add_tool_commands(sub) -> None:
+    """bench, validate, train."""
     b = sub.add_parser("bench", help="benchmark figures as ratios measured in one run")
     b.add_argument("--json", action="store_true", help="print JSON")
     b.add_argument("--quick", action="store_true", help="fewer repetitions (noisier)")
-    b.add_argument("--sections", nargs="+", choices=("physics", "task", "training"),
-                   default=["physics", "task", "training"], help="which figures (default all)")
+    b.add_argument(
+        "--sections",
+        nargs="+",
+        choices=("physics", "task", "training"),
+        default=["physics", "task", "training"],
+        help="which figures (default all)",
+    )
     b.set_defaults(func=cmd_bench)
 
-    v = sub.add_parser("validate", help="validation report (glide figures, cross-engine gap, energy, speed) as Markdown")
+    v = sub.add_parser(
+        "validate",
+        help="validation report (glide figures, cross-engine gap, energy, speed) as Markdown",
+    )
     v.add_argument("--quick", action="store_true", help="30 s glides and a quick benchmark")
-    v.add_argument("--write-readme", metavar="FILE", nargs="?", const="README.md", default=None,
-                   help="replace the validation section of FILE (default README.md)")
+    v.add_argument(
+        "--write",
+        metavar="FILE",
+        nargs="?",
+        const="docs/validation.md",
+        default=None,
+        help="replace the validation section of FILE (default docs/validation.md)",
+    )
     v.set_defaults(func=cmd_validate)
 
     tr = sub.add_parser("train", help="train SAC from the frame stacks (checkpoints, --resume)")
-    tr.add_argument("--config", default="training/configs/default.toml",
-                    help="TOML recipe (default: training/configs/default.toml, the shipped one)")
+    tr.add_argument(
+        "--config",
+        default=None,
+        help="TOML recipe: the fields that differ from the shipped recipe (default: "
+        "the shipped recipe, training/configs/default.toml)",
+    )
     tr.add_argument("--out", default="runs/default", help="run folder (default runs/default)")
-    tr.add_argument("--steps", type=int, default=None, help="total agent decisions (overrides the config)")
+    tr.add_argument(
+        "--steps", type=int, default=None, help="total agent decisions (overrides the config)"
+    )
     tr.add_argument("--seed", type=int, default=None, help="seed (overrides the config)")
-    tr.add_argument("--resume", metavar="DIR", default=None,
-                    help="continue the run in DIR from its last checkpoint (model + replay buffer)")
+    tr.add_argument(
+        "--resume",
+        metavar="DIR",
+        default=None,
+        help="continue the run in DIR from its last checkpoint (model + replay buffer)",
+    )
     tr.add_argument("--no-progress", action="store_true", help="no progress bar")
     tr.set_defaults(func=cmd_train)
 
-    t = sub.add_parser("trim", help="compute the trim state; --write stores it as the MJCF keyframe")
-    t.add_argument("--write", action="store_true", help="rewrite the trim keyframe in models/parafoil/parafoil.xml")
-    t.set_defaults(func=cmd_trim)
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="alhat", description=__doc__)
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True)
+    _add_flight_commands(sub)
+    _add_policy_commands(sub)
+    _add_results_commands(sub)
+    _add_tool_commands(sub)
     return parser
 
 
@@ -304,7 +443,7 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     try:
         return args.func(args)
-    except ValueError as exc:          # bad input and PolicyLoadError: one line, no traceback
+    except ValueError as exc:  # bad input and PolicyLoadError: one line, no traceback
         print(f"alhat {args.command}: error: {exc}", file=sys.stderr)
         return 2
 

@@ -19,8 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .envs import ENV_ID
-from .task import OUTCOMES
+from .task import ENV_ID, OUTCOMES
 
 __all__ = ["wilson_interval", "EpisodeRecord", "EvaluationResult", "evaluate", "format_table"]
 
@@ -147,6 +146,7 @@ def evaluate(policy, episodes: int = 20, seed: int = 0, env=None, env_kwargs: di
     own = env is None
     if own:
         import gymnasium as gym
+
         import alhat_mj  # noqa: F401  (registers ENV_ID)
         env = gym.make(ENV_ID, **(env_kwargs or {}))
     base = env.unwrapped

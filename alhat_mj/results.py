@@ -15,6 +15,9 @@ import csv
 import json
 from pathlib import Path
 
+from .learning.policies import DEFAULT_RECIPE
+from .task.seeds import TEST
+
 __all__ = ["run_results", "plot_curve", "archive_curve", "recipe_curves", "compare_recipes",
            "render_episode", "demo"]
 
@@ -99,103 +102,157 @@ def compare_recipes(recipes: dict[str, tuple[Path, dict]]) -> str:
             demo += ", DrQ off"
         if config.get("history"):
             from .task import TaskConfig
-            dt = float((config.get("env") or {}).get("control_timestep", TaskConfig.control_timestep))
+            env = config.get("env") or {}
+            dt = float(env.get("control_timestep", TaskConfig.control_timestep))
             demo += f", frames of {', '.join(f'{k * dt:g}' for k in config['history'])} s ago kept"
         if config.get("last_action"):
             demo += ", last command seen"
         if config.get("critic_state"):
             demo += ", critic sees the state"
         if config.get("residual"):
-            demo += (f", corrects {config['residual']} "
-                     f"(scale {config['residual_scale']:g})")
+            demo += f", corrects {config['residual']} (scale {config['residual_scale']:g})"
         if config.get("seed"):
             demo += f", seed {config['seed']}"
-        lines.append(f"| {name} (action repeat {config.get('action_repeat', '?')}{demo}) "
-                     f"| {config.get('eval_episodes', '?')} | {last['env_steps']} "
-                     f"| {100 * float(best['safe_landing']):.0f} ({best['env_steps']}) "
-                     f"| {_range(rows[1:])} | {100 * float(last['safe_landing']):.0f} |")
+        lines.append(
+            f"| {name} (action repeat {config.get('action_repeat', '?')}{demo}) "
+            f"| {config.get('eval_episodes', '?')} | {last['env_steps']} "
+            f"| {100 * float(best['safe_landing']):.0f} ({best['env_steps']}) "
+            f"| {_range(rows[1:])} | {100 * float(last['safe_landing']):.0f} |"
+        )
     return "\n".join(lines)
 
 
-def run_results(policy_dir: Path, episodes: int = 200, seed: int = 1000, out: Path | None = None,
-                progress: bool = True, baselines_from: Path | None = None) -> str:
-    """Evaluate the baselines and the policy; ``baselines_from`` may name a results.json of
-    an earlier run of this function whose baseline entries (same seeds and episode count) are
-    reused instead of re-run (the baselines do not change when a policy is retrained)."""
-    from .evaluation import evaluate, format_table
-    from .policies import load_policy
+def run_results(
+    policy_dir: Path | None,
+    episodes: int = TEST.count,
+    seed: int = TEST.start,
+    out: Path | None = None,
+    progress: bool = True,
+    baselines_from: Path | None = None,
+) -> tuple[str, str]:
+    """Evaluate the baselines and the policy on the same episodes; returns (the README's
+    results section, the recipe comparison table of ``training/EXPERIMENTS.md``; "" without a
+    training curve) and writes ``results.json``, ``results.md`` and ``curve.png`` into ``out``
+    (default: the policy folder).  ``baselines_from`` may name a results.json of an earlier
+    run of this function whose baseline entries (same seeds and episode count) are reused
+    instead of re-run (the baselines do not change when a policy is retrained)."""
+    from .evaluation import format_table
+
     if policy_dir is None and out is None:
         raise ValueError("run_results: give out= when evaluating the baselines only")
     out = Path(out) if out is not None else Path(policy_dir)
     out.mkdir(parents=True, exist_ok=True)
-    env_kwargs = dict(observation_backend="camera")
-    cached = {}
-    if baselines_from is not None and Path(baselines_from).is_file():
-        for entry in json.loads(Path(baselines_from).read_text()):
-            if entry["seed"] == seed and entry["episodes"] == episodes:
-                cached[entry["policy"]] = entry
-    results = []
     names = BASELINE_ORDER if policy_dir is None else (*BASELINE_ORDER, str(policy_dir))
+    results = _evaluate_all(
+        names, episodes, seed, out, progress, _cached_baselines(baselines_from, episodes, seed)
+    )
+    table = format_table(results)
+    if policy_dir is None:
+        return table + "\n", ""
+    lines = [
+        f"{episodes} episodes on test seeds {seed}-{seed + episodes - 1}, camera backend, "
+        f"deterministic actions (`alhat results --episodes {episodes} --seed {seed}`):",
+        "",
+        table,
+        "",
+        _differences({r.policy: r.summary() for r in results}, results[-1].summary()),
+    ]
+    meta_file = Path(policy_dir) / "metadata.json"
+    meta = json.loads(meta_file.read_text()) if meta_file.is_file() else {}
+    if meta:
+        lines += ["", _shipped_text(meta, meta_file)]
+    recipes = ""
+    curve = Path(policy_dir) / "curve.csv"
+    if curve.is_file():
+        others = recipe_curves()
+        plot_curve(curve, out / "curve.png", {name: c for name, (c, _) in others.items()})
+        lines += [
+            "",
+            f"Training curve: `{_relative(out / 'curve.png')}`, data "
+            f"`{_relative(curve)}`; other recipes compared in `training/EXPERIMENTS.md`.",
+            "",
+            f"![training curve]({_relative(out / 'curve.png')})",
+        ]
+        shipped = f"{Path(meta.get('recipe') or 'default').stem}, shipped"
+        recipes = compare_recipes({shipped: (curve, meta.get("config", {})), **others}) + "\n"
+    text = "\n".join(lines) + "\n"
+    (out / "results.md").write_text(text + (f"\n{recipes}" if recipes else ""))
+    return text, recipes
+
+
+def _cached_baselines(path: Path | None, episodes: int, seed: int) -> dict:
+    """policy -> entry of an earlier results.json with the same seeds and episode count."""
+    if path is None or not Path(path).is_file():
+        return {}
+    return {
+        e["policy"]: e
+        for e in json.loads(Path(path).read_text())
+        if e["seed"] == seed and e["episodes"] == episodes
+    }
+
+
+def _evaluate_all(names, episodes: int, seed: int, out: Path, progress: bool, cached: dict):
+    """The ``EvaluationResult`` of every policy name (camera backend); results.json is
+    rewritten after each, so an interrupted run keeps what it finished."""
+    from .evaluation import evaluate
+    from .learning.policies import load_policy
+
+    env_kwargs = dict(observation_backend="camera")
+    results = []
     for name in names:
         if name in cached:
             results.append(_from_dict(cached[name]))
             continue
         policy = load_policy(name, env_kwargs)
-        results.append(evaluate(policy, episodes=episodes, seed=seed, env_kwargs=env_kwargs,
-                                progress=progress))
+        results.append(
+            evaluate(policy, episodes=episodes, seed=seed, env_kwargs=env_kwargs, progress=progress)
+        )
         (out / "results.json").write_text(json.dumps([r.to_dict() for r in results], indent=1))
     (out / "results.json").write_text(json.dumps([r.to_dict() for r in results], indent=1))
-    table = format_table(results)
-    if policy_dir is None:
-        return table + "\n"
-    by = {r.policy: r.summary() for r in results}
-    sac = results[-1].summary()
-    lines = [f"{episodes} episodes on test seeds {seed}-{seed + episodes - 1}, camera backend, "
-             f"deterministic actions (`alhat results --episodes {episodes} --seed {seed}`):", "",
-             table, "",
-             f"SAC minus straight: {100 * (sac['safe_landing'] - by['straight']['safe_landing']):+.1f} "
-             f"percentage points of safe landings; SAC minus vector-field: "
-             f"{100 * (sac['safe_landing'] - by['vector-field']['safe_landing']):+.1f}; SAC minus "
-             f"circle-heuristic (the best frames-only law): "
-             f"{100 * (sac['safe_landing'] - by['circle-heuristic']['safe_landing']):+.1f}; "
-             f"knowing only what the camera has shown so far (remembered and placed without "
-             f"error), the vector-field law minus itself with the map: "
-             f"{100 * (by['vector-field-seen']['safe_landing'] - by['vector-field']['safe_landing']):+.1f} "
-             f"(vector-field-seen), "
-             f"{100 * (by['vector-field-seen-ground']['safe_landing'] - by['vector-field']['safe_landing']):+.1f} "
-             f"when it also refuses touchdown points on ground no frame has shown "
-             f"(vector-field-seen-ground)."]
-    meta_file = Path(policy_dir) / "metadata.json"
-    meta = json.loads(meta_file.read_text()) if meta_file.is_file() else {}
-    if meta:
-        best = meta.get("best_validation") or {}
-        shipped = meta.get("validation") or {}
-        prov = meta.get("provenance") or {}
-        lines += ["", f"The shipped policy (`{_relative(meta_file)}`): {meta.get('source')} of a run of "
-                  f"{meta.get('trained_decisions')} decisions ({(meta.get('trained_decisions') or 0) * meta['action_repeat']} "
-                  f"env steps) with `{meta.get('recipe') or 'training/configs/default.toml'}`, seed {meta.get('seed')}, "
-                  f"{(meta.get('wall_s') or 0) / 60:.0f} min of wall time on this 2-core machine, peak "
-                  f"memory {(meta.get('peak_rss_mb') or 0) / 1024:.2f} GB; "
-                  + (f"this model's validation {100 * shipped['safe_landing']:.0f} % at {shipped['decisions']} "
-                     f"decisions, the run's best " if shipped and shipped != best else "best validation ")
-                  + f"{100 * best.get('safe_landing', float('nan')):.0f} % at {best.get('decisions')} decisions; "
-                  f"trained at commit {str(prov.get('commit'))[:10]}"
-                  f"{' (with uncommitted changes)' if prov.get('dirty') else ''}."]
-    curve = Path(policy_dir) / "curve.csv"
-    if curve.is_file():
-        recipes = recipe_curves()
-        plot_curve(curve, out / "curve.png", {name: c for name, (c, _) in recipes.items()})
-        lines += ["", f"Training curve (validation seeds, against env steps): "
-                  f"`{_relative(out / 'curve.png')}`, data `{_relative(curve)}`"
-                  + (f"; the other recipes' curves are in `{_relative(CURVES_DIR)}/`:" if recipes else "."),
-                  ""]
-        if recipes:
-            shipped = f"{Path(meta.get('recipe') or 'default').stem}, shipped"
-            lines += [compare_recipes({shipped: (curve, meta.get("config", {})), **recipes}), ""]
-        lines += [f"![training curve]({_relative(out / 'curve.png')})"]
-    text = "\n".join(lines) + "\n"
-    (out / "results.md").write_text(text)
-    return text
+    return results
+
+
+def _differences(by: dict, sac: dict) -> str:
+    """The sentence of safe-landing differences under the table [percentage points]."""
+
+    def diff(a, b):
+        return f"{100 * (a['safe_landing'] - b['safe_landing']):+.1f}"
+
+    vf = by["vector-field"]
+    return (
+        f"SAC minus straight: {diff(sac, by['straight'])} percentage points of safe "
+        f"landings; SAC minus vector-field: {diff(sac, vf)}; SAC minus circle-heuristic "
+        f"(the best frames-only law): {diff(sac, by['circle-heuristic'])}; knowing only "
+        f"what the camera has shown so far (remembered and placed without error), the "
+        f"vector-field law minus itself with the map: {diff(by['vector-field-seen'], vf)} "
+        f"(vector-field-seen), {diff(by['vector-field-seen-ground'], vf)} when it also "
+        f"refuses touchdown points on ground no frame has shown (vector-field-seen-ground)."
+    )
+
+
+def _shipped_text(meta: dict, meta_file: Path) -> str:
+    """Where the shipped policy comes from, from its metadata."""
+    best = meta.get("best_validation") or {}
+    shipped = meta.get("validation") or {}
+    prov = meta.get("provenance") or {}
+    decisions = meta.get("trained_decisions") or 0
+    this = (
+        f"this model's validation {100 * shipped['safe_landing']:.0f} % at "
+        f"{shipped['decisions']} decisions, the run's best "
+        if shipped and shipped != best
+        else "best validation "
+    )
+    return (
+        f"The shipped policy (`{_relative(meta_file)}`): {meta.get('source')} of a run of "
+        f"{meta.get('trained_decisions')} decisions ({decisions * meta['action_repeat']} "
+        f"env steps) with `{meta.get('recipe') or DEFAULT_RECIPE}`, seed {meta.get('seed')}, "
+        f"{(meta.get('wall_s') or 0) / 60:.0f} min of wall time on this 2-core machine, "
+        f"peak memory {(meta.get('peak_rss_mb') or 0) / 1024:.2f} GB; "
+        + this
+        + f"{100 * best.get('safe_landing', float('nan')):.0f} % at {best.get('decisions')} "
+        f"decisions; trained at commit {str(prov.get('commit'))[:10]}"
+        f"{' (with uncommitted changes)' if prov.get('dirty') else ''}."
+    )
 
 
 def _relative(path: Path) -> str:
@@ -208,14 +265,16 @@ def _relative(path: Path) -> str:
 
 def _from_dict(entry: dict):
     from .evaluation import EpisodeRecord, EvaluationResult
+
     records = []
     for r in entry["records"]:
         r = dict(r)
         if r.get("touchdown_position") is not None:
             r["touchdown_position"] = tuple(r["touchdown_position"])
         records.append(EpisodeRecord(**r))
-    return EvaluationResult(policy=entry["policy"], seed=entry["seed"], episodes=entry["episodes"],
-                            records=records)
+    return EvaluationResult(
+        policy=entry["policy"], seed=entry["seed"], episodes=entry["episodes"], records=records
+    )
 
 
 def _range(rows: list[dict]) -> str:
@@ -225,14 +284,22 @@ def _range(rows: list[dict]) -> str:
     return f"{min(rates):.0f}-{max(rates):.0f}"
 
 
-def render_episode(policy_name, seed: int, video: Path, plot: Path | None = None,
-                   size=(360, 480), env_kwargs: dict | None = None):
+def render_episode(
+    policy_name,
+    seed: int,
+    video: Path,
+    plot: Path | None = None,
+    size=(360, 480),
+    env_kwargs: dict | None = None,
+):
     """Film one episode: mp4 (chase view + agent frames + outcome) and optional plot."""
     import gymnasium as gym
 
-    from . import ENV_ID
-    from .policies import load_policy
-    from .rendering import plot_episode, record_episode, write_video
+    from .learning.policies import load_policy
+    from .plots import plot_episode
+    from .rendering import record_episode, write_video
+    from .task import ENV_ID
+
     env_kwargs = dict(env_kwargs or {})
     policy = load_policy(policy_name, env_kwargs)
     env = gym.make(ENV_ID, render_mode="rgb_array", render_size=tuple(size), **env_kwargs)
@@ -246,26 +313,38 @@ def render_episode(policy_name, seed: int, video: Path, plot: Path | None = None
     return video, plot, rec
 
 
-def demo(episodes: int = 20, seed: int = 1000, out: Path = Path("renders"), videos: int = 1) -> str:
+def demo(
+    episodes: int = 20, seed: int = TEST.start, out: Path = Path("renders"), videos: int = 1
+) -> str:
     """The README's main job: the shipped policy on ``episodes`` seeded episodes."""
     import gymnasium as gym
 
-    from . import ENV_ID
     from .evaluation import evaluate, format_table
-    from .policies import load_policy
-    from .rendering import plot_episodes, record_episode
+    from .learning.policies import load_policy
+    from .plots import plot_episodes
+    from .rendering import record_episode
+    from .task import ENV_ID
+
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     policy = load_policy(None)
     result = evaluate(policy, episodes=episodes, seed=seed, progress=True)
-    lines = [f"Shipped policy on {episodes} episodes (seeds {seed}-{seed + episodes - 1}):", "",
-             format_table([result]), ""]
+    lines = [
+        f"Shipped policy on {episodes} episodes (seeds {seed}-{seed + episodes - 1}):",
+        "",
+        format_table([result]),
+        "",
+    ]
     for k in range(videos):
-        video, _, rec = render_episode(None, seed + k, out / f"demo_seed{seed + k}.mp4",
-                                       out / f"demo_seed{seed + k}.png")
+        video, _, rec = render_episode(
+            None, seed + k, out / f"demo_seed{seed + k}.mp4", out / f"demo_seed{seed + k}.png"
+        )
         lines.append(f"seed {seed + k}: {rec.outcome_text()} -> {video}")
     env = gym.make(ENV_ID)
-    recs = [record_episode(env, load_policy(None), seed + k, video=False) for k in range(min(6, episodes))]
+    recs = [
+        record_episode(env, load_policy(None), seed + k, video=False)
+        for k in range(min(6, episodes))
+    ]
     env.close()
     grid = plot_episodes(recs, out / "demo_tracks.png")
     lines.append(f"ground tracks of {len(recs)} episodes -> {grid}")

@@ -1,9 +1,9 @@
 """The validation report: glide figures of both engines against the published Snowflake
 figures, the cross-engine gap, energy conservation and the benchmark ratios, as Markdown.
 
-``alhat validate`` prints it; ``alhat validate --write-readme`` puts it between the
-``<!-- validation:begin -->`` and ``<!-- validation:end -->`` markers of README.md, so every
-figure in the README comes from this command.
+``alhat validate`` prints it; ``alhat validate --write`` puts it between the
+``<!-- validation:begin -->`` and ``<!-- validation:end -->`` markers of docs/validation.md, so
+every figure there comes from this command.
 """
 
 from __future__ import annotations
@@ -14,8 +14,8 @@ from pathlib import Path
 import numpy as np
 
 from . import bench
-from .flight import FlightConfig, FlightModel
-from .glide import DEMO_SCHEDULE, fly, glide, make_engine, schedule_function
+from .physics import FlightConfig, FlightModel
+from .physics.glide import DEMO_SCHEDULE, fly, glide, make_engine, schedule_function
 
 __all__ = ["report", "write_readme"]
 
@@ -45,11 +45,22 @@ def energy_drift(timestep: float = 0.005, duration: float = 10.0) -> float:
 
 
 def report(quick: bool = False) -> str:
+    """The validation report as Markdown: glide figures of both engines, cross-engine gap,
+    energy drift, and the benchmark (``quick``: 30 s glides, a quick benchmark)."""
     duration = 30.0 if quick else 60.0
+    lines = _glide_table(duration) + _agreement()
+    b = bench.run(quick=quick)
+    return "\n".join(lines + _speed_tables(b)) + "\n"
+
+
+def _glide_table(duration: float) -> list[str]:
+    """The open-loop glide table of both engines and their largest relative difference."""
     lines = [
-        f"Open-loop glides from the trim keyframe, {duration:.0f} s, no wind, figures averaged over "
-        "the second half (`alhat glide --brakes L R [--engine reference]`):", "",
-        "| brakes L, R | engine | horizontal speed [m/s] | sink [m/s] | glide ratio | turn rate [deg/s] | turn radius [m] | alpha [deg] |",
+        f"Open-loop glides from the trim keyframe, {duration:.0f} s, no wind, figures averaged "
+        "over the second half (`alhat glide --brakes L R [--engine reference]`):",
+        "",
+        "| brakes L, R | engine | horizontal speed [m/s] | sink [m/s] | glide ratio "
+        "| turn rate [deg/s] | turn radius [m] | alpha [deg] |",
         "|---|---|---|---|---|---|---|---|",
     ]
     worst = 0.0
@@ -58,49 +69,89 @@ def report(quick: bool = False) -> str:
         for engine in ("mujoco", "reference"):
             r = glide(brakes, duration=duration, engine=engine)[0]
             rows[engine] = r
-            lines.append(f"| {brakes[0]:.1f}, {brakes[1]:.1f} | {engine} | {r.horizontal_speed:.3f} | "
-                         f"{r.sink_rate:.3f} | {r.glide_ratio:.3f} | {r.turn_rate:+.2f} | "
-                         f"{_fmt(r.turn_radius)} | {r.angle_of_attack:.2f} |")
+            lines.append(
+                f"| {brakes[0]:.1f}, {brakes[1]:.1f} | {engine} | {r.horizontal_speed:.3f} | "
+                f"{r.sink_rate:.3f} | {r.glide_ratio:.3f} | {r.turn_rate:+.2f} | "
+                f"{_fmt(r.turn_radius)} | {r.angle_of_attack:.2f} |"
+            )
         for name in ("horizontal_speed", "sink_rate", "glide_ratio"):
             a, b = getattr(rows["mujoco"], name), getattr(rows["reference"], name)
             worst = max(worst, abs(a - b) / abs(b))
-    lines += ["", "Published Snowflake figures (PHYSICS.md section 2): 7.2 m/s, 3.66 m/s sink, "
-              "glide 2 : 1, minimum turn radius 15.2 m.",
-              f"Largest relative MuJoCo-reference difference of speed, sink and glide ratio: {worst:.1e}."]
-    tracks = {e: fly(make_engine(e), 20.0, schedule_function(DEMO_SCHEDULE))
-              for e in ("mujoco", "reference")}
+    lines += [
+        "",
+        "Published Snowflake figures (docs/physics.md section 2): 7.2 m/s, 3.66 m/s sink, "
+        "glide 2 : 1, minimum turn radius 15.2 m.",
+        f"Largest relative MuJoCo-reference difference of speed, sink and glide ratio: "
+        f"{worst:.1e}.",
+    ]
+    return lines
+
+
+def _agreement() -> list[str]:
+    """Cross-engine gap along the demo brake schedule; energy drift of the apparent mass."""
+    lines = []
+    tracks = {
+        e: fly(make_engine(e), 20.0, schedule_function(DEMO_SCHEDULE))
+        for e in ("mujoco", "reference")
+    }
     gap = np.linalg.norm(tracks["mujoco"]["position"] - tracks["reference"]["position"], axis=1)
-    lines.append(f"Confluence-point gap after 20 s of the demo brake schedule: {gap[-1]:.1e} m "
-                 f"(largest on the way {gap.max():.1e} m).")
-    lines.append(f"Energy conservation of the apparent-mass scheme (RK4, 5 ms, 10 s, tumbling, no "
-                 f"gravity / aerodynamics / yaw joint): largest relative drift {energy_drift():.1e}.")
-    b = bench.run(quick=quick)
+    lines.append(
+        f"Confluence-point gap after 20 s of the demo brake schedule: {gap[-1]:.1e} m "
+        f"(largest on the way {gap.max():.1e} m)."
+    )
+    lines.append(
+        f"Energy conservation of the apparent-mass scheme (RK4, 5 ms, 10 s, tumbling, no "
+        f"gravity / aerodynamics / yaw joint): largest relative drift {energy_drift():.1e}."
+    )
+    return lines
+
+
+def _speed_tables(b: dict) -> list[str]:
+    """The benchmark's physics, task and training figures as Markdown tables."""
     p = b["physics"]
-    lines += ["", f"Speed (`alhat bench`, {p['integrator']} at {p['timestep_s'] * 1e3:.0f} ms, "
-              f"Python {b['machine']['python']}, MuJoCo {b['machine']['mujoco']}, this project's 2-core machine):", "",
-              "| figure | value |", "|---|---|",
-              f"| full model step (aerodynamics + implicit apparent mass) | {p['full_step_us']:.1f} µs |",
-              f"| bare `mj_step` of the same MJCF | {p['bare_step_us']:.1f} µs |",
-              f"| ratio full / bare | {p['full_over_bare']:.2f} |",
-              f"| physics seconds per wall second | {p['physics_seconds_per_wall_second']:.0f} |",
-              f"| reference engine step / MuJoCo model step | {p['reference_over_full']:.1f} |"]
+    lines = [
+        "",
+        f"Speed (`alhat bench`, {p['integrator']} at {p['timestep_s'] * 1e3:.0f} ms, "
+        f"Python {b['machine']['python']}, MuJoCo {b['machine']['mujoco']}, this project's "
+        f"2-core machine):",
+        "",
+        "| figure | value |",
+        "|---|---|",
+        f"| full model step (aerodynamics + implicit apparent mass) | {p['full_step_us']:.1f} µs |",
+        f"| bare `mj_step` of the same MJCF | {p['bare_step_us']:.1f} µs |",
+        f"| ratio full / bare | {p['full_over_bare']:.2f} |",
+        f"| physics seconds per wall second | {p['physics_seconds_per_wall_second']:.0f} |",
+        f"| reference engine step / MuJoCo model step | {p['reference_over_full']:.1f} |",
+    ]
     t = b["task"]
-    lines += ["", f"Landing task (`alhat bench`, defaults: {t['image_size'][0]} x {t['image_size'][1]} frames, "
-              f"{t['n_hazards']} hazards, 0.1 s control step, random brakes, resets included, one process):", "",
-              "| figure | value |", "|---|---|",
-              f"| env steps per second, camera backend | {t['env_steps_per_s_camera']:.0f} |",
-              f"| env steps per second, analytic backend | {t['env_steps_per_s_analytic']:.0f} |",
-              f"| camera / analytic step cost | {t['camera_over_analytic_step_cost']:.2f} |",
-              f"| render per frame (camera) | {t['render_ms_per_frame']:.2f} ms |",
-              f"| analytic frame | {t['analytic_frame_ms']:.2f} ms |",
-              f"| camera step: physics / render / reward / other | {t['share_physics']:.0%} / "
-              f"{t['share_render']:.0%} / {t['share_reward']:.0%} / {t['share_other']:.0%} |"]
+    lines += [
+        "",
+        f"Landing task (`alhat bench`, defaults: {t['image_size'][0]} x {t['image_size'][1]} "
+        f"frames, {t['n_hazards']} hazards, 0.1 s control step, random brakes, resets included, "
+        f"one process):",
+        "",
+        "| figure | value |",
+        "|---|---|",
+        f"| env steps per second, camera backend | {t['env_steps_per_s_camera']:.0f} |",
+        f"| env steps per second, analytic backend | {t['env_steps_per_s_analytic']:.0f} |",
+        f"| camera / analytic step cost | {t['camera_over_analytic_step_cost']:.2f} |",
+        f"| render per frame (camera) | {t['render_ms_per_frame']:.2f} ms |",
+        f"| analytic frame | {t['analytic_frame_ms']:.2f} ms |",
+        f"| camera step: physics / render / reward / other | {t['share_physics']:.0%} / "
+        f"{t['share_render']:.0%} / {t['share_reward']:.0%} / {t['share_other']:.0%} |",
+    ]
     r = b["training"]
-    lines += ["", f"Training (`alhat bench`, the default recipe `{r['config']}`, {r['torch_threads']} "
-              "torch thread):", "", "| figure | value |", "|---|---|",
-              f"| gradient steps per second | {r['gradient_steps_per_s']:.1f} |",
-              f"| env steps per second while training | {r['env_steps_per_s_training']:.1f} |"]
-    return "\n".join(lines) + "\n"
+    lines += [
+        "",
+        f"Training (`alhat bench`, the default recipe `{r['config']}`, {r['torch_threads']} "
+        "torch thread):",
+        "",
+        "| figure | value |",
+        "|---|---|",
+        f"| gradient steps per second | {r['gradient_steps_per_s']:.1f} |",
+        f"| env steps per second while training | {r['env_steps_per_s_training']:.1f} |",
+    ]
+    return lines
 
 
 def write_section(text: str, path: Path = Path("README.md"), name: str = "validation") -> None:
@@ -113,5 +164,6 @@ def write_section(text: str, path: Path = Path("README.md"), name: str = "valida
     path.write_text(pattern.sub(lambda _: f"{begin}\n{text}{end}", content))
 
 
-def write_readme(text: str, path: Path = Path("README.md")) -> None:
+def write_readme(text: str, path: Path = Path("docs/validation.md")) -> None:
+    """Replace the validation section of ``path`` (``alhat validate --write``)."""
     write_section(text, path, "validation")

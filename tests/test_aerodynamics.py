@@ -5,9 +5,9 @@ import math
 import numpy as np
 import pytest
 
-from alhat_mj.aerodynamics import canopy_force_moment, payload_drag, steady_munk_moment
-from alhat_mj.apparent_mass import ApparentMass, kirchhoff_terms, lissaman_brown, of_params
-from alhat_mj.params import ParafoilParams
+from alhat_mj.physics.aerodynamics import canopy_force_moment, payload_drag, steady_munk_moment
+from alhat_mj.physics.apparent_mass import ApparentMass, kirchhoff_terms, lissaman_brown, of_params
+from alhat_mj.physics.params import ParafoilParams
 
 P = ParafoilParams()
 
@@ -72,7 +72,7 @@ def test_payload_drag_opposes_velocity():
     v = (3.0, -4.0, 12.0)
     f = payload_drag(v, P)
     speed = 13.0
-    assert np.linalg.norm(f) == pytest.approx(0.5 * P.air_density * P.payload_drag_area * speed ** 2)
+    assert np.linalg.norm(f) == pytest.approx(0.5 * P.air_density * P.payload_drag_area * speed**2)
     assert np.dot(f, v) == pytest.approx(-np.linalg.norm(f) * speed)
 
 
@@ -101,8 +101,14 @@ def test_lissaman_brown_heavy_parafoil():
     kg m^2).  Within 1%, or within the rounding of the published value where it is printed
     to two significant figures (Q, R: +-5 in the last digit is 1.1-2.8%)."""
     am = lissaman_brown(14.3, 5.8, 0.87, 2.16, 1.225)
-    published = dict(A=(9.39, 0.0), B=(18.75, 0.0), C=(336.64, 0.0), P=(4.72e3, 0.0),
-                     Q=(4.4e2, 5.0), R=(1.8e2, 5.0))
+    published = dict(
+        A=(9.39, 0.0),
+        B=(18.75, 0.0),
+        C=(336.64, 0.0),
+        P=(4.72e3, 0.0),
+        Q=(4.4e2, 5.0),
+        R=(1.8e2, 5.0),
+    )
     for name, (value, half_unit) in published.items():
         got = getattr(am, name)
         assert abs(got - value) <= max(0.01 * value, half_unit), (name, got, value)
@@ -111,13 +117,13 @@ def test_lissaman_brown_heavy_parafoil():
 
 
 def test_lissaman_brown_snowflake():
-    """PHYSICS.md section 3 (derived): A 0.0063, B 0.0062, C 0.472 kg; P 0.060, Q 0.0104,
+    """docs/physics.md section 3 (derived): A 0.0063, B 0.0062, C 0.472 kg; P 0.060, Q 0.0104,
     R 0.00098 kg m^2."""
     am = of_params(P)
     expected = ApparentMass(A=0.0063, B=0.0062, C=0.472, P=0.060, Q=0.0104, R=0.00098)
     for name in "ABCPQR":
         assert getattr(am, name) == pytest.approx(getattr(expected, name), rel=0.02), name
-    # heave apparent mass is several times the canopy's own mass (PHYSICS.md section 3)
+    # heave apparent mass is several times the canopy's own mass (docs/physics.md section 3)
     assert am.C > 1.5 * P.canopy_mass
 
 

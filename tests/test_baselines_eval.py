@@ -10,14 +10,28 @@ import numpy as np
 import pytest
 
 import alhat_mj  # noqa: F401  (registers the env id)
-from alhat_mj.baselines import (BASELINES, CircleHeuristicPolicy, ImageHeuristicPolicy, Policy,
-                                RandomPolicy, SeenGroundVectorFieldPolicy,
-                                SeenMapVectorFieldPolicy, StraightPolicy,
-                                VectorFieldPolicy, differential_brakes, make_baseline)
-from alhat_mj.envs import ENV_ID
-from alhat_mj.evaluation import (EpisodeRecord, EvaluationResult, evaluate, format_table,
-                                 wilson_interval)
+from alhat_mj.baselines import (
+    BASELINES,
+    CircleHeuristicPolicy,
+    ImageHeuristicPolicy,
+    Policy,
+    RandomPolicy,
+    SeenGroundVectorFieldPolicy,
+    SeenMapVectorFieldPolicy,
+    StraightPolicy,
+    VectorFieldPolicy,
+    differential_brakes,
+    make_baseline,
+)
+from alhat_mj.evaluation import (
+    EpisodeRecord,
+    EvaluationResult,
+    evaluate,
+    format_table,
+    wilson_interval,
+)
 from alhat_mj.task import OUTCOMES
+from alhat_mj.task.envs import ENV_ID
 
 ENV_KWARGS = dict(observation_backend="analytic", image_size=(32, 32))
 
@@ -146,7 +160,7 @@ def test_seen_map_holds_exactly_the_hazards_the_frames_showed(env):
     """The seen-map vector field's map: every hazard pixel of every frame lies in a hazard it
     marked seen, every hazard it marked seen held a pixel centre of some frame, the map only
     grows, and it is far from the whole field."""
-    from alhat_mj.observation import ground_points
+    from alhat_mj.task.observation import ground_points
     policy = SeenMapVectorFieldPolicy()
     obs, _ = env.reset(seed=11)
     base = env.unwrapped
@@ -178,7 +192,7 @@ def test_seen_ground_is_the_frame_footprint_and_blocks_the_unseen_touchdown(env)
     """Observed ground after the first frame: the ground below C and just inside the footprint's
     corners, not just outside its edges; the straight-glide touchdown point (1.86 h ahead) is
     unobserved; the ground-blocking law touches down on observed ground."""
-    from alhat_mj.observation import ground_footprint
+    from alhat_mj.task.observation import ground_footprint
     obs, _ = env.reset(seed=4)
     base = env.unwrapped
     blocked, free = SeenGroundVectorFieldPolicy(), SeenMapVectorFieldPolicy()
@@ -222,10 +236,11 @@ def test_refusing_unseen_ground_lands_safely_where_aiming_at_it_does_not(env):
 def test_circle_heuristic_height_bound_holds_along_episodes():
     """h_lo never exceeds the true height of C: in the eval env and in the training env
     (pooled frames, action repeat 2, whose decision period reset() must find)."""
-    from alhat_mj.training import ActionRepeat, PooledObservation
+    from alhat_mj.learning.view import AgentObservation, AgentView
     plain = gym.make(ENV_ID, observation_backend="analytic", image_size=(64, 64))
-    wrapped = ActionRepeat(PooledObservation(gym.make(ENV_ID, observation_backend="analytic",
-                                                      image_size=(64, 64)), 2), 2)
+    inner = gym.make(ENV_ID, observation_backend="analytic", image_size=(64, 64))
+    wrapped = AgentObservation(inner, AgentView(inner.observation_space, pool=2,
+                                                action_repeat=2))
     for env, period in ((plain, 0.1), (wrapped, 0.2)):
         policy = CircleHeuristicPolicy()
         committed = 0

@@ -4,9 +4,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from alhat_mj import callbacks
-from alhat_mj.flight import FlightConfig, FlightModel
-from alhat_mj.params import ParafoilParams
+from alhat_mj.physics import FlightConfig, FlightModel, callbacks
+from alhat_mj.physics.params import ParafoilParams
 
 PLAIN_XML = """<mujoco><worldbody><body pos="0 0 1"><freejoint/>
 <geom type="sphere" size="0.1" mass="1"/></body></worldbody></mujoco>"""

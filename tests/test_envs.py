@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 import alhat_mj  # noqa: F401  (registers the env id)
-from alhat_mj.envs import ENV_ID
+from alhat_mj.task.envs import ENV_ID
 
 
 def test_registered_spaces_and_kwargs():

@@ -7,13 +7,14 @@ import mujoco
 import numpy as np
 import pytest
 
-from alhat_mj import callbacks, names
-from alhat_mj.aerodynamics import canopy_force_moment, payload_drag
-from alhat_mj.apparent_mass import of_params
-from alhat_mj.flight import FLIP, FlightConfig, FlightModel, SimulationDivergedError, build_model
-from alhat_mj.glide import glide
-from alhat_mj.params import ParafoilParams
-from alhat_mj.trim import find_trim
+from alhat_mj.physics import callbacks, names
+from alhat_mj.physics.aerodynamics import canopy_force_moment, payload_drag
+from alhat_mj.physics.apparent_mass import of_params
+from alhat_mj.physics.flight import FLIP, FlightModel
+from alhat_mj.physics.glide import glide
+from alhat_mj.physics.model import FlightConfig, SimulationDivergedError, build_model
+from alhat_mj.physics.params import ParafoilParams
+from alhat_mj.physics.trim import find_trim
 
 
 @pytest.fixture(scope="module")
@@ -22,7 +23,7 @@ def straight():
 
 
 def test_published_straight_glide(straight):
-    """Snowflake: 7.2 m/s, 3.66 m/s sink, glide 2:1 (PHYSICS.md section 2)."""
+    """Snowflake: 7.2 m/s, 3.66 m/s sink, glide 2:1 (docs/physics.md section 2)."""
     assert straight.horizontal_speed == pytest.approx(7.2, abs=0.7)
     assert straight.sink_rate == pytest.approx(3.66, abs=0.4)
     assert 1.7 <= straight.glide_ratio <= 2.3
@@ -79,13 +80,23 @@ def _random_state(sim, rng):
     d.qpos[3:7] = q / np.linalg.norm(q)
     q = rng.normal(size=4) * [1, 0.2, 0.2, 0.5]
     d.qpos[7:11] = q / np.linalg.norm(q)
-    d.qvel[:] = rng.normal(size=9) * [4, 4, 2, 0.5, 0.5, 0.5, 0.5, 0.5, 0.5] + [6, 0, -3, 0, 0, 0, 0, 0, 0]
+    d.qvel[:] = rng.normal(size=9) * [4, 4, 2, 0.5, 0.5, 0.5, 0.5, 0.5, 0.5] + [
+        6,
+        0,
+        -3,
+        0,
+        0,
+        0,
+        0,
+        0,
+        0,
+    ]
     d.act[:] = rng.uniform(size=2)
 
 
 def test_implicit_apparent_mass_equals_jacobian_formula():
     """d.M after the callback = rigid M + J^T A J, J the 6 x nv Jacobian of the apparent-mass
-    point in canopy axes (PHYSICS.md section 4)."""
+    point in canopy axes (docs/physics.md section 4)."""
     rng = np.random.default_rng(1)
     sim = FlightModel()
     rigid = FlightModel(config=FlightConfig(apparent_mass=False))
@@ -145,15 +156,24 @@ def test_generalised_forces_equal_mj_applyFT():
         mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_SITE, ac, vel, 1)
         rp = sim.canopy_rotation
         v_air = vel[3:] - rp.T @ wind
-        f, mom = canopy_force_moment(tuple(FLIP @ v_air), tuple(FLIP @ vel[:3]),
-                                     d.act[0], d.act[1], sim.params)
-        mujoco.mj_applyFT(m, d, rp @ FLIP @ np.array(f), rp @ FLIP @ np.array(mom),
-                          d.site_xpos[ac], m.body(names.CANOPY).id, expected)
+        f, mom = canopy_force_moment(
+            tuple(FLIP @ v_air), tuple(FLIP @ vel[:3]), d.act[0], d.act[1], sim.params
+        )
+        mujoco.mj_applyFT(
+            m,
+            d,
+            rp @ FLIP @ np.array(f),
+            rp @ FLIP @ np.array(mom),
+            d.site_xpos[ac],
+            m.body(names.CANOPY).id,
+            expected,
+        )
         mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_SITE, pl, vel, 1)
         rb = sim.payload_rotation
         fb = np.array(payload_drag(tuple(vel[3:] - rb.T @ wind), sim.params))
-        mujoco.mj_applyFT(m, d, rb @ fb, np.zeros(3), d.site_xpos[pl], m.body(names.PAYLOAD).id,
-                          expected)
+        mujoco.mj_applyFT(
+            m, d, rb @ fb, np.zeros(3), d.site_xpos[pl], m.body(names.PAYLOAD).id, expected
+        )
         np.testing.assert_allclose(ours, expected, atol=1e-10)
 
 
@@ -161,7 +181,8 @@ def test_energy_conserved_by_apparent_mass_scheme():
     """No gravity, aerodynamics or joint spring/damper, initial rates given: kinetic energy of
     bodies + apparent mass stays within 1e-5 over 10 s with RK4 (at dt = 5 ms; the error is
     integration error: it falls at least 4x when dt halves)."""
-    from alhat_mj.validation import energy_drift      # the figure `alhat validate` reports
+    from alhat_mj.validation import energy_drift  # the figure `alhat validate` reports
+
     d5 = energy_drift(0.005)
     assert d5 < 1e-5
     assert energy_drift(0.0025) < d5 / 4
@@ -169,15 +190,17 @@ def test_energy_conserved_by_apparent_mass_scheme():
 
 def test_energy_not_conserved_without_transport_term():
     """The check above can fail: remove the transport term -A c and the energy drifts."""
-    cfg = FlightConfig(scene=False, gravity=False, aerodynamics=False, yaw_joint=False, timestep=0.005)
+    cfg = FlightConfig(
+        scene=False, gravity=False, aerodynamics=False, yaw_joint=False, timestep=0.005
+    )
     sim = FlightModel(config=cfg)
     dyn = sim._dynamics
 
     def without_transport(m, d):
         dyn(m, d)
         rot = d.xmat[dyn.canopy_id].reshape(3, 3)
-        v_c = rot.T @ d.qvel[0:3]                       # velocity of C, canopy axes
-        t = np.array(dyn.am.mass) * np.cross(d.qvel[3:6], v_c)   # the transport force
+        v_c = rot.T @ d.qvel[0:3]  # velocity of C, canopy axes
+        t = np.array(dyn.am.mass) * np.cross(d.qvel[3:6], v_c)  # the transport force
         d.qfrc_passive[0:3] -= rot @ t
         d.qfrc_passive[3:6] -= np.cross([0.0, 0.0, dyn.h], t)
 
@@ -198,7 +221,7 @@ def test_random_brakes_60s_stable(scale):
     z0 = sim.confluence_position[2]
     for _ in range(120):
         sim.set_brakes(*rng.uniform(0, 1, size=2))
-        sim.step(per_cmd)          # raises on any MuJoCo warning or non-finite state
+        sim.step(per_cmd)  # raises on any MuJoCo warning or non-finite state
         v = np.linalg.norm(sim.canopy_air_velocity())
         assert 3.0 < v < 15.0
     assert np.isfinite(sim.data.qpos).all() and np.isfinite(sim.data.qvel).all()
@@ -230,22 +253,32 @@ def test_divergence_raises_with_time_and_quantity():
     sim.step(20)
     t = f"{sim.time:.3f}".replace(".", r"\.")
     sim.data.qvel[4] = math.nan
-    with pytest.raises(SimulationDivergedError, match=rf"BADQVEL.*qvel\[4\], canopy rate about its y.*t={t}"):
+    with pytest.raises(
+        SimulationDivergedError, match=rf"BADQVEL.*qvel\[4\], canopy rate about its y.*t={t}"
+    ):
         sim.step(1)
     sim.reset()
     sim.data.qpos[0] = math.nan
-    with pytest.raises(SimulationDivergedError, match=r"BADQPOS.*qpos\[0\], position of C, world x.*t=0\.000"):
+    with pytest.raises(
+        SimulationDivergedError, match=r"BADQPOS.*qpos\[0\], position of C, world x.*t=0\.000"
+    ):
         sim.step(1)
 
 
 def test_timestep_convergence():
     """The default RK4 step is accurate: a 40 s manoeuvring flight ends within 0.5 m of the
     same flight at an eighth of the step, and the steady turn figures agree to 1e-6."""
-    from alhat_mj.glide import DEMO_SCHEDULE, schedule_function
-    from alhat_mj.glide import fly, make_engine
+    from alhat_mj.physics.glide import DEMO_SCHEDULE, fly, make_engine, schedule_function
+
     dt = FlightConfig().timestep
-    tracks = [fly(make_engine("mujoco", config=FlightConfig(scene=False, timestep=step)), 40.0,
-                  schedule_function(DEMO_SCHEDULE)) for step in (dt, dt / 8)]
+    tracks = [
+        fly(
+            make_engine("mujoco", config=FlightConfig(scene=False, timestep=step)),
+            40.0,
+            schedule_function(DEMO_SCHEDULE),
+        )
+        for step in (dt, dt / 8)
+    ]
     assert np.linalg.norm(tracks[0]["position"][-1] - tracks[1]["position"][-1]) < 0.5
     coarse, fine = (glide((0.0, 1.0), duration=30.0, timestep=step)[0] for step in (dt, dt / 8))
     assert coarse.turn_rate == pytest.approx(fine.turn_rate, rel=1e-6)

@@ -5,9 +5,9 @@ import math
 import numpy as np
 import pytest
 
-from alhat_mj.hazards import HazardField
-from alhat_mj.observation import frame_from_mask
-from alhat_mj.reward import gate, hazard_measure, logistic, mask
+from alhat_mj.task.hazards import HazardField
+from alhat_mj.task.observation import frame_from_mask
+from alhat_mj.task.reward import gate, hazard_measure, logistic, mask
 
 
 def one(cx=0.0, cy=0.0, a=20.0, b=10.0, th=0.0):
@@ -30,7 +30,9 @@ def test_clearance_signed():
     p = (-r * math.sin(0.3), r * math.cos(0.3))
     assert ell.clearance(p) == pytest.approx(4.0, abs=1e-7)
     # nearest of several hazards
-    two = HazardField(np.array([[0.0, 0.0], [30.0, 0.0]]), np.array([[5.0, 5.0], [5.0, 5.0]]), np.zeros(2))
+    two = HazardField(
+        np.array([[0.0, 0.0], [30.0, 0.0]]), np.array([[5.0, 5.0], [5.0, 5.0]]), np.zeros(2)
+    )
     assert two.clearance((22.0, 0.0)) == pytest.approx(3.0, abs=1e-7)
 
 
@@ -38,13 +40,13 @@ def test_coverage_matches_poisson_estimate():
     """75 ellipses, a, b ~ U(10, 40) m on [-250, 250]^2: 1 - exp(-N pi E[ab] / A) = 0.445."""
     rng = np.random.default_rng(0)
     cov = [HazardField.sample(rng, 75, 250.0, (10.0, 40.0)).coverage(250.0) for _ in range(20)]
-    expected = 1.0 - math.exp(-75 * math.pi * 25.0 ** 2 / 500.0 ** 2)
+    expected = 1.0 - math.exp(-75 * math.pi * 25.0**2 / 500.0**2)
     assert np.mean(cov) == pytest.approx(expected, abs=0.03)
 
 
 def test_frame_values_eq16():
     m = np.array([[True, False]])
-    assert frame_from_mask(m, 1.0, 0.5).tolist() == [[128, 1]]      # ceil(255 * 0.5) = 128
+    assert frame_from_mask(m, 1.0, 0.5).tolist() == [[128, 1]]  # ceil(255 * 0.5) = 128
     assert frame_from_mask(m, 0.0, 0.5).tolist() == [[255, 1]]
     assert frame_from_mask(m, 0.3, 0.5).tolist() == [[math.ceil(255 * 0.85), 1]]
     assert frame_from_mask(m, 0.3, 0.5).dtype == np.uint8
@@ -56,7 +58,7 @@ def test_mask_pyramid_and_forward():
     assert w[1, 1] == pytest.approx(0.75) and w[0, 1] == pytest.approx(0.25)
     assert w[0, 0] == pytest.approx(0.25) and np.allclose(w, w[::-1, ::-1])
     f = mask((4, 4), "forward")
-    assert f[0, 1] == pytest.approx(0.5) and f[3, 1] == pytest.approx(0.25)   # ahead doubled
+    assert f[0, 1] == pytest.approx(0.5) and f[3, 1] == pytest.approx(0.25)  # ahead doubled
     with pytest.raises(ValueError, match="mask_shape"):
         mask((4, 4), "diamond")
 

@@ -4,8 +4,8 @@ import math
 
 import pytest
 
-from alhat_mj.flight import FlightConfig
-from alhat_mj.params import AeroCoefficients, ParafoilParams
+from alhat_mj.physics import FlightConfig
+from alhat_mj.physics.params import AeroCoefficients, ParafoilParams
 
 
 @pytest.mark.parametrize("field", ["canopy_mass", "payload_mass", "area", "span", "chord",

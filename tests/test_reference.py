@@ -3,9 +3,8 @@
 import numpy as np
 import pytest
 
-from alhat_mj.glide import DEMO_SCHEDULE, schedule_function
-from alhat_mj.flight import FlightConfig
-from alhat_mj.glide import fly, glide, make_engine
+from alhat_mj.physics import FlightConfig
+from alhat_mj.physics.glide import DEMO_SCHEDULE, fly, glide, make_engine, schedule_function
 
 FIGURES = ("horizontal_speed", "sink_rate", "glide_ratio", "angle_of_attack")
 
@@ -37,7 +36,9 @@ def test_positions_agree_after_brake_schedule():
 def test_reference_conserves_energy():
     """Same conservation check as for the MuJoCo model (its RK4 on Euler angles needs 2.5 ms
     for 1e-5 at these rates: 3e-5 at 5 ms, 3e-8 at 2.5 ms)."""
-    cfg = FlightConfig(scene=False, gravity=False, aerodynamics=False, yaw_joint=False, timestep=0.0025)
+    cfg = FlightConfig(
+        scene=False, gravity=False, aerodynamics=False, yaw_joint=False, timestep=0.0025
+    )
     ref = make_engine("reference", config=cfg)
     sim = make_engine("mujoco", config=cfg)
     sim.data.qvel[:] = [3, -1, 2, 0.8, -0.5, 1.2, 0.6, 0.9, -0.7]
@@ -54,6 +55,8 @@ def test_long_random_schedule_agrees():
     """On demand (`make test-slow`): 60 s of random brake commands every 2 s, both engines."""
     rng = np.random.default_rng(7)
     table = tuple((2.0 * k, *rng.uniform(0, 1, size=2)) for k in range(30))
-    tracks = {e: fly(make_engine(e), 60.0, schedule_function(table)) for e in ("mujoco", "reference")}
+    tracks = {
+        e: fly(make_engine(e), 60.0, schedule_function(table)) for e in ("mujoco", "reference")
+    }
     gap = np.linalg.norm(tracks["mujoco"]["position"] - tracks["reference"]["position"], axis=1)
     assert gap.max() < 2.0

@@ -6,8 +6,8 @@ import pytest
 from PIL import Image
 
 import alhat_mj  # noqa: F401  (registers the env id)
-from alhat_mj import rendering
-from alhat_mj.envs import ENV_ID
+from alhat_mj import plots, rendering
+from alhat_mj.task.envs import ENV_ID
 
 FAST = dict(image_size=(32, 32), observation_backend="analytic")
 RENDER = (96, 128)
@@ -117,7 +117,7 @@ def test_write_video_without_frames_is_clear_error(landed, tmp_path):
 
 def test_hazard_polygons_match_the_field(landed):
     W = landed.world_half_extent
-    polys = rendering._ellipse_polygons(landed.hazards, (-W, -W), (W, W))
+    polys = plots._ellipse_polygons(landed.hazards, (-W, -W), (W, W))
     assert len(polys) == len(landed.hazards)
     for poly, centre in zip(polys, landed.hazards.centers):
         inner = poly[np.all(np.abs(poly) < W - 1e-6, axis=1)]       # not on the world edge
@@ -133,27 +133,35 @@ def _check_png(path):
 
 
 def test_plot_episode_and_episodes(landed, short, tmp_path):
-    _check_png(rendering.plot_episode(landed, tmp_path / "plots" / "episode.png"))
-    _check_png(rendering.plot_episodes([landed, short], tmp_path / "grid.png"))
+    _check_png(plots.plot_episode(landed, tmp_path / "plots" / "episode.png"))
+    _check_png(plots.plot_episodes([landed, short], tmp_path / "grid.png"))
 
 
 def test_recipe_comparison_from_archived_curves(tmp_path):
     from alhat_mj.results import archive_curve, compare_recipes, plot_curve, recipe_curves
     run = tmp_path / "run"
     run.mkdir()
-    (run / "curve.csv").write_text("decisions,env_steps,wall_s,safe_landing,safe_low,safe_high,mean_return\n"
-                                   "10,20,1.0,0.5,0.3,0.7,-5\n20,40,2.0,0.75,0.5,0.9,-1\n30,60,3.0,0.6,0.4,0.8,-2\n")
-    (run / "config.json").write_text('{"action_repeat": 2, "eval_episodes": 7, '
-                                     '"demo_policy": "straight", "demo_episodes": 3}')
+    (run / "curve.csv").write_text(
+        "decisions,env_steps,wall_s,safe_landing,safe_low,safe_high,mean_return\n"
+        "10,20,1.0,0.5,0.3,0.7,-5\n20,40,2.0,0.75,0.5,0.9,-1\n30,60,3.0,0.6,0.4,0.8,-2\n"
+    )
+    (run / "config.json").write_text(
+        '{"action_repeat": 2, "eval_episodes": 7, "demo_policy": "straight", "demo_episodes": 3}'
+    )
     archive_curve(run, "variant", tmp_path / "curves")
     recipes = recipe_curves(tmp_path / "curves")
     assert list(recipes) == ["variant"]
     table = compare_recipes(recipes)
-    assert "| variant (action repeat 2, demonstrations: 3 x straight) | 7 | 60 | 75 (40) | 60-75 | 60 |" in table
+    assert (
+        "| variant (action repeat 2, demonstrations: 3 x straight) | 7 | 60 | 75 (40) | 60-75 "
+        "| 60 |" in table
+    )
     png = plot_curve(run / "curve.csv", tmp_path / "c.png", {"variant": recipes["variant"][0]})
     assert png.stat().st_size > 1000
     (run / "config.json").write_text('{"action_repeat": 2, "eval_episodes": 7, "seed": 3}')
     archive_curve(run, "seeded", tmp_path / "curves")
-    assert "| seeded (action repeat 2, seed 3) | 7 |" in compare_recipes(recipe_curves(tmp_path / "curves"))
+    assert "| seeded (action repeat 2, seed 3) | 7 |" in compare_recipes(
+        recipe_curves(tmp_path / "curves")
+    )
     with pytest.raises(ValueError, match="no curve.csv"):
         archive_curve(tmp_path, "x", tmp_path / "curves")

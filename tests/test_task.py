@@ -10,10 +10,11 @@ import numpy as np
 import pytest
 
 from alhat_mj import suite
-from alhat_mj.hazards import HazardField
-from alhat_mj.observation import AnalyticCamera, MujocoCamera
-from alhat_mj.task import TaskConfig, build_task_model, hazard_geom_range, place_hazards
-from alhat_mj.params import ParafoilParams
+from alhat_mj.physics.params import ParafoilParams
+from alhat_mj.task.config import TaskConfig
+from alhat_mj.task.hazards import HazardField
+from alhat_mj.task.observation import AnalyticCamera, MujocoCamera
+from alhat_mj.task.scene import build_task_model, hazard_geom_range, place_hazards
 
 SMALL = dict(image_size=(32, 32))
 
@@ -189,17 +190,29 @@ def test_actions_clipped_and_counted_non_finite_refused():
         env.step(np.array([0.1, math.nan]))
 
 
-@pytest.mark.parametrize("kwargs, name", [
-    (dict(n_hazards=-1), "n_hazards"), (dict(world_half_extent=0.0), "world_half_extent"),
-    (dict(world_half_extent=-5.0), "world_half_extent"), (dict(image_size=(8, 64)), "image_size"),
-    (dict(image_size=(0, 0)), "image_size"), (dict(semi_axis_range=(30.0, 30.0)), "semi_axis_range"),
-    (dict(semi_axis_range=(40.0, 10.0)), "semi_axis_range"), (dict(eta=1.5), "eta"),
-    (dict(eta=-0.1), "eta"), (dict(observation_backend="lidar"), "observation_backend"),
-    (dict(mask_shape="star"), "mask_shape"), (dict(control_timestep=0.05), "control_timestep"),
-    (dict(frame_stack=0), "frame_stack"), (dict(fovy=0.0), "fovy"), (dict(wind=(1.0, math.nan, 0.0)), "wind"),
-    (dict(spawn_half_extent=300.0), "spawn_half_extent"), (dict(r_fail=10.0), "r_fail"),
-    (dict(warp_speed=9), "warp_speed"),
-])
+@pytest.mark.parametrize(
+    "kwargs, name",
+    [
+        (dict(n_hazards=-1), "n_hazards"),
+        (dict(world_half_extent=0.0), "world_half_extent"),
+        (dict(world_half_extent=-5.0), "world_half_extent"),
+        (dict(image_size=(8, 64)), "image_size"),
+        (dict(image_size=(0, 0)), "image_size"),
+        (dict(semi_axis_range=(30.0, 30.0)), "semi_axis_range"),
+        (dict(semi_axis_range=(40.0, 10.0)), "semi_axis_range"),
+        (dict(eta=1.5), "eta"),
+        (dict(eta=-0.1), "eta"),
+        (dict(observation_backend="lidar"), "observation_backend"),
+        (dict(mask_shape="star"), "mask_shape"),
+        (dict(control_timestep=0.05), "control_timestep"),
+        (dict(frame_stack=0), "frame_stack"),
+        (dict(fovy=0.0), "fovy"),
+        (dict(wind=(1.0, math.nan, 0.0)), "wind"),
+        (dict(spawn_half_extent=300.0), "spawn_half_extent"),
+        (dict(r_fail=10.0), "r_fail"),
+        (dict(warp_speed=9), "warp_speed"),
+    ],
+)
 def test_bad_task_parameters(kwargs, name):
     with pytest.raises(ValueError, match=name):
         suite.load("parafoil", "alhat", task_kwargs=kwargs)
@@ -217,20 +230,28 @@ def test_backends_agree_on_random_states():
     config = TaskConfig()
     model = build_task_model(ParafoilParams(), config)
     import mujoco
+
     data = mujoco.MjData(model)
     rng = np.random.default_rng(8)
     hazards = HazardField.sample(rng, 75, 250.0, (10.0, 40.0))
     place_hazards(model, config, hazards)
     mujoco.mj_forward(model, data)
-    cam = MujocoCamera(model, config.image_size, model.camera("agent").id,
-                       hazard_geom_range(model, config), fovy_deg=config.fovy)
+    cam = MujocoCamera(
+        model,
+        config.image_size,
+        model.camera("agent").id,
+        hazard_geom_range(model, config),
+        fovy_deg=config.fovy,
+    )
     ana = AnalyticCamera(config.image_size, config.fovy)
     agreement = []
     for _ in range(60):
         pos = (*rng.uniform(-150, 150, size=2), rng.uniform(0.5, 150))
         th = rng.uniform(-math.pi, math.pi)
         heading = (math.cos(th), math.sin(th))
-        agreement.append(np.mean(cam.hazard_mask(data, pos, heading) == ana.hazard_mask(hazards, pos, heading)))
+        agreement.append(
+            np.mean(cam.hazard_mask(data, pos, heading) == ana.hazard_mask(hazards, pos, heading))
+        )
     cam.close()
     assert min(agreement) >= 0.98
     assert np.mean(agreement) > 0.995
@@ -242,16 +263,21 @@ def test_camera_frames_in_flight_match_the_analytic_ones():
     up to 4.4% of the frame — measured 95.6% minimum agreement before they were switched off,
     99.8% after)."""
     import gymnasium as gym
+
     import alhat_mj  # noqa: F401
+
     env = gym.make("alhat_mj/ParafoilALHAT-v0", observation_backend="camera")
     base = env.unwrapped
     obs, _ = env.reset(seed=3)
     agreement = []
     for t in range(60):
-        obs, *_ = env.step(np.array([0.6, 0.0], np.float32) if t % 20 < 10 else np.zeros(2, np.float32))
+        obs, *_ = env.step(
+            np.array([0.6, 0.0], np.float32) if t % 20 < 10 else np.zeros(2, np.float32)
+        )
         task = base.task
-        ana = task._analytic.hazard_mask(task.hazards, base.physics.confluence_position(),
-                                         base.physics.heading())
+        ana = task._analytic.hazard_mask(
+            task.hazards, base.physics.confluence_position(), base.physics.heading()
+        )
         agreement.append(np.mean((obs[-1] > 1) == ana))
     env.close()
     assert min(agreement) >= 0.995, min(agreement)
@@ -263,14 +289,20 @@ from alhat_mj import suite
 env = suite.load("parafoil", "alhat", task_kwargs=dict(random=21, image_size=(32, 32)))
 ts = env.reset(); h = hashlib.sha256(ts.observation["pixels"].tobytes())
 for _ in range(40):
-    ts = env.step(np.array([0.1, 0.7])); h.update(ts.observation["pixels"].tobytes()); h.update(repr(ts.reward).encode())
+    ts = env.step(np.array([0.1, 0.7]))
+    h.update(ts.observation["pixels"].tobytes())
+    h.update(repr(ts.reward).encode())
 print(h.hexdigest())
 """
 
 
 def test_seed_bit_identical_across_processes():
-    out = [subprocess.run([sys.executable, "-c", SEED_SCRIPT], capture_output=True, text=True,
-                          check=True).stdout.strip() for _ in range(2)]
+    out = [
+        subprocess.run(
+            [sys.executable, "-c", SEED_SCRIPT], capture_output=True, text=True, check=True
+        ).stdout.strip()
+        for _ in range(2)
+    ]
     env = suite.load("parafoil", "alhat", task_kwargs=dict(random=21, image_size=(32, 32)))
     ts = env.reset()
     h = hashlib.sha256(ts.observation["pixels"].tobytes())

@@ -1,4 +1,4 @@
-<!-- The parafoil over a flat ground.  Render-cost settings follow PLATFORM.md: no MSAA,
+<!-- The parafoil over a flat ground.  Render-cost settings follow docs/platform.md: no MSAA,
      coarse plane grid (third size value = grid spacing, 5 m). -->
 <mujoco model="parafoil scene">
   <include file="parafoil.xml"/>

@@ -1,0 +1,59 @@
+"""Non-learned baseline policies of the landing task, behind one small policy protocol.
+
+The protocol every policy follows, and the helpers the baselines share: ``base``.
+
+Policies (module)
+-----------------
+* ``StraightPolicy`` ("straight"): no brakes, a straight glide to wherever it lands.
+* ``RandomPolicy`` ("random"): uniform random brakes, re-seeded per episode.
+* ``VectorFieldPolicy`` ("vector-field"): after the rule-based law of Park & Bang (journal):
+  hazards are repulsive sources acting on the desired heading; it reads the true hazard map
+  and the vehicle state (a privileged, map-aware reference, not a vision policy).
+* ``ImageHeuristicPolicy`` ("image-heuristic"): sees only the frames: turns away from the
+  side of the latest frame holding more hazard and circles over clear ground (memoryless).
+* ``CircleHeuristicPolicy`` ("circle-heuristic"): sees only the frames, remembers a little:
+  flies the image heuristic until the latest frame shows, clear and whole, the disc that a
+  full-brake circle started now would sweep, then circles there until touchdown.
+* ``SeenMapVectorFieldPolicy`` ("vector-field-seen") and ``SeenGroundVectorFieldPolicy``
+  ("vector-field-seen-ground"): diagnostics, not contenders: the vector-field law knowing only
+  what the episode's frames have shown, placed with the true pose.
+
+``simple`` holds straight and random, ``vector_field`` the vector-field law and its
+diagnostics, ``heuristics`` the image and circle heuristics.
+
+``BASELINES`` maps each name to a factory ``f(seed=0)``; ``make_baseline(name, seed)`` builds
+one.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+from .base import Policy, differential_brakes
+from .heuristics import CircleHeuristicPolicy, ImageHeuristicPolicy
+from .simple import RandomPolicy, StraightPolicy
+from .vector_field import SeenGroundVectorFieldPolicy, SeenMapVectorFieldPolicy, VectorFieldPolicy
+
+__all__ = ["Policy", "StraightPolicy", "RandomPolicy", "VectorFieldPolicy",
+           "SeenMapVectorFieldPolicy", "SeenGroundVectorFieldPolicy", "ImageHeuristicPolicy",
+           "CircleHeuristicPolicy", "BASELINES", "make_baseline", "differential_brakes"]
+
+
+BASELINES: dict[str, Callable[..., Policy]] = {
+    StraightPolicy.name: StraightPolicy,
+    RandomPolicy.name: RandomPolicy,
+    VectorFieldPolicy.name: VectorFieldPolicy,
+    SeenMapVectorFieldPolicy.name: SeenMapVectorFieldPolicy,
+    SeenGroundVectorFieldPolicy.name: SeenGroundVectorFieldPolicy,
+    ImageHeuristicPolicy.name: ImageHeuristicPolicy,
+    CircleHeuristicPolicy.name: CircleHeuristicPolicy,
+}
+
+
+def make_baseline(name: str, seed: int = 0) -> Policy:
+    """The baseline ``name`` (a key of ``BASELINES``) built with ``seed``."""
+    try:
+        factory = BASELINES[name]
+    except KeyError:
+        raise ValueError(f"unknown baseline {name!r}; known: {sorted(BASELINES)}") from None
+    return factory(seed=seed)

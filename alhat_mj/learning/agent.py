@@ -1,0 +1,84 @@
+"""The SAC agent: the stable-baselines3 model of a ``TrainConfig`` (``build_model``,
+``load_model``) and the trained model acting as a policy (``SACAgent``, the baselines'
+protocol) through the same ``view.AgentView`` as in training.
+
+Actions: the SB3 model acts in the env's [0, 1]^2 brake box (SAC's tanh-squashed [-1, 1]
+rescaled); the agent sees only the frames, never the vehicle state.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import torch as th
+
+from .networks import policy_class, policy_kwargs
+from .replay import ShiftAugmentedReplayBuffer, buffer_kwargs
+from .view import AgentView, agent_view
+
+__all__ = ["SACAgent", "agent_for", "build_model", "load_model"]
+
+
+class SACAgent:
+    """A trained SAC model acting in the default env: ``view`` (an ``AgentView``) keeps the
+    earlier frames, pools the frame stack and holds each decision for ``action_repeat`` env
+    steps, exactly as in training (``act`` must be called every env step, as ``evaluate``
+    does)."""
+
+    def __init__(self, model, view: AgentView, name: str = "sac"):
+        self.model = model
+        self.view = view
+        self.name = name
+        self._count = 0
+        self._action = None
+
+    def reset(self, env=None, repeat: int | None = None) -> None:
+        """Forget the episode (``env`` and ``repeat`` are not read: the view counts)."""
+        self._count = 0
+        self._action = None
+
+    def act(self, obs, env=None) -> np.ndarray:
+        obs = np.asarray(obs)
+        if self._count == 0:
+            self.view.reset(obs)
+        else:
+            self.view.push(obs)
+        if self._count % self.view.action_repeat == 0:
+            action, _ = self.model.predict(self.view.observation(obs), deterministic=True)
+            self._action = np.clip(np.asarray(action, dtype=np.float32), 0.0, 1.0)
+        self._count += 1
+        return self._action
+
+
+def agent_for(model, config, name: str = "sac", space: gym.spaces.Box | None = None) -> SACAgent:
+    """``model`` acting as trained with ``config`` (a ``TrainConfig``) on env frames from
+    ``space`` (default: those of ``config.env``)."""
+    return SACAgent(model, agent_view(config, space), name=name)
+
+
+def build_model(config, env: gym.Env, tensorboard_log: str | None = None):
+    """A new stable-baselines3 SAC model for ``config`` on ``env``."""
+    from stable_baselines3 import SAC
+    th.set_num_threads(config.torch_threads)
+    return SAC(
+        policy_class(config), env,
+        learning_rate=config.learning_rate, buffer_size=config.buffer_size,
+        learning_starts=config.learning_starts, batch_size=config.batch_size, tau=config.tau,
+        gamma=config.gamma, train_freq=config.train_freq, gradient_steps=config.gradient_steps,
+        ent_coef=config.ent_coef,
+        replay_buffer_class=ShiftAugmentedReplayBuffer, replay_buffer_kwargs=buffer_kwargs(config),
+        policy_kwargs=policy_kwargs(config), tensorboard_log=tensorboard_log, seed=config.seed,
+        device="cpu", verbose=0)
+
+
+def load_model(path: str | Path, config, env: gym.Env | None = None):
+    """A saved SAC model (``model.save``) trained with ``config``.  The entries of the archive
+    that name this package's classes (policy and buffer settings) are rebuilt from ``config``
+    instead of being unpickled, so a model saved under an earlier module layout still loads."""
+    from stable_baselines3 import SAC
+    custom = dict(policy_class=policy_class(config), policy_kwargs=policy_kwargs(config),
+                  replay_buffer_class=ShiftAugmentedReplayBuffer,
+                  replay_buffer_kwargs=buffer_kwargs(config))
+    return SAC.load(path, env=env, device="cpu", custom_objects=custom)

@@ -1,0 +1,265 @@
+"""The training configuration: ``TrainConfig``, whose defaults are the shipped recipe.
+
+A recipe file (``training/configs/*.toml``) holds only the fields that differ from these
+defaults; ``training/configs/default.toml`` (the shipped recipe) holds none.  Every field is
+checked on construction by the table ``_FIELD_CHECKS`` (one rule per field) and the cross-field
+rules of ``_cross_checks``; a bad value is a ``ValueError`` naming the field and the value.
+The recipe itself (what each field does) is described in ``alhat_mj.learning`` and
+``docs/task.md``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import numbers
+import tomllib
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from ..task import seeds
+
+__all__ = ["TrainConfig", "REMOVED_FIELDS"]
+
+#: fields of earlier versions whose experiments were removed from the code (git tag
+#: ``archive/experiments-before-layout``), with the value that means "off": a saved config
+#: holding that value still loads, another value is refused
+REMOVED_FIELDS = {"last_action": False, "critic_state": False, "residual": ""}
+_ARCHIVE_TAG = "archive/experiments-before-layout"
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Hyperparameters of a training run; the defaults are the shipped recipe.
+
+    Every field, with its unit or meaning:
+
+    total_steps       agent decisions to train for (x ``action_repeat`` = env steps of 0.1 s)
+    seed              seed of the run (networks, exploration, training env)
+    env               task parameters of the training env (``alhat_mj.task.TaskConfig`` fields);
+                      the analytic backend is the fast equivalent of the camera
+    action_repeat     env steps each decision holds (rewards summed): 2 = decisions every 0.2 s
+    pool              average-pooling factor of the frames (2: 64 x 64 -> 32 x 32)
+    history           earlier frames kept in front of the stack, env steps back from the latest
+                      frame, increasing ((10, 30, 60, 100): 1, 3, 6, 10 s ago; () = none)
+    buffer_size       replay buffer transitions
+    batch_size        transitions per gradient step
+    learning_rate     Adam step size of actor, critics and temperature
+    gamma             discount per decision
+    tau               Polyak coefficient of the target critics
+    train_freq        decisions between gradient-step rounds
+    gradient_steps    gradient steps per round
+    learning_starts   decisions before the first gradient step
+    n_steps           n of the n-step returns
+    ent_coef          SAC temperature ("auto_0.1": learnt, initial value 0.1)
+    channels          output channels of the encoder's 3 convolutions
+    features_dim      width of the encoder's LayerNorm + tanh bottleneck
+    net_arch          hidden layers of the actor and critic heads
+    shift             random-shift augmentation of sampled observations [px]
+    drq               the critic owns the encoder and the actor sees detached features (DrQ);
+                      false: actor and critics each train their own encoder
+    torch_threads     torch threads of the training process
+    eval_every        decisions between validations (each keeps its model, ``model_N.zip``)
+    eval_episodes     validation episodes, seeds ``eval_seed`` ... (``task.seeds.VALIDATION``)
+    eval_seed         first validation seed
+    checkpoint_every  decisions between checkpoints (model, replay buffer, loop state)
+    demo_policy       baseline that flies the demonstrations ("" = none)
+    demo_episodes     demonstration episodes, seeds ``demo_seed`` ...
+    demo_seed         first demonstration seed (``task.seeds.DEMONSTRATIONS``)
+    demo_fraction     fraction of every batch drawn from the demonstrations, in [0, 1)
+    bc_weight         weight of the behaviour-cloning term on the demonstration rows (0 = none;
+                      0.4 is TD3+BC's alpha = 2.5)
+    """
+
+    total_steps: int = 60_000
+    seed: int = 0
+    env: dict = field(default_factory=lambda: {"observation_backend": "analytic"})
+    action_repeat: int = 2
+    pool: int = 2
+    history: tuple[int, ...] = (10, 30, 60, 100)
+    buffer_size: int = 100_000
+    batch_size: int = 128
+    learning_rate: float = 3e-4
+    gamma: float = 0.99
+    tau: float = 0.01
+    train_freq: int = 2
+    gradient_steps: int = 1
+    learning_starts: int = 2_000
+    n_steps: int = 3
+    ent_coef: str = "auto_0.1"
+    channels: tuple[int, int, int] = (16, 32, 32)
+    features_dim: int = 50
+    net_arch: tuple[int, ...] = (256, 256)
+    shift: int = 2
+    drq: bool = False
+    torch_threads: int = 1
+    eval_every: int = 6_000
+    eval_episodes: int = seeds.VALIDATION.count
+    eval_seed: int = seeds.VALIDATION.start
+    checkpoint_every: int = 6_000
+    demo_policy: str = "image-heuristic"
+    demo_episodes: int = seeds.DEMONSTRATIONS.count
+    demo_seed: int = seeds.DEMONSTRATIONS.start
+    demo_fraction: float = 0.5
+    bc_weight: float = 0.4
+
+    def __post_init__(self):
+        for name, check in _FIELD_CHECKS.items():
+            value = check(name, getattr(self, name))
+            object.__setattr__(self, name, value)
+        for ok, message in _cross_checks(self):
+            if not ok:
+                raise ValueError(f"training parameter {message}")
+
+    @classmethod
+    def from_dict(cls, data: dict, source: str = "config") -> TrainConfig:
+        """A config from a mapping of fields (a recipe file's, a run's ``config.json``, a
+        policy's metadata); unknown keys are a ValueError naming them, and so are the fields of
+        removed experiments (``REMOVED_FIELDS``) unless they hold their "off" value."""
+        data = dict(data)
+        if not data.get("residual"):
+            data.pop("residual_scale", None)
+        for name, off in REMOVED_FIELDS.items():
+            if name in data and data.pop(name) != off:
+                raise ValueError(f"{source}: parameter {name} belongs to an experiment removed "
+                                 f"from the code (find it at git tag {_ARCHIVE_TAG})")
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise ValueError(f"{source}: unknown parameter(s) {unknown}")
+        return cls(**data)
+
+    @classmethod
+    def from_file(cls, path: str | Path) -> TrainConfig:
+        """Read a TOML recipe: the defaults with the file's fields replaced."""
+        path = Path(path)
+        if not path.is_file():
+            raise ValueError(f"config file {path} does not exist")
+        try:
+            data = tomllib.loads(path.read_text())
+        except tomllib.TOMLDecodeError as exc:
+            raise ValueError(f"config file {path} is not valid TOML: {exc}") from None
+        return cls.from_dict(data, source=f"config file {path}")
+
+    def replace(self, **changes) -> TrainConfig:
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain JSON types (tuples as lists)."""
+        return json.loads(json.dumps(dataclasses.asdict(self)))
+
+
+# -- field rules: each takes (name, value) and returns the value to keep or raises ----------
+def _fail(name, value, why):
+    raise ValueError(f"training parameter {name} must be {why}, got {value!r}")
+
+
+def _integer(minimum: int) -> Callable:
+    def check(name, value):
+        if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < minimum:
+            _fail(name, value, f"an integer >= {minimum}")
+        return int(value)
+    return check
+
+
+def _real(test: Callable[[float], bool], why: str) -> Callable:
+    def check(name, value):
+        if (isinstance(value, bool) or not isinstance(value, numbers.Real)
+                or not math.isfinite(value) or not test(value)):
+            _fail(name, value, why)
+        return value
+    return check
+
+
+def _boolean(name, value):
+    if not isinstance(value, bool):
+        raise ValueError(f"training parameter {name} must be true or false, got {value!r}")
+    return value
+
+
+def _integers(length: int | None) -> Callable:
+    def check(name, value):
+        items = tuple(value) if isinstance(value, (list, tuple)) else None
+        if (items is None or (length is not None and len(items) != length) or not items
+                or any(isinstance(k, bool) or not isinstance(k, int) or k < 1 for k in items)):
+            count = f"{length} " if length else ""
+            _fail(name, value, f"a list of {count}integers >= 1")
+        return items
+    return check
+
+
+def _history(name, value):
+    lags = tuple(value) if isinstance(value, (list, tuple)) else None
+    if lags is None or any(isinstance(k, bool) or not isinstance(k, int) or k < 1
+                           for k in lags) or list(lags) != sorted(set(lags)):
+        _fail(name, value, "increasing integers >= 1 (env steps back)")
+    return lags
+
+
+def _table(name, value):
+    if not isinstance(value, dict):
+        raise ValueError(f"training parameter {name} must be a table of task parameters, "
+                         f"got {value!r}")
+    return value
+
+
+def _demo_policy(name, value):
+    from ..baselines import BASELINES
+    if value != "" and value not in BASELINES:
+        _fail(name, value, f"one of {sorted(BASELINES)} or \"\"")
+    return value
+
+
+def _temperature(name, value):
+    fixed = (isinstance(value, numbers.Real) and not isinstance(value, bool)
+             and math.isfinite(value) and value > 0)
+    if not (fixed or (isinstance(value, str) and value.startswith("auto"))):
+        _fail(name, value, '"auto", "auto_<initial value>" or a fixed value > 0')
+    return value
+
+
+_FIELD_CHECKS: dict[str, Callable] = {
+    **{name: _integer(1) for name in (
+        "total_steps", "action_repeat", "pool", "buffer_size", "batch_size", "train_freq",
+        "gradient_steps", "n_steps", "features_dim", "torch_threads", "eval_every",
+        "eval_episodes", "checkpoint_every")},
+    **{name: _integer(0) for name in (
+        "learning_starts", "shift", "seed", "eval_seed", "demo_episodes", "demo_seed")},
+    "learning_rate": _real(lambda v: v > 0, "> 0"),
+    "tau": _real(lambda v: v > 0, "> 0"),
+    "gamma": _real(lambda v: 0 < v <= 1, "in (0, 1]"),
+    "demo_fraction": _real(lambda v: 0 <= v < 1, "in [0, 1)"),
+    "bc_weight": _real(lambda v: v >= 0, "a number >= 0"),
+    "history": _history,
+    "channels": _integers(3),
+    "net_arch": _integers(None),
+    "drq": _boolean,
+    "env": _table,
+    "demo_policy": _demo_policy,
+    "ent_coef": _temperature,
+}
+
+
+def _cross_checks(c: TrainConfig):
+    """(holds, message) of every rule that ties fields together."""
+    demos = c.demo_episodes
+    return [
+        (not seeds.TEST.overlaps(c.eval_seed, c.eval_episodes),
+         f"eval_seed {c.eval_seed} (with eval_episodes {c.eval_episodes}) overlaps the "
+         f"{seeds.TEST}"),
+        (not c.demo_policy or c.demo_episodes >= 1,
+         f"demo_episodes must be >= 1 with demo_policy {c.demo_policy!r}, got "
+         f"{c.demo_episodes!r}"),
+        (c.bc_weight == 0 or (c.demo_policy and c.demo_fraction > 0),
+         f"bc_weight {c.bc_weight!r} needs demonstrations (demo_policy and demo_fraction > 0)"),
+        (not seeds.TEST.overlaps(c.demo_seed, demos),
+         f"demo_seed {c.demo_seed} (with demo_episodes {c.demo_episodes}) overlaps the "
+         f"{seeds.TEST}"),
+        (not seeds.SeedRange("validation", c.eval_seed, c.eval_episodes).overlaps(
+            c.demo_seed, demos),
+         f"demo_seed {c.demo_seed} (with demo_episodes {c.demo_episodes}) overlaps the "
+         f"validation seeds"),
+    ]

@@ -1,0 +1,62 @@
+"""Demonstrations: episodes of a baseline flown in the training env before training.
+
+A frames-only baseline (``TrainConfig.demo_policy``) flies ``demo_episodes`` episodes of the
+training env (seeds ``demo_seed`` ..., disjoint from the validation and test seeds,
+``alhat_mj.task.seeds``), seeing what the agent sees (``view.AgentObservation``).  Their
+transitions go into an n-step buffer of their own, attached to the agent's replay buffer
+(``replay.ShiftAugmentedReplayBuffer.attach_demonstrations``).  The agent still observes the
+frames only: demonstrations are data, not an input.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from stable_baselines3.common.buffers import NStepReplayBuffer
+
+from ..baselines import make_baseline
+from .view import make_train_env
+
+__all__ = ["collect_demonstrations", "add_demonstrations"]
+
+
+def collect_demonstrations(config, model, progress: bool = True):
+    """Fly ``config.demo_episodes`` episodes of the training env (seeds ``config.demo_seed``,
+    ...) with the baseline ``config.demo_policy``; returns (an n-step buffer holding exactly
+    their transitions, the list of outcomes).  Actions are stored scaled to the policy's
+    [-1, 1] box, as SAC stores its own."""
+    teacher = make_baseline(config.demo_policy, seed=config.demo_seed)
+    env = make_train_env(config)
+    rows, outcomes = [], []
+    episodes = range(config.demo_episodes)
+    if progress:
+        from tqdm import tqdm
+        episodes = tqdm(episodes, desc=f"demonstrations ({config.demo_policy})", unit="episode")
+    for i in episodes:
+        obs, _ = env.reset(seed=config.demo_seed + i)
+        teacher.reset(env)
+        done = False
+        while not done:
+            action = np.asarray(teacher.act(obs, env), dtype=np.float32)
+            next_obs, reward, terminated, truncated, info = env.step(action)
+            done = terminated or truncated
+            rows.append((obs, next_obs, model.policy.scale_action(action), reward, done,
+                         truncated and not terminated))
+            obs = next_obs
+        outcomes.append(info.get("outcome"))
+    env.close()
+    buffer = NStepReplayBuffer(len(rows), model.observation_space, model.action_space,
+                               device="cpu", n_steps=config.n_steps, gamma=config.gamma)
+    for o, no, a, r, d, timeout in rows:
+        buffer.add(o[None], no[None], a[None], np.array([r]), np.array([d]),
+                   [{"TimeLimit.truncated": timeout}])
+    return buffer, outcomes
+
+
+def add_demonstrations(config, model, progress: bool = True) -> dict:
+    """Collect ``config``'s demonstrations and attach them to ``model``'s replay buffer with
+    ``config.demo_fraction``; returns what they were (policy, episodes, transitions, safe rate)."""
+    demos, outcomes = collect_demonstrations(config, model, progress)
+    model.replay_buffer.attach_demonstrations(demos, config.demo_fraction)
+    return dict(policy=config.demo_policy, episodes=config.demo_episodes,
+                transitions=int(demos.size()),
+                safe_landing=sum(o == "safe_landing" for o in outcomes) / len(outcomes))

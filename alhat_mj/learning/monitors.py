@@ -1,0 +1,157 @@
+"""The training loop's stable-baselines3 callbacks, one job each (named "monitors" so they are
+not confused with the MuJoCo callbacks of ``alhat_mj.physics.callbacks``):
+
+* ``ProgressMonitor``: progress bar (decisions/s, safe-landing rate of the last 50 training
+  episodes) and the outcome rate in TensorBoard;
+* ``ValidationMonitor``: every ``eval_every`` decisions, the deterministic agent on the
+  validation seeds; keeps the model of every validation (``model_N.zip``), the best one
+  (``best_model.zip``) and the curve (``curve.csv``);
+* ``CheckpointMonitor``: every ``checkpoint_every`` decisions, model + replay buffer + loop
+  state (``save_checkpoint``), so ``--resume`` loses at most that much.
+
+They share the run's ``state`` dict (saved as ``state.json``): ``recent`` outcomes, ``curve``,
+``best``, ``wall_s``.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import shutil
+import time
+from pathlib import Path
+
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+
+__all__ = ["ProgressMonitor", "ValidationMonitor", "CheckpointMonitor", "training_monitors",
+           "save_checkpoint", "write_curve"]
+
+
+class ProgressMonitor(BaseCallback):
+    """Progress bar over ``total`` decisions (if ``bar``) and outcomes to TensorBoard."""
+
+    def __init__(self, total: int, state: dict, bar: bool = True):
+        super().__init__()
+        self.total, self.state, self.show = total, state, bar
+        self.bar = None
+
+    def _on_training_start(self) -> None:
+        self.recent: list[str] = self.state.setdefault("recent", [])
+        self.t0, self.n0 = time.time(), self.num_timesteps
+        if self.show:
+            from tqdm import tqdm
+            self.bar = tqdm(total=self.total, initial=self.num_timesteps, unit="step",
+                            dynamic_ncols=True)
+
+    def _on_step(self) -> bool:
+        for info, done in zip(self.locals["infos"], self.locals["dones"]):
+            if done and info.get("outcome"):
+                self.recent.append(info["outcome"])
+                del self.recent[:-50]
+                self.logger.record("outcome/safe_landing",
+                                   float(info["outcome"] == "safe_landing"))
+        n = self.num_timesteps
+        if self.bar is not None:
+            self.bar.update(n - self.bar.n)
+            if n % 50 == 0:
+                rate = (n - self.n0) / max(1e-9, time.time() - self.t0)
+                safe = (f"{sum(o == 'safe_landing' for o in self.recent) / len(self.recent):.0%}"
+                        if self.recent else "-")
+                self.bar.set_postfix(steps_per_s=f"{rate:.1f}", safe_last50=safe)
+        return True
+
+    def _on_training_end(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+class ValidationMonitor(BaseCallback):
+    """Validation of the deterministic agent every ``config.eval_every`` decisions; ``report``
+    (e.g. the progress bar's ``write``) gets one line per validation."""
+
+    def __init__(self, config, out: Path, state: dict, report=None):
+        super().__init__()
+        self.config, self.out, self.state, self.report = config, Path(out), state, report
+
+    def _on_training_start(self) -> None:
+        self.t0 = time.time()
+
+    def _on_step(self) -> bool:
+        if self.num_timesteps % self.config.eval_every == 0:
+            self.validate(self.num_timesteps)
+        return True
+
+    def validate(self, n: int) -> dict:
+        from ..evaluation import evaluate
+        from .agent import agent_for
+        cfg, out, state = self.config, self.out, self.state
+        result = evaluate(agent_for(self.model, cfg), episodes=cfg.eval_episodes,
+                          seed=cfg.eval_seed, env_kwargs=dict(cfg.env))
+        s = result.summary()
+        row = dict(decisions=n, env_steps=n * cfg.action_repeat,
+                   wall_s=state.get("wall_s", 0.0) + time.time() - self.t0,
+                   safe_landing=s["safe_landing"], safe_low=s["safe_landing_ci95"][0],
+                   safe_high=s["safe_landing_ci95"][1], mean_return=s["mean_return"])
+        state.setdefault("curve", []).append(row)
+        # every validated model is kept, so that a run's models can be compared on further
+        # validation seeds (a validation of tens of episodes ranks models only roughly)
+        self.model.save(out / f"model_{n}.zip")
+        self.logger.record("eval/safe_landing", s["safe_landing"])
+        self.logger.record("eval/mean_return", s["mean_return"])
+        best = state.get("best")
+        if best is None or ((s["safe_landing"], s["mean_return"])
+                            > (best["safe_landing"], best["mean_return"])):
+            state["best"] = row
+            shutil.copyfile(out / f"model_{n}.zip", out / "best_model.zip")   # the same bytes
+        write_curve(state["curve"], out / "curve.csv")
+        if self.report is not None:
+            low, high = s["safe_landing_ci95"]
+            self.report(f"validation at {n} decisions: safe {s['safe_landing']:.0%} "
+                        f"[{low:.0%}, {high:.0%}], return {s['mean_return']:.0f}")
+        return row
+
+
+class CheckpointMonitor(BaseCallback):
+    """``save_checkpoint`` every ``every`` decisions."""
+
+    def __init__(self, every: int, out: Path, state: dict):
+        super().__init__()
+        self.every, self.out, self.state = every, Path(out), state
+
+    def _on_step(self) -> bool:
+        if self.num_timesteps % self.every == 0:
+            save_checkpoint(self.model, self.out, self.state)
+        return True
+
+
+def training_monitors(config, out: Path, state: dict, progress: bool) -> CallbackList:
+    """The three monitors of a run, in the order validation -> checkpoint (a checkpoint holds
+    the validation of the same step)."""
+    bar = ProgressMonitor(config.total_steps, state, bar=progress)
+    report = (lambda line: bar.bar.write(line) if bar.bar is not None else None)
+    return CallbackList([bar, ValidationMonitor(config, out, state, report=report),
+                         CheckpointMonitor(config.checkpoint_every, out, state)])
+
+
+def write_curve(rows: list[dict], path: Path) -> None:
+    """The validation rows as CSV (one row per validation)."""
+    if not rows:
+        return
+    with open(path, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+
+
+def save_checkpoint(model, out: Path, state: dict) -> None:
+    """Model, replay buffer and loop state, each written to a temporary name then renamed so a
+    stop mid-write leaves the previous checkpoint intact."""
+    tmp = out / "checkpoint.tmp.zip"
+    model.save(tmp)
+    tmp.replace(out / "checkpoint.zip")
+    tmp_buf = out / "replay_buffer.tmp.pkl"
+    model.save_replay_buffer(tmp_buf)
+    tmp_buf.replace(out / "replay_buffer.pkl")
+    state["num_timesteps"] = int(model.num_timesteps)
+    (out / "state.tmp.json").write_text(json.dumps(state, indent=1, default=str))
+    (out / "state.tmp.json").replace(out / "state.json")

@@ -1,0 +1,142 @@
+"""Loading policies by name or path — the baselines, saved SAC models, the shipped policy —
+and shipping a training run's model.
+
+A saved SAC policy is a folder (or the ``model.zip`` inside it) holding ``model.zip`` (the
+stable-baselines3 model) and ``metadata.json``: the training config, seed, env id, the commit it
+was trained at, and the frames the model expects (``env_observation_shape``).  ``load_policy``
+checks them against the env it will act in, builds the agent's view from the config
+(``view.agent_view``) and refuses a model whose observation space is not that view's, all with
+a one-line ``PolicyLoadError``.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import zipfile
+from pathlib import Path
+
+from ..baselines import BASELINES, make_baseline
+from .agent import agent_for, load_model
+from .config import TrainConfig
+from .view import agent_view, frame_space
+
+__all__ = ["PolicyLoadError", "SHIPPED_POLICY", "DEFAULT_RECIPE", "load_policy", "run_metadata",
+           "ship_policy"]
+
+#: the shipped trained policy (committed)
+SHIPPED_POLICY = Path(__file__).resolve().parents[2] / "policies" / "sac_default"
+#: the recipe file of the shipped policy (the ``TrainConfig`` defaults)
+DEFAULT_RECIPE = "training/configs/default.toml"
+
+
+class PolicyLoadError(ValueError):
+    """A policy could not be loaded (missing file, corrupt zip, wrong observation space)."""
+
+
+def load_policy(name_or_path: str | Path | None = None, env_kwargs: dict | None = None,
+                seed: int = 0):
+    """A policy object (``name``, ``reset(env)``, ``act(obs, env)``).
+
+    ``name_or_path``: a baseline name (``alhat_mj.baselines.BASELINES``), a saved SAC policy
+    folder or its ``model.zip``, a training run's folder (its ``best_model.zip``) or one of its
+    models (``model_N.zip``, ``final_model.zip``, ...; metadata from the run's config and
+    state, as ``ship_policy`` would write them), or None for the shipped policy.
+    ``env_kwargs`` are the task parameters of the env it will act in.
+    """
+    if name_or_path is not None and str(name_or_path) in BASELINES:
+        return make_baseline(str(name_or_path), seed=seed)
+    model_file, folder, meta = _locate(name_or_path)
+    try:
+        config = TrainConfig.from_dict(meta.get("config") or {}, source=f"policy {folder}")
+        expected = tuple(meta["env_observation_shape"])
+    except (ValueError, KeyError, TypeError) as exc:
+        raise PolicyLoadError(f"policy {folder}: its metadata is unreadable ({exc})") from None
+    for name in ("pool", "action_repeat"):
+        if name in meta and meta[name] != getattr(config, name):
+            raise PolicyLoadError(f"policy {folder}: metadata {name} {meta[name]!r} contradicts "
+                                  f"its config's {getattr(config, name)!r}")
+    space = frame_space(env_kwargs)
+    if space.shape != expected:
+        raise PolicyLoadError(f"policy {folder} was trained for observations of shape "
+                              f"{expected}, the env gives {space.shape}")
+    if not zipfile.is_zipfile(model_file):
+        raise PolicyLoadError(f"policy {model_file} is not a valid zip file (corrupt or truncated)")
+    try:
+        model = load_model(model_file, config)
+    except Exception as exc:      # noqa: BLE001 - any failure of the SB3 loader is one message
+        raise PolicyLoadError(f"policy {model_file} could not be loaded: "
+                              f"{type(exc).__name__}: {exc}") from None
+    want = agent_view(config, space).observation_space.shape
+    if tuple(model.observation_space.shape) != want:
+        raise PolicyLoadError(f"policy {model_file}: the model expects "
+                              f"{tuple(model.observation_space.shape)} but its metadata "
+                              f"implies {want}")
+    return agent_for(model, config, name=meta.get("name", folder.name), space=space)
+
+
+def _locate(name_or_path) -> tuple[Path, Path, dict]:
+    """(model file, its folder, its metadata) of a saved policy or a training run's model."""
+    path = Path(name_or_path) if name_or_path is not None else SHIPPED_POLICY
+    folder = path.parent if path.suffix == ".zip" else path
+    run = _is_run(folder) and not (folder / "metadata.json").is_file()
+    model_file = (path if path.suffix == ".zip" else
+                  path / ("best_model.zip" if run else "model.zip"))
+    if not model_file.is_file():
+        known = ", ".join(sorted(BASELINES))
+        raise PolicyLoadError(f"policy {str(name_or_path)!r} is neither a baseline ({known}) nor "
+                              f"a saved policy: {model_file} does not exist")
+    meta_file = folder / "metadata.json"
+    if not meta_file.is_file() and not run:
+        raise PolicyLoadError(f"policy {folder}: metadata.json is missing next to "
+                              f"{model_file.name} (and it is not a training run's folder)")
+    try:
+        meta = run_metadata(folder, model_file.name) if run else json.loads(meta_file.read_text())
+    except (ValueError, KeyError, TypeError, OSError) as exc:
+        what = "the run's config.json / state.json are" if run else "metadata.json is"
+        raise PolicyLoadError(f"policy {folder}: {what} unreadable ({exc})") from None
+    return model_file, folder, meta
+
+
+def _is_run(folder: Path) -> bool:
+    """Whether ``folder`` is a training run's output folder (``alhat_mj.learning.train``)."""
+    return (folder / "config.json").is_file() and (folder / "state.json").is_file()
+
+
+def run_metadata(run: str | Path, which: str = "best_model.zip",
+                 recipe: str = DEFAULT_RECIPE) -> dict:
+    """The metadata of the model ``which`` of the training run in ``run`` (config, the recipe
+    file it came from, seed, env, commit, demonstrations, its validation row)."""
+    run = Path(run)
+    config = json.loads((run / "config.json").read_text())
+    state = json.loads((run / "state.json").read_text())
+    cfg = TrainConfig.from_dict(config, source=f"run {run}")
+    # the validation row of the model shipped: best_model.zip -> the run's best; model_N.zip ->
+    # the row at N decisions (runs keep one model per point of their curve)
+    curve = state.get("curve") or []
+    validation = state.get("best") if which == "best_model.zip" else None
+    if which.startswith("model_") and which.endswith(".zip"):
+        at = which[len("model_"):-len(".zip")]
+        validation = next((r for r in curve if str(r.get("decisions")) == at), None)
+    return dict(name="sac", source=str(which), config=config, seed=cfg.seed,
+                env_kwargs=cfg.env, env_observation_shape=list(frame_space(cfg.env).shape),
+                pool=cfg.pool, action_repeat=cfg.action_repeat,
+                provenance=state.get("provenance"), best_validation=state.get("best"),
+                validation=validation,
+                trained_decisions=state.get("num_timesteps"), wall_s=state.get("wall_s"),
+                peak_rss_mb=state.get("peak_rss_mb"), recipe=recipe,
+                demonstrations=state.get("demonstrations"), resumed=state.get("resumed", []))
+
+
+def ship_policy(run: str | Path, dest: str | Path = SHIPPED_POLICY,
+                which: str = "best_model.zip", recipe: str = DEFAULT_RECIPE) -> Path:
+    """Copy a run's model ``which`` into ``dest`` with its metadata (``run_metadata``) and the
+    run's curve."""
+    run, dest = Path(run), Path(dest)
+    meta = run_metadata(run, which, recipe)
+    dest.mkdir(parents=True, exist_ok=True)
+    shutil.copyfile(run / which, dest / "model.zip")
+    if (run / "curve.csv").is_file():
+        shutil.copyfile(run / "curve.csv", dest / "curve.csv")
+    (dest / "metadata.json").write_text(json.dumps(meta, indent=1))
+    return dest

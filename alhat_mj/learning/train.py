@@ -1,0 +1,111 @@
+"""The training loop: ``train(config, out)`` runs (or, with ``resume``, continues) a SAC run in
+the folder ``out``.
+
+``out`` receives: config.json, tensorboard/, checkpoint.zip + replay_buffer.pkl + state.json
+(every ``checkpoint_every`` decisions and at the end; ``monitors.save_checkpoint``),
+model_N.zip (the model validated at N decisions, one per point of the curve), best_model.zip
+(best validation safe-landing rate, ties broken by mean return), curve.csv (validation curve),
+final_model.zip.  ``state.json`` also records where the run comes from (``provenance``), its
+demonstrations, wall time and peak memory.
+"""
+
+from __future__ import annotations
+
+import json
+import resource
+import time
+from pathlib import Path
+
+import torch as th
+
+from .agent import build_model, load_model
+from .config import TrainConfig
+from .demonstrations import add_demonstrations
+from .monitors import save_checkpoint, training_monitors
+from .replay import BehaviourCloning
+from .view import make_train_env
+
+__all__ = ["train", "provenance"]
+
+
+def provenance() -> dict:
+    """Where a run comes from: git commit (and whether the tree was dirty), env id, versions."""
+    import platform
+    import subprocess
+
+    import mujoco
+    import stable_baselines3
+
+    from .. import __version__
+    from ..task import ENV_ID
+    root = Path(__file__).resolve().parents[2]
+    try:
+        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True,
+                                text=True, check=True).stdout.strip()
+        dirty = bool(subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
+                                    cwd=root, capture_output=True, text=True).stdout.strip())
+    except (OSError, subprocess.CalledProcessError):
+        commit, dirty = None, None
+    return dict(commit=commit, dirty=dirty, env_id=ENV_ID, alhat_mj=__version__,
+                mujoco=mujoco.__version__, stable_baselines3=stable_baselines3.__version__,
+                torch=th.__version__, python=platform.python_version())
+
+
+def _start(config: TrainConfig, out: Path, env, progress: bool):
+    """A new run in ``out``: config.json, the model, its demonstrations; (model, state)."""
+    if (out / "checkpoint.zip").exists():
+        raise ValueError(f"{out} already holds a run; use --resume or another --out")
+    out.mkdir(parents=True, exist_ok=True)
+    state = dict(provenance=provenance())
+    (out / "config.json").write_text(json.dumps(config.to_dict(), indent=1))
+    model = build_model(config, env, tensorboard_log=str(out / "tensorboard"))
+    if config.demo_policy:
+        state["demonstrations"] = d = add_demonstrations(config, model, progress)
+        if progress:
+            print(f"demonstrations: {d['episodes']} episodes of {d['policy']}, "
+                  f"{d['transitions']} transitions, safe landings {d['safe_landing']:.0%}")
+    return model, state
+
+
+def _resume(config: TrainConfig, out: Path, env):
+    """The run in ``out`` from its last checkpoint (only ``total_steps`` may differ from the
+    run's config); (model, state)."""
+    if not (out / "checkpoint.zip").is_file():
+        raise ValueError(f"--resume: no checkpoint.zip in {out}")
+    saved = TrainConfig.from_dict(json.loads((out / "config.json").read_text()),
+                                  source=f"--resume: {out}/config.json").to_dict()
+    wanted = config.to_dict()
+    changed = sorted(k for k in wanted if k != "total_steps" and saved[k] != wanted[k])
+    if changed:
+        raise ValueError(f"--resume: the run in {out} was started with other values of "
+                         f"{changed}; only total_steps (--steps) may change on resume")
+    (out / "config.json").write_text(json.dumps(wanted, indent=1))
+    state = json.loads((out / "state.json").read_text())
+    th.set_num_threads(config.torch_threads)
+    model = load_model(out / "checkpoint.zip", config, env=env)
+    model.load_replay_buffer(out / "replay_buffer.pkl")     # demonstrations included
+    state.setdefault("resumed", []).append(dict(at_decisions=int(model.num_timesteps),
+                                                provenance=provenance()))
+    return model, state
+
+
+def train(config: TrainConfig, out: str | Path, resume: bool = False, progress: bool = True):
+    """Train (or, with ``resume``, continue the run in ``out``); returns the model."""
+    out = Path(out)
+    env = make_train_env(config)
+    env.reset(seed=config.seed)
+    model, state = (_resume(config, out, env) if resume else
+                    _start(config, out, env, progress))
+    if config.bc_weight > 0:                 # a hook on the optimizer: not saved, so set each time
+        BehaviourCloning(model, config.bc_weight)
+    remaining = config.total_steps - model.num_timesteps
+    if remaining > 0:
+        t0 = time.time()
+        model.learn(remaining, callback=training_monitors(config, out, state, progress),
+                    reset_num_timesteps=False, tb_log_name="sac")
+        state["wall_s"] = state.get("wall_s", 0.0) + time.time() - t0
+    state["peak_rss_mb"] = max(state.get("peak_rss_mb", 0.0),
+                               resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0)
+    save_checkpoint(model, out, state)
+    model.save(out / "final_model.zip")
+    return model

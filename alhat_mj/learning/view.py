@@ -1,0 +1,138 @@
+"""The agent's view of the env: the one observation pipeline of training, of the shipped agent
+and of policy loading.
+
+The env gives uint8 frame stacks (n_o, V, U) every 0.1 s control step (eq. 17).  The agent
+(``AgentView``, built from a ``TrainConfig`` by ``agent_view``):
+
+1. remembers its own earlier frames: the frames seen ``history`` env steps before the latest
+   one are put in front of the stack, oldest first (``FrameHistory``; still frames only, the
+   agent's memory, not vehicle state);
+2. decides every ``action_repeat`` env steps, holding its action in between (rewards summed);
+3. sees the frames average-pooled by ``pool`` (``pool_frames``; uint8 stays uint8).
+
+``make_train_env`` wraps the registered env in ``AgentObservation`` (the view as a Gymnasium
+wrapper); ``agent.SACAgent`` drives the same ``AgentView`` step by step inside evaluation; and
+``policies.load_policy`` compares a saved model's observation space with
+``AgentView.observation_space``.
+"""
+
+from __future__ import annotations
+
+import collections
+
+import gymnasium as gym
+import numpy as np
+
+from ..task import ENV_ID
+from ..task.config import TaskConfig
+
+__all__ = ["pool_frames", "FrameHistory", "AgentView", "agent_view", "frame_space",
+           "AgentObservation", "make_train_env"]
+
+
+def pool_frames(obs: np.ndarray, factor: int) -> np.ndarray:
+    """(c, h, w) uint8 -> (c, h/f, w/f) uint8 by block means (rounded)."""
+    if factor == 1:
+        return obs
+    c, h, w = obs.shape
+    blocks = obs.reshape(c, h // factor, factor, w // factor, factor).astype(np.float32)
+    return np.rint(blocks.mean(axis=(2, 4))).astype(np.uint8)
+
+
+class FrameHistory:
+    """The agent's memory of its own latest frames: ``observation(obs)`` puts the frames seen
+    ``lags`` env steps before the latest one in front of the stack ``obs`` (oldest first, so
+    ``obs[-1]`` stays the latest frame).  ``reset(obs)`` fills the memory with the first frame,
+    as eq. 17's stack is filled at reset; ``push(obs)`` records every env step's frame."""
+
+    def __init__(self, lags):
+        self.lags = tuple(sorted(lags, reverse=True))
+        self._frames = collections.deque(maxlen=(max(lags) + 1) if lags else 1)
+
+    def reset(self, obs: np.ndarray) -> None:
+        self._frames.clear()
+        for _ in range(self._frames.maxlen):
+            self._frames.append(obs[-1])
+
+    def push(self, obs: np.ndarray) -> None:
+        self._frames.append(obs[-1])
+
+    def observation(self, obs: np.ndarray) -> np.ndarray:
+        if not self.lags:
+            return obs
+        older = np.stack([self._frames[-1 - lag] for lag in self.lags])
+        return np.concatenate([older, obs])
+
+
+class AgentView:
+    """What the agent sees of env frame stacks from ``frame_space``: ``reset(obs)`` after each
+    env reset, ``push(obs)`` after every env step, ``observation(obs)`` at a decision (the
+    memory's frames in front of ``obs``, pooled).  ``observation_space``: the agent's."""
+
+    def __init__(self, frame_space: gym.spaces.Box, history=(), pool: int = 1,
+                 action_repeat: int = 1):
+        c, h, w = frame_space.shape
+        if h % pool or w % pool:
+            raise ValueError(f"pool factor {pool} must divide the image size {h} x {w}")
+        self.history = FrameHistory(history)
+        self.pool = int(pool)
+        self.action_repeat = int(action_repeat)
+        self.observation_space = gym.spaces.Box(
+            0, 255, (c + len(self.history.lags), h // pool, w // pool), np.uint8)
+
+    def reset(self, obs: np.ndarray) -> None:
+        self.history.reset(obs)
+
+    def push(self, obs: np.ndarray) -> None:
+        self.history.push(obs)
+
+    def observation(self, obs: np.ndarray) -> np.ndarray:
+        return pool_frames(self.history.observation(obs), self.pool)
+
+
+def frame_space(env_kwargs: dict | None = None) -> gym.spaces.Box:
+    """The env's observation space for the task parameters ``env_kwargs`` (validated)."""
+    cfg = TaskConfig.from_kwargs(**(env_kwargs or {}))
+    return gym.spaces.Box(0, 255, (cfg.frame_stack, *cfg.image_size), np.uint8)
+
+
+def agent_view(config, space: gym.spaces.Box | None = None) -> AgentView:
+    """The ``AgentView`` of ``config`` (a ``TrainConfig``) on frames from ``space`` (default:
+    the frames of ``config.env``)."""
+    space = frame_space(config.env) if space is None else space
+    return AgentView(space, config.history, config.pool, config.action_repeat)
+
+
+class AgentObservation(gym.Wrapper):
+    """``AgentView`` as a wrapper: a step holds the action for ``view.action_repeat`` env steps
+    (summing the rewards, stopping at the episode's end), every frame goes into the view's
+    memory, and the agent observes the view of the decision's last frame.  ``repeat`` is read
+    by baselines that count time in decisions (``CircleHeuristicPolicy.reset``)."""
+
+    def __init__(self, env: gym.Env, view: AgentView):
+        super().__init__(env)
+        self.view = view
+        self.repeat = view.action_repeat
+        self.observation_space = view.observation_space
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        self.view.reset(obs)
+        return self.view.observation(obs), info
+
+    def step(self, action):
+        total = 0.0
+        for _ in range(self.repeat):
+            obs, reward, terminated, truncated, info = self.env.step(action)
+            self.view.push(obs)
+            total += reward
+            if terminated or truncated:
+                break
+        return self.view.observation(obs), total, terminated, truncated, info
+
+
+def make_train_env(config, **overrides) -> gym.Env:
+    """The training env: the registered env with ``config.env`` task parameters (and
+    ``overrides``) seen through ``agent_view(config)``."""
+    env = gym.make(ENV_ID, **{**config.env, **overrides})
+    return AgentObservation(env, agent_view(config, env.observation_space))

@@ -1,0 +1,208 @@
+"""The landing task's configuration: every task parameter, validated (``TaskConfig``), the
+observation backends and the episode outcomes.
+
+Frames and units as in ``alhat_mj.physics.flight``: world x, y horizontal [m], z up, heading
+angles [rad] counter-clockwise from world +x.
+
+World-size reading (paper Table 1): "World size 250 x 250 m^2" is read as the half-extent,
+the world is the square [-250, 250]^2 m.  Only that reading puts Table 1's spawn box
+(+-150 m) inside the world and gives a plausible hazard coverage: 75 ellipses with semi-axes
+U(10, 40) m cover about 45% of a 500 m square (Poisson estimate) against about 90% of a 250 m
+one.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+from ..physics.model import FlightConfig
+from .reward import MASKS
+
+__all__ = ["TaskConfig", "BACKENDS", "OUTCOMES"]
+
+BACKENDS = ("camera", "analytic")
+OUTCOMES = ("safe_landing", "hazard_landing", "flipped", "out_of_bounds", "time_limit")
+
+
+@dataclass(frozen=True)
+class TaskConfig:
+    """Parameters of the landing task; defaults from paper Table 1 where it gives them.
+
+    n_hazards            N_h, number of ellipse hazards (Table 1: 75)
+    semi_axis_range      (min, max) of the semi-axes a, b [m] (Table 1: 10, 40)
+    world_half_extent    W: the world is [-W, W]^2 [m] (Table 1 "250 x 250", read as W)
+    image_size           (V rows, U columns) of each frame [px] (default 64 x 64; >= 16)
+    fovy                 camera angle of view [deg] (Table 1: 60)
+    eta                  height gain of eq. 16, in [0, 1] (Table 1: 0.5)
+    epsilon, logistic_scale, logistic_slope
+                         eps, L, k of the logistic reward, eq. 21 (Table 1: 0.15, 10, 7.5)
+    r_fail               penalty of eq. 22 (Table 1: -1000); flipping or leaving the world
+                         costs r_fail / 10
+    frame_stack          n_o frames stacked on the channel axis (eq. 17: 4)
+    control_timestep     agent step [s] (0.1: about 400 steps from 150 m); must be a whole
+                         number of physics steps
+    physics_timestep     MuJoCo step [s] (the flight model's 0.02 s RK4)
+    observation_backend  "camera" (MuJoCo offscreen rendering) or "analytic" (eq. 16 exactly)
+    mask_shape           "pyramid" (paper Fig. 3) or "forward" (ahead-weighted variant)
+    wind                 steady wind, world frame [m/s]
+    aero_randomization   relative bound r: every aerodynamic coefficient is scaled by
+                         U(1 - r, 1 + r) each episode (0: off)
+    spawn_height         (min, max) initial height of C [m] (Table 1: 100, 150)
+    spawn_half_extent    initial x, y of C ~ U(-s, s) [m] (Table 1: 150)
+    heading_noise        initial heading = towards the world centre + U(-n, n) [deg] (2.5)
+    velocity_noise       U(0, n) [m/s] added to each initial velocity component (Table 1: 0.1)
+    attitude_noise       U(-n, n) [deg] on canopy and payload roll and pitch (Table 1: 1)
+    initial_velocity     "trim": start at the trim glide velocity along the heading (plus the
+                         noise); "table1": start from the Table 1 velocity U(0, 0.1) m/s alone,
+                         a parafoil released from rest
+    flip_threshold       canopy |roll| or |pitch| beyond it ends the episode [deg] (60)
+    time_limit           truncation [s]; 90 s outlasts the slowest Table 1 descent (150 m at
+                         the slowest sink, 3.46 m/s, takes 43 s)
+    """
+
+    n_hazards: int = 75
+    semi_axis_range: tuple[float, float] = (10.0, 40.0)
+    world_half_extent: float = 250.0
+    image_size: tuple[int, int] = (64, 64)
+    fovy: float = 60.0
+    eta: float = 0.5
+    epsilon: float = 0.15
+    logistic_scale: float = 10.0
+    logistic_slope: float = 7.5
+    r_fail: float = -1000.0
+    frame_stack: int = 4
+    control_timestep: float = 0.1
+    physics_timestep: float = 0.02
+    observation_backend: str = "camera"
+    mask_shape: str = "pyramid"
+    wind: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    aero_randomization: float = 0.0
+    spawn_height: tuple[float, float] = (100.0, 150.0)
+    spawn_half_extent: float = 150.0
+    heading_noise: float = 2.5
+    velocity_noise: float = 0.1
+    attitude_noise: float = 1.0
+    initial_velocity: str = "trim"
+    flip_threshold: float = 60.0
+    time_limit: float = 90.0
+
+    def __post_init__(self) -> None:
+        for name, check in _FIELD_CHECKS.items():
+            value = check(name, getattr(self, name))
+            if value is not None:                       # a normalised form (tuples of floats)
+                object.__setattr__(self, name, value)
+        if not self.fovy < 180:
+            _fail("fovy", self.fovy, "must be below 180 deg")
+        if self.spawn_half_extent >= self.world_half_extent:
+            _fail("spawn_half_extent", self.spawn_half_extent,
+                  f"must be inside the world (world_half_extent = {self.world_half_extent})")
+        ratio = self.control_timestep / self.physics_timestep
+        if abs(ratio - round(ratio)) > 1e-6 or round(ratio) < 1:
+            _fail("control_timestep", self.control_timestep,
+                  f"must be a whole number of physics steps ({self.physics_timestep} s)")
+
+    @property
+    def n_substeps(self) -> int:
+        """Physics steps per control step."""
+        return int(round(self.control_timestep / self.physics_timestep))
+
+    @classmethod
+    def from_kwargs(cls, **kwargs) -> TaskConfig:
+        """Like the constructor, but an unknown name is a ValueError naming it."""
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(kwargs) - known)
+        if unknown:
+            raise ValueError(f"unknown task parameter(s) {unknown}; known: {sorted(known)}")
+        return cls(**kwargs)
+
+    def flight_config(self) -> FlightConfig:
+        return FlightConfig(timestep=self.physics_timestep, wind=self.wind, scene=True)
+
+
+# -- field rules: each takes (name, value), raises naming both, or returns a normalised value ----
+def _fail(name, value, why):
+    raise ValueError(f"task parameter {name} {why}, got {value!r}")
+
+
+def _number(name, value) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        _fail(name, value, "must be a finite number")
+    return float(value)
+
+
+def _real(test, why):
+    def check(name, value):
+        if not test(_number(name, value)):
+            _fail(name, value, why)
+    return check
+
+
+def _count(minimum: int):
+    def check(name, value):
+        if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+            _fail(name, value, f"must be an integer >= {minimum}")
+    return check
+
+
+def _range(name, value):
+    """A (min, max) pair of positive numbers, min < max."""
+    try:
+        lo, hi = (_number(name, v) for v in value)
+    except TypeError:
+        _fail(name, value, "must be a pair of numbers")
+    if lo <= 0:
+        _fail(name, value, "must be positive")
+    if not lo < hi:
+        _fail(name, value, "must be a non-empty range (min < max)")
+    return (lo, hi)
+
+
+def _choice(options, why):
+    def check(name, value):
+        if value not in options:
+            _fail(name, value, why)
+    return check
+
+
+def _image_size(name, value):
+    try:
+        rows, cols = value
+    except (TypeError, ValueError):
+        _fail(name, value, "must be (rows, columns)")
+    if not all(isinstance(v, int) and not isinstance(v, bool) for v in (rows, cols)):
+        _fail(name, value, "must be two integers")
+    if rows < 16 or cols < 16:
+        _fail(name, value, "must be at least 16 x 16 pixels")
+    return (rows, cols)
+
+
+def _wind(name, value):
+    try:
+        wind = tuple(_number(name, w) for w in value)
+    except TypeError:
+        _fail(name, value, "must be three numbers [m/s]")
+    if len(wind) != 3:
+        _fail(name, value, "must be three numbers [m/s]")
+    return wind
+
+
+_FIELD_CHECKS = {
+    "n_hazards": _count(0),
+    "semi_axis_range": _range,
+    "spawn_height": _range,
+    **{name: _real(lambda v: v > 0, "must be > 0") for name in (
+        "world_half_extent", "fovy", "logistic_scale", "logistic_slope", "control_timestep",
+        "physics_timestep", "spawn_half_extent", "flip_threshold", "time_limit")},
+    **{name: _real(lambda v: v >= 0, "must be >= 0") for name in (
+        "epsilon", "heading_noise", "velocity_noise", "attitude_noise")},
+    "aero_randomization": _real(lambda v: 0 <= v < 1, "must be >= 0 and below 1"),
+    "r_fail": _real(lambda v: v < 0, "must be negative"),
+    "eta": _real(lambda v: 0.0 <= v <= 1.0, "must be in [0, 1]"),
+    "image_size": _image_size,
+    "frame_stack": _count(1),
+    "observation_backend": _choice(BACKENDS, f"must be one of {BACKENDS}"),
+    "mask_shape": _choice(MASKS, f"must be one of {MASKS}"),
+    "initial_velocity": _choice(("trim", "table1"), "must be 'trim' or 'table1'"),
+    "wind": _wind,
+}

@@ -1,0 +1,197 @@
+"""Eq. 16 frames of the down-looking camera, two backends, and the frame stack of eq. 17.
+
+The camera sits at the confluence point C, looks straight down (gimbal-stabilised) and turns
+with the canopy heading only (eq. 16 rotates by psi_P alone).  Image convention: row 0 is the
+top of the image = ahead along the canopy heading, column 0 is the left; so the pixel centre
+(i, j) of a V x U image sees the ground point
+
+    p = C_xy + (h / f) * ((j + 1/2 - U/2) * right + (V/2 - i - 1/2) * ahead)        (eq. 16)
+
+with h the height of C above the ground [m], f = (V/2) / tan(fovy/2) the focal length [px],
+``ahead`` the unit horizontal heading of the canopy x-axis and ``right`` = ahead rotated
+90 deg clockwise (world frame, z up).  The frame is G = ceil(255 (1 - eta h_bar)) where p lies in
+a hazard and 1 elsewhere, h_bar = h / h_0 clipped to [0, 1].
+
+Backends:
+* ``MujocoCamera`` renders the hazards (thin ellipsoid geoms) with MuJoCo's offscreen renderer
+  (``MUJOCO_GL=egl``; osmesa is the documented fallback) using segmentation rendering, so a
+  pixel is hazard iff the geom it sees is a hazard geom, independent of lighting.
+* ``AnalyticCamera`` evaluates the same pinhole model exactly (ray to ground, eq. 14 test).
+"""
+
+from __future__ import annotations
+
+import collections
+import math
+
+import mujoco
+import numpy as np
+
+from .hazards import HazardField
+
+_GEOM = int(mujoco.mjtObj.mjOBJ_GEOM)   # a plain int: comparing arrays with the enum is slow
+
+__all__ = ["ground_points", "ground_footprint", "footprint_reach", "footprint_candidates",
+           "frame_from_mask",
+           "AnalyticCamera", "MujocoCamera", "FrameStack", "heading_vector"]
+
+
+def heading_vector(canopy_rotation: np.ndarray) -> tuple[float, float]:
+    """Unit horizontal direction of the canopy x-axis in the world frame."""
+    hx, hy = float(canopy_rotation[0, 0]), float(canopy_rotation[1, 0])
+    n = math.hypot(hx, hy)
+    if n < 1e-9:
+        raise ValueError("canopy x-axis is vertical: the heading is undefined")
+    return hx / n, hy / n
+
+
+def focal_length(height_px: int, fovy_deg: float) -> float:
+    """Pinhole focal length [px] for a vertical angle of view ``fovy_deg``."""
+    return 0.5 * height_px / math.tan(math.radians(fovy_deg) / 2.0)
+
+
+def footprint_reach(size: tuple[int, int], fovy_deg: float) -> float:
+    """Half-diagonal of the ground footprint per metre of height [m/m]: a hazard whose centre is
+    farther from C than this times h plus its largest semi-axis cannot appear in the frame."""
+    return math.hypot(*ground_footprint(size, fovy_deg, 1.0))
+
+
+def footprint_candidates(hazards: HazardField, size: tuple[int, int], fovy_deg: float,
+                         position) -> np.ndarray:
+    """(N,) bool: the hazards that can reach the footprint of a frame taken from ``position``
+    (x, y, h) [m] — the culling test of ``footprint_reach``, whatever the heading."""
+    reach = np.linalg.norm(hazards.centers - np.asarray(position[:2], dtype=float), axis=1)
+    return reach <= (float(position[2]) * footprint_reach(size, fovy_deg)
+                     + hazards.semi_axes.max(axis=1))
+
+
+def ground_footprint(size: tuple[int, int], fovy_deg: float, height: float) -> tuple[float, float]:
+    """Half-extents [m] of the ground a V x U frame covers from ``height`` [m]: (along the
+    heading, across it) = (h tan(fovy/2), h tan(fovy/2) U/V) (the pixel grid's outer edges)."""
+    rows, cols = size
+    half = float(height) * math.tan(math.radians(fovy_deg) / 2.0)
+    return half, half * cols / rows
+
+
+def ground_points(size: tuple[int, int], fovy_deg: float, position, heading) -> np.ndarray:
+    """World (x, y) [m] seen by every pixel centre, shape (V, U, 2) (module docstring)."""
+    rows, cols = size
+    x, y, h = (float(v) for v in position)
+    ax, ay = heading
+    rx, ry = ay, -ax
+    scale = h / focal_length(rows, fovy_deg)
+    ju = (np.arange(cols) + 0.5 - cols / 2.0) * scale
+    iv = (rows / 2.0 - np.arange(rows) - 0.5) * scale
+    px = x + ju[None, :] * rx + iv[:, None] * ax
+    py = y + ju[None, :] * ry + iv[:, None] * ay
+    return np.stack([px, py], axis=-1)
+
+
+def frame_from_mask(mask: np.ndarray, h_bar: float, eta: float) -> np.ndarray:
+    """Eq. 16 intensities: ceil(255 (1 - eta h_bar)) on hazard, 1 elsewhere; uint8."""
+    h_bar = min(1.0, max(0.0, h_bar))
+    value = int(math.ceil(255.0 * (1.0 - eta * h_bar) - 1e-9))
+    value = max(2, min(255, value))      # hazard stays distinguishable from the 1 of free ground
+    frame = np.ones(mask.shape, dtype=np.uint8)
+    frame[mask] = value
+    return frame
+
+
+class AnalyticCamera:
+    """Eq. 16 without rendering: exact ellipse membership of each pixel's ground point."""
+
+    def __init__(self, size: tuple[int, int], fovy_deg: float = 60.0):
+        self.size = size
+        self.fovy = fovy_deg
+
+    def hazard_mask(self, hazards: HazardField, position, heading) -> np.ndarray:
+        rows, cols = self.size
+        pts = ground_points(self.size, self.fovy, position, heading).reshape(-1, 2)
+        if len(hazards) == 0:
+            return np.zeros(self.size, dtype=bool)
+        keep = footprint_candidates(hazards, self.size, self.fovy, position)
+        if not keep.any():
+            return np.zeros(self.size, dtype=bool)
+        near = hazards.subset(keep)
+        return near.contains(pts).reshape(rows, cols)
+
+
+class MujocoCamera:
+    """The down-looking camera rendered by MuJoCo (segmentation) at ``size`` = (V, U) pixels.
+
+    ``camera_id`` is a world-fixed camera whose pose is written into ``data.cam_xpos`` /
+    ``cam_xmat`` before each render; ``hazard_geoms`` the ids of the hazard geoms; only the
+    geom groups in ``groups`` are drawn: the hazards alone (group 3), so there is no ground
+    plane to depth-fight with and every drawn pixel is hazard."""
+
+    #: geom group that hazards out of the camera's footprint are moved to for a frame
+    CULLED_GROUP = 5
+
+    def __init__(self, model: mujoco.MjModel, size: tuple[int, int], camera_id: int,
+                 hazard_geoms: tuple[int, int], groups=(3,), fovy_deg: float = 60.0):
+        rows, cols = size
+        self.model = model
+        self.size = size
+        self.camera_id = camera_id
+        self.first, self.last = hazard_geoms
+        self.renderer = mujoco.Renderer(model, height=rows, width=cols)
+        self.renderer.enable_segmentation_rendering()
+        self.option = mujoco.MjvOption()
+        for g in range(len(self.option.geomgroup)):
+            self.option.geomgroup[g] = 1 if g in groups else 0
+        # nothing else is drawn: the vehicle's sites sit at C, i.e. at the camera, and drawn
+        # (groups 0-2 are on by default) they occlude a wedge of the frame (the camera-analytic
+        # agreement test of tests/test_task.py fails then)
+        for other in (self.option.sitegroup, self.option.jointgroup, self.option.tendongroup,
+                      self.option.actuatorgroup, self.option.flexgroup, self.option.skingroup):
+            other[:] = 0
+        self.group = groups[0]
+        # footprint half-diagonal per metre of height, for culling far hazards
+        self._reach = footprint_reach(size, fovy_deg)
+
+    def hazard_mask(self, data: mujoco.MjData, position, heading) -> np.ndarray:
+        x, y, h = (float(v) for v in position)
+        ax, ay = heading
+        data.cam_xpos[self.camera_id] = (x, y, h)
+        # camera axes (columns): x = image right, y = image up = ahead, z = up (looks down -z)
+        data.cam_xmat[self.camera_id] = (ay, ax, 0.0, -ax, ay, 0.0, 0.0, 0.0, 1.0)
+        # draw only the hazards that can reach the footprint (the same test as the analytic
+        # backend's culling): moving the others to a hidden group saves most of the render
+        m = self.model
+        first, last = self.first, self.last
+        if last > first:
+            centers = m.geom_pos[first:last, 0:2]
+            dist = np.hypot(centers[:, 0] - x, centers[:, 1] - y)
+            near = dist <= h * self._reach + m.geom_rbound[first:last]
+            m.geom_group[first:last] = np.where(near, self.group, self.CULLED_GROUP)
+        self.renderer.update_scene(data, camera=self.camera_id, scene_option=self.option)
+        seg = self.renderer.render()
+        ids, types = seg[..., 0], seg[..., 1]
+        return (types == _GEOM) & (ids >= self.first) & (ids < self.last)
+
+    def close(self) -> None:
+        self.renderer.close()
+
+
+class FrameStack:
+    """The last ``n`` frames on the channel axis, uint8 (n, V, U) (eq. 17); filled with the
+    first frame at reset.  ``observation()`` returns a new array each call (no aliasing)."""
+
+    def __init__(self, n: int):
+        self.n = n
+        self.frames: collections.deque = collections.deque(maxlen=n)
+
+    def reset(self, frame: np.ndarray) -> None:
+        self.frames.clear()
+        for _ in range(self.n):
+            self.frames.append(frame)
+
+    def push(self, frame: np.ndarray) -> None:
+        self.frames.append(frame)
+
+    def observation(self) -> np.ndarray:
+        return np.stack(self.frames, axis=0)
+
+    @property
+    def latest(self) -> np.ndarray:
+        return self.frames[-1]

@@ -1,0 +1,255 @@
+"""Parafoil domain in the dm_control suite pattern: ``Physics``, the ``HazardLanding`` task
+(paper section III, eqs. 14–22) and the ``SUITE`` of its tasks.
+
+Observation: ``{"pixels": uint8 (n_o, V, U)}``, the last n_o eq. 16 frames stacked on the
+channel axis (eq. 17).  Action: (left, right) brake commands in [0, 1] (clipped; non-finite
+values raise ``ValueError``).  Reward: eq. 20 (logistic of the weighted hazard measure r_bar of
+the latest frame), replaced per eq. 22 by r_fail for a touchdown in a hazard and by r_fail/10
+for a flip or for leaving the world.
+
+Leaving the world is terminal with the flip penalty: like a flip it is a failure of the steering
+rather than a landing, and it must cost more than any run of shaping rewards (at most
++2.55 per step, about 1000 over a whole episode, so r_fail/10 = -100 is not "free"), yet less
+than a hazard landing, or the agent would learn to fly out of the world to avoid one.
+
+The canopy state is available through ``Physics`` accessors (for baselines and plots), never
+in the observation.  Every reward term and the outcome are in ``task.info``.
+"""
+
+from __future__ import annotations
+
+import collections
+import math
+
+import numpy as np
+from dm_control import mujoco as dm_mujoco
+from dm_control.mujoco import wrapper
+from dm_control.rl import control
+from dm_control.suite import base
+from dm_control.utils import containers
+from dm_env import specs
+
+from ...physics import callbacks, names
+from ...physics.flight import FlightModel, euler_frd
+from ...physics.params import ParafoilParams
+from ..config import TaskConfig
+from ..hazards import HazardField
+from ..observation import AnalyticCamera, FrameStack, MujocoCamera, frame_from_mask, heading_vector
+from ..reward import hazard_measure, logistic, mask
+from ..scene import (
+    build_task_model,
+    hazard_geom_range,
+    place_hazards,
+    randomized_aero,
+    sample_initial_state,
+)
+
+__all__ = ["SUITE", "Physics", "HazardLanding", "alhat", "alhat_analytic"]
+
+SUITE = containers.TaggedTasks()
+
+
+class Physics(dm_mujoco.Physics):
+    """dm_control ``Physics`` of the parafoil; steps through the flight model so that the
+    aerodynamics and apparent mass act, with named accessors for the vehicle state."""
+
+    flight: FlightModel
+
+    @classmethod
+    def from_task_config(cls, config: TaskConfig, params: ParafoilParams | None = None) -> Physics:
+        params = params if params is not None else ParafoilParams()
+        model = build_task_model(params, config)
+        physics = cls.from_model(wrapper.MjModel(model))
+        physics.flight = FlightModel(params, config.flight_config(), model=physics.model.ptr,
+                                     data=physics.data.ptr)
+        return physics
+
+    def step(self, nstep: int = 1) -> None:
+        self.flight.step(nstep)
+
+    def forward(self) -> None:
+        with callbacks.installed():
+            super().forward()
+
+    # named accessors (world frame: x, y horizontal, z up)
+    def confluence_position(self) -> np.ndarray:
+        """Position of the confluence point C [m]."""
+        return self.named.data.qpos[names.ROOT_JOINT][0:3].copy()
+
+    def confluence_velocity(self) -> np.ndarray:
+        """Velocity of C [m/s]."""
+        return self.named.data.qvel[names.ROOT_JOINT][0:3].copy()
+
+    def payload_position(self) -> np.ndarray:
+        """Payload centre of mass [m]."""
+        return self.named.data.site_xpos[names.PAYLOAD_CM_SITE].copy()
+
+    def payload_bottom(self) -> float:
+        """Height of the payload's lowest point above the ground [m] (box corners)."""
+        rot = self.named.data.geom_xmat[names.PAYLOAD_GEOM].reshape(3, 3)
+        half = self.named.model.geom_size[names.PAYLOAD_GEOM]
+        return float(self.named.data.geom_xpos[names.PAYLOAD_GEOM][2] - np.abs(rot[2]) @ half)
+
+    def canopy_rotation(self) -> np.ndarray:
+        """Canopy axes (FLU) in the world, 3 x 3."""
+        return self.named.data.xmat[names.CANOPY].reshape(3, 3).copy()
+
+    def canopy_euler(self) -> np.ndarray:
+        """Canopy (roll, pitch, yaw) [rad], aircraft convention (yaw grows in right turns)."""
+        return euler_frd(self.canopy_rotation())
+
+    def heading(self) -> tuple[float, float]:
+        """Unit horizontal heading of the canopy in the world."""
+        return heading_vector(self.canopy_rotation())
+
+    def brake_deflection(self) -> np.ndarray:
+        """Actual (left, right) brake deflections."""
+        return self.flight.brake_deflection
+
+
+class HazardLanding(base.Task):
+    """Land the payload clear of every ellipse hazard, seeing only the down-looking camera."""
+
+    def __init__(self, config: TaskConfig, random=None):
+        super().__init__(random=random)
+        self.config = config
+        self.weights = mask(config.image_size, config.mask_shape)
+        self.stack = FrameStack(config.frame_stack)
+        self.hazards = HazardField(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0))
+        self.info: dict = {}
+        self._camera = None
+        self._analytic = AnalyticCamera(config.image_size, config.fovy)
+
+    def seed(self, seed) -> None:
+        """Re-seed the task's random state (hazard fields, initial states, randomisation)."""
+        self._random = np.random.RandomState(seed)
+
+    # -- specs ------------------------------------------------------------------------------
+    def action_spec(self, physics):
+        return specs.BoundedArray((2,), np.float64, 0.0, 1.0, name="brakes")
+
+    def observation_spec(self, physics):
+        rows, cols = self.config.image_size
+        return collections.OrderedDict(pixels=specs.BoundedArray(
+            (self.config.frame_stack, rows, cols), np.uint8, 0, 255, name="pixels"))
+
+    # -- episode ----------------------------------------------------------------------------
+    def initialize_episode(self, physics: Physics) -> None:
+        cfg = self.config
+        rng = self.random
+        self.hazards = HazardField.sample(rng, cfg.n_hazards, cfg.world_half_extent,
+                                          cfg.semi_axis_range)
+        place_hazards(physics.model.ptr, cfg, self.hazards)
+        state = sample_initial_state(physics.model.ptr, cfg, rng)
+        aero = randomized_aero(ParafoilParams().aero, cfg.aero_randomization, rng)
+        physics.flight.set_aero(aero)
+        physics.flight.set_state(state["qpos"], state["qvel"], state["act"])
+        self.initial_height = float(state["height"])
+        self.steps = 0
+        self.clipped_actions = 0
+        self._prev_payload = physics.payload_position()
+        self._prev_bottom = physics.payload_bottom()
+        self.done = False
+        self.stack.reset(self._frame(physics))
+        r_bar = hazard_measure(self.stack.latest, self.weights)
+        self.info = dict(outcome=None, r_bar=r_bar, shaping=0.0, penalty=0.0,
+                         hazard_coverage=self.hazards.coverage(cfg.world_half_extent),
+                         touchdown_position=None, touchdown_clearance=None,
+                         clipped_actions=0, steps=0, time=0.0,
+                         initial_height=self.initial_height, initial_heading=state["heading"])
+        self.aero = aero
+
+    def before_step(self, action, physics: Physics) -> None:
+        a = np.asarray(action, dtype=np.float64).reshape(-1)
+        if a.shape != (2,):
+            raise ValueError(f"action must be (left, right) brakes, got shape {np.shape(action)}")
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"action must be finite, got {a.tolist()}")
+        clipped = np.clip(a, 0.0, 1.0)
+        if np.any(clipped != a):
+            self.clipped_actions += 1
+        self._prev_payload = physics.payload_position()
+        self._prev_bottom = physics.payload_bottom()
+        physics.flight.set_brakes(*clipped)
+
+    def after_step(self, physics: Physics) -> None:
+        cfg = self.config
+        self.steps += 1
+        self.stack.push(self._frame(physics))
+        r_bar = hazard_measure(self.stack.latest, self.weights)
+        shaping = logistic(r_bar, cfg.epsilon, cfg.logistic_scale, cfg.logistic_slope)
+        penalty = 0.0
+        outcome = None
+        touchdown = clearance = None
+        bottom = physics.payload_bottom()
+        roll, pitch, _ = physics.canopy_euler()
+        c = physics.confluence_position()
+        if bottom <= 0.0:
+            # interpolate the crossing of the ground between the two control steps
+            before = self._prev_bottom
+            s = before / (before - bottom) if before > bottom else 1.0
+            p = self._prev_payload + s * (physics.payload_position() - self._prev_payload)
+            touchdown = (float(p[0]), float(p[1]))
+            clearance = self.hazards.clearance(touchdown)
+            if self.hazards.contains(np.array([touchdown]))[0]:
+                outcome, shaping, penalty = "hazard_landing", 0.0, cfg.r_fail
+            else:
+                outcome = "safe_landing"
+        elif max(abs(roll), abs(pitch)) > math.radians(cfg.flip_threshold):
+            outcome, shaping, penalty = "flipped", 0.0, cfg.r_fail / 10.0
+        elif max(abs(c[0]), abs(c[1])) > cfg.world_half_extent:
+            outcome, shaping, penalty = "out_of_bounds", 0.0, cfg.r_fail / 10.0
+        elif physics.data.time >= cfg.time_limit - 1e-9:
+            outcome = "time_limit"
+        self.done = outcome is not None and outcome != "time_limit"
+        self.info.update(outcome=outcome, r_bar=r_bar, shaping=shaping, penalty=penalty,
+                         touchdown_position=touchdown, touchdown_clearance=clearance,
+                         clipped_actions=self.clipped_actions, steps=self.steps,
+                         time=float(physics.data.time))
+
+    def _frame(self, physics: Physics) -> np.ndarray:
+        c = physics.confluence_position()
+        heading = physics.heading()
+        if self.config.observation_backend == "camera":
+            if self._camera is None or self._camera.model is not physics.model.ptr:
+                if self._camera is not None:
+                    self._camera.close()
+                self._camera = MujocoCamera(
+                    physics.model.ptr, self.config.image_size,
+                    physics.model.ptr.camera(names.AGENT_CAMERA).id,
+                    hazard_geom_range(physics.model.ptr, self.config), fovy_deg=self.config.fovy)
+            hazard = self._camera.hazard_mask(physics.data.ptr, c, heading)
+        else:
+            hazard = self._analytic.hazard_mask(self.hazards, c, heading)
+        return frame_from_mask(hazard, c[2] / self.initial_height, self.config.eta)
+
+    def get_observation(self, physics):
+        return collections.OrderedDict(pixels=self.stack.observation())
+
+    def get_reward(self, physics) -> float:
+        return float(self.info["shaping"] + self.info["penalty"])
+
+    def get_termination(self, physics):
+        return 0.0 if self.done else None
+
+
+def _make(random, environment_kwargs, params=None, **task_kwargs):
+    config = TaskConfig.from_kwargs(**task_kwargs)
+    physics = Physics.from_task_config(config, params)
+    task = HazardLanding(config, random=random)
+    kwargs = dict(environment_kwargs or {})
+    kwargs.setdefault("time_limit", config.time_limit)
+    return control.Environment(physics, task, control_timestep=config.control_timestep, **kwargs)
+
+
+@SUITE.add("benchmark")
+def alhat(random=None, environment_kwargs=None, **task_kwargs):
+    """The paper's task (Table 1 defaults), MuJoCo-rendered camera frames."""
+    return _make(random, environment_kwargs, **task_kwargs)
+
+
+@SUITE.add("fast")
+def alhat_analytic(random=None, environment_kwargs=None, **task_kwargs):
+    """The same task with the analytic eq. 16 frames (no rendering)."""
+    task_kwargs.setdefault("observation_backend", "analytic")
+    return _make(random, environment_kwargs, **task_kwargs)
