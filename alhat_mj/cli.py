@@ -12,6 +12,7 @@ from pathlib import Path
 from . import __version__
 from .baselines import BASELINES
 from .physics.glide import DEMO_SCHEDULE, schedule_function
+from .physics.wind import WindField
 from .task.seeds import TEST
 
 __all__ = ["main"]
@@ -30,12 +31,29 @@ def _finite(name):
     return parse
 
 
+def _assignments(items, option: str) -> dict:
+    """NAME=VALUE pairs of a repeated option as a dict; VALUE is read as JSON (numbers, lists,
+    true/false) where it parses, else as a string."""
+    out = {}
+    for item in items or ():
+        name, sep, text = item.partition("=")
+        if not sep or not name:
+            raise ValueError(f"{option} takes NAME=VALUE, got {item!r}")
+        try:
+            out[name] = json.loads(text)
+        except json.JSONDecodeError:
+            out[name] = text
+        if isinstance(out[name], list):
+            out[name] = tuple(out[name])
+    return out
+
+
 def _print_glide(result) -> None:
     r = result
     radius = "straight" if r.turn_radius is None else f"{r.turn_radius:8.2f} m"
     print(
         f"engine {r.engine}, brakes L={r.brakes[0]:.2f} R={r.brakes[1]:.2f}, "
-        f"{r.duration:.0f} s, wind {r.wind} m/s"
+        f"{r.duration:.0f} s, wind: {WindField.from_dict(r.wind).describe()}"
     )
     print(
         f"  horizontal speed  {r.horizontal_speed:8.3f} m/s   "
@@ -52,13 +70,10 @@ def _print_glide(result) -> None:
 def cmd_glide(args) -> int:
     from .physics.glide import glide
 
-    result, _ = glide(
-        brakes=tuple(args.brakes),
-        duration=args.duration,
-        engine=args.engine,
-        wind=tuple(args.wind),
-        timestep=args.timestep,
-    )
+    wind = WindField.from_dict({"steady": tuple(args.wind), **_assignments(args.wind_param,
+                                                                           "--wind-param")})
+    result, _ = glide(brakes=tuple(args.brakes), duration=args.duration, engine=args.engine,
+                      wind=wind, timestep=args.timestep)
     if args.json:
         print(json.dumps(result.as_dict(), indent=2))
     else:
@@ -257,6 +272,10 @@ def _add_flight_commands(sub) -> None:
         metavar=("WX", "WY", "WZ"),
         help="steady wind, world frame x y z-up [m/s]",
     )
+    g.add_argument("--wind-param", action="append", metavar="NAME=VALUE", default=[],
+                   help="a parameter of the wind field (alhat_mj.physics.wind.WindField), e.g. "
+                        "speed=3 direction=90 shear=log turbulence_w20=7.7 turbulence_seed=1 "
+                        "gust_amplitude=[0,2,0] gust_start=10 gust_duration=4; repeatable")
     g.add_argument(
         "--timestep",
         type=_finite("timestep"),

@@ -15,6 +15,7 @@ from alhat_mj.physics.glide import glide
 from alhat_mj.physics.model import FlightConfig, SimulationDivergedError, build_model
 from alhat_mj.physics.params import ParafoilParams
 from alhat_mj.physics.trim import find_trim
+from alhat_mj.physics.wind import WindField
 
 
 @pytest.fixture(scope="module")
@@ -138,23 +139,29 @@ def test_no_double_addition_when_passive_stage_reruns():
     np.testing.assert_allclose(sim.data.qacc, qacc_once, rtol=1e-12, atol=1e-12)
 
 
-def test_generalised_forces_equal_mj_applyFT():
+@pytest.mark.parametrize("wind", [
+    (1.5, -2.0, 0.3),
+    # sheared near the ground and turbulent: canopy and payload each see the wind at their own
+    # height (turbulence at t = 0)
+    WindField(speed=6.0, direction=120.0, shear="log", turbulence_w20=15.4, turbulence_seed=2)])
+def test_generalised_forces_equal_mj_applyFT(wind):
     """Aerodynamic and payload forces mapped by hand equal MuJoCo's own mj_applyFT."""
     rng = np.random.default_rng(3)
-    cfg = FlightConfig(apparent_mass=False, yaw_joint=False, gravity=False, wind=(1.5, -2.0, 0.3))
+    cfg = FlightConfig(apparent_mass=False, yaw_joint=False, gravity=False, wind=wind)
     sim = FlightModel(config=cfg)
     m, d = sim.model, sim.data
     for _ in range(5):
         _random_state(sim, rng)
+        d.qpos[2] = rng.uniform(0.5, 12.0)          # strong shear between canopy and payload
         sim._forward()
         ours = d.qfrc_passive.copy()
         # the same forces, computed from site velocities and applied with mj_applyFT
         vel = np.zeros(6)
         expected = np.zeros(m.nv)
-        wind = np.asarray(cfg.wind)
         ac, pl = m.site(names.CANOPY_AC_SITE).id, m.site(names.PAYLOAD_CM_SITE).id
         mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_SITE, ac, vel, 1)
         rp = sim.canopy_rotation
+        wind = sim.wind_at(d.site_xpos[ac])
         v_air = vel[3:] - rp.T @ wind
         f, mom = canopy_force_moment(
             tuple(FLIP @ v_air), tuple(FLIP @ vel[:3]), d.act[0], d.act[1], sim.params
@@ -170,6 +177,7 @@ def test_generalised_forces_equal_mj_applyFT():
         )
         mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_SITE, pl, vel, 1)
         rb = sim.payload_rotation
+        wind = sim.wind_at(d.site_xpos[pl])
         fb = np.array(payload_drag(tuple(vel[3:] - rb.T @ wind), sim.params))
         mujoco.mj_applyFT(
             m, d, rb @ fb, np.zeros(3), d.site_xpos[pl], m.body(names.PAYLOAD).id, expected

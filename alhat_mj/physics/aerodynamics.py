@@ -91,7 +91,7 @@ def steady_munk_moment(v_air: Vec3, apparent_mass: Vec3) -> Vec3:
     """The steady potential-flow (Munk) moment -v x (M_F v) on the canopy [N m], body axes.
 
     ``apparent_mass`` is the diagonal (A, B, C) of M_F [kg].  The Kirchhoff equations of the
-    apparent-mass model (``alhat_mj.apparent_mass``) contain this moment; the Snowflake
+    apparent-mass model (``alhat_mj.physics.apparent_mass``) contain this moment; the Snowflake
     coefficients were identified in steady flight, so their C_m already holds it (docs/physics.md
     section 2: the Yakimenko-form set has no steady Munk term).  The engines therefore add
     ``-steady_munk_moment`` to the canopy's aerodynamic moment, which cancels the term in

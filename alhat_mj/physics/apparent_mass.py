@@ -15,7 +15,7 @@ docs/physics.md section 3) for a body with air-relative velocity v and rate omeg
     moment on body = -(I_F domega/dt + omega x (I_F omega) + v x (M_F v))
 
 where d/dt differentiates body-axis components.  The acceleration parts are applied
-implicitly (added to the joint-space inertia, ``alhat_mj.flight``); the others are the
+implicitly (added to the joint-space inertia, ``alhat_mj.physics.dynamics``); the others are the
 ``kirchhoff_terms`` below.  These equations conserve the total kinetic energy of body and fluid.
 """
 

@@ -4,7 +4,8 @@ relative-yaw joint, added to MuJoCo's generalised forces and inertia at every in
 What ``PassiveDynamics.__call__`` adds (frames and units: ``alhat_mj.physics.flight``):
 
 1. canopy aerodynamics at the aerodynamic centre (paper eqs. 7–8, ``aerodynamics``) and payload
-   drag at the payload centre of mass, from air-relative velocities (steady wind);
+   drag at the payload centre of mass, from the velocities relative to the air at each point
+   (``wind.WindField``: shear, turbulence, gusts);
 2. apparent mass (``docs/physics.md`` sections 3-4): J^T A J is added to the joint-space
    inertia ``d.M`` and re-factorised, so the apparent-mass acceleration term is implicit, plus
    the Kirchhoff velocity terms and the transport term -A c of the Jacobian's rate of change;
@@ -25,6 +26,7 @@ from .aerodynamics import canopy_force_moment, payload_drag, steady_munk_moment
 from .apparent_mass import ApparentMass, kirchhoff_terms, of_params
 from .model import FlightConfig, SimulationDivergedError
 from .params import ParafoilParams
+from .wind import WindField
 
 __all__ = ["PassiveDynamics"]
 
@@ -69,13 +71,19 @@ class PassiveDynamics:
             self.am.R,
         )
         self.d = None
-        self.wind = config.wind
+        self.set_wind(config.wind)
         self.steady_munk = config.aerodynamics and config.apparent_mass
+
+    def set_wind(self, wind: WindField) -> None:
+        """Fly in ``wind`` from now on (a uniform constant wind takes the fast path)."""
+        self.wind = wind
+        self._uniform = wind.uniform_vector
 
     def bind(self, d: mujoco.MjData) -> None:
         """Keep views of the arrays of ``d`` the handler reads and writes (they never move)."""
         self.d = d
         self._qvel = memoryview(d.qvel)
+        self._qpos = memoryview(d.qpos[0:3])
         ball = self.qpos_ball
         self._qball = memoryview(d.qpos[ball : ball + 4])
         self._xmat = memoryview(d.xmat[self.canopy_id])
@@ -92,7 +100,30 @@ class PassiveDynamics:
         vx, vy, vz, wx, wy, wz, bx, by, bz = self._qvel.tolist()
         R = self._xmat.tolist()  # canopy axes in world, row-major: w = R p
         r00, r01, r02, r10, r11, r12, r20, r21, r22 = R
-        ex, ey, ez = self.wind
+        # payload: attitude relative to the canopy from the ball joint's quaternion
+        qw, qx, qy, qz = self._qball.tolist()
+        n = 1.0 / math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+        qw, qx, qy, qz = qw * n, qx * n, qy * n, qz * n
+        # S = payload axes in canopy axes (p = S b)
+        s00 = 1 - 2 * (qy * qy + qz * qz)
+        s01 = 2 * (qx * qy - qw * qz)
+        s02 = 2 * (qx * qz + qw * qy)
+        s10 = 2 * (qx * qy + qw * qz)
+        s11 = 1 - 2 * (qx * qx + qz * qz)
+        s12 = 2 * (qy * qz - qw * qx)
+        s20 = 2 * (qx * qz - qw * qy)
+        s21 = 2 * (qy * qz + qw * qx)
+        s22 = 1 - 2 * (qx * qx + qy * qy)
+        dp = self.d_pl
+        uniform = self._uniform
+        if uniform is not None:
+            ex, ey, ez = uniform
+        else:
+            # the wind at the canopy aerodynamic centre (height z_C + (R r_P)_z) and its rate
+            # along that point's vertical motion, world frame (alhat_mj.physics.wind)
+            t, z_c = d.time, self._qpos[2]
+            ex, ey, ez, ux, uy, uz = self.wind.velocity_and_rate(
+                t, z_c + r22 * h, vz + h * (r20 * wy - r21 * wx))
         ax, ay, az = vx - ex, vy - ey, vz - ez
         # air-relative velocity of C in canopy axes: R^T (v_C - wind)
         cx = r00 * ax + r10 * ay + r20 * az
@@ -123,37 +154,31 @@ class PassiveDynamics:
             mx += n1
             my += n2
             mz += n3
+            if uniform is None:
+                # the air carried along accelerates with the wind: + M_F R^T dW/dt
+                # (docs/physics.md section 8)
+                fx += am.A * (r00 * ux + r10 * uy + r20 * uz)
+                fy += am.B * (r01 * ux + r11 * uy + r21 * uz)
+                fz += am.C * (r02 * ux + r12 * uy + r22 * uz)
             self._add_inertia(m, d, R)
 
-        # payload: attitude relative to the canopy from the ball joint's quaternion
-        qw, qx, qy, qz = self._qball.tolist()
-        n = 1.0 / math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
-        qw, qx, qy, qz = qw * n, qx * n, qy * n, qz * n
-        # S = payload axes in canopy axes (p = S b)
-        s00 = 1 - 2 * (qy * qy + qz * qz)
-        s01 = 2 * (qx * qy - qw * qz)
-        s02 = 2 * (qx * qz + qw * qy)
-        s10 = 2 * (qx * qy + qw * qz)
-        s11 = 1 - 2 * (qx * qx + qz * qz)
-        s12 = 2 * (qy * qz - qw * qx)
-        s20 = 2 * (qx * qz - qw * qy)
-        s21 = 2 * (qy * qz + qw * qx)
-        s22 = 1 - 2 * (qx * qx + qy * qy)
         # payload rate in B: S^T omega_P + omega_rel
         ox = s00 * wx + s10 * wy + s20 * wz + bx
         oy = s01 * wx + s11 * wy + s21 * wz + by
-        dp = self.d_pl
         gx = gy = gz = 0.0  # payload force at its CoM [B axes]
         if cfg.aerodynamics:
+            if uniform is None:
+                # the wind at the payload's centre of mass (height z_C - d (R S)_zz)
+                fx_, fy_, fz_ = self.wind.velocity(
+                    t, z_c - dp * (r20 * s02 + r21 * s12 + r22 * s22))
+                a2x, a2y, a2z = vx - fx_, vy - fy_, vz - fz_
+                cx, cy, cz = (r00 * a2x + r10 * a2y + r20 * a2z,
+                              r01 * a2x + r11 * a2y + r21 * a2z,
+                              r02 * a2x + r12 * a2y + r22 * a2z)
             # payload CoM air velocity in B: S^T v_C + omega_B x r_B, r_B = (0, 0, -d)
-            gx, gy, gz = payload_drag(
-                (
-                    s00 * cx + s10 * cy + s20 * cz - dp * oy,
-                    s01 * cx + s11 * cy + s21 * cz + dp * ox,
-                    s02 * cx + s12 * cy + s22 * cz,
-                ),
-                self.params,
-            )
+            gx, gy, gz = payload_drag((s00 * cx + s10 * cy + s20 * cz - dp * oy,
+                                       s01 * cx + s11 * cy + s21 * cz + dp * ox,
+                                       s02 * cx + s12 * cy + s22 * cz), self.params)
         # moment of the payload force about C [B axes]: r_B x F = (d Fy, -d Fx, 0)
         tbx, tby = dp * gy, -dp * gx
         # relative-yaw spring-damper: twist psi of B about the canopy z-axis, rate

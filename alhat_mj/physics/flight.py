@@ -97,6 +97,22 @@ class FlightModel:
         self.params = self.params.replace(aero=aero)
         self._dynamics.params = self.params
 
+    @property
+    def wind(self):
+        """The wind the model flies in (``alhat_mj.physics.wind.WindField``)."""
+        return self._dynamics.wind
+
+    def set_wind(self, wind) -> None:
+        """Fly in ``wind`` (a ``WindField``, e.g. a new one per episode) from now on."""
+        from .wind import WindField
+        if not isinstance(wind, WindField):
+            raise ValueError(f"wind must be a WindField, got {type(wind).__name__}")
+        self._dynamics.set_wind(wind)
+
+    def wind_at(self, point: np.ndarray) -> np.ndarray:
+        """The wind at a world ``point`` [m] now, world frame [m/s]."""
+        return np.asarray(self.wind.velocity(self.time, float(point[2])))
+
     def set_state(self, qpos, qvel, act=None, time: float = 0.0) -> None:
         """Set the full state and recompute the derived quantities (mj_forward)."""
         d = self.data
@@ -223,7 +239,7 @@ class FlightModel:
     def canopy_air_velocity(self) -> np.ndarray:
         """Air-relative velocity of the canopy aerodynamic centre in canopy FRD axes [m/s]."""
         R = self.canopy_rotation
-        v = self.data.qvel[0:3] - np.asarray(self.config.wind)
+        v = self.data.qvel[0:3] - self.wind_at(self.canopy_position)
         w = self.data.qvel[3:6]
         v_p = R.T @ v + np.cross(w, [0.0, 0.0, self.params.canopy_height])
         return v_p * np.array([1.0, -1.0, -1.0])
@@ -252,7 +268,7 @@ class FlightModel:
         if self.config.apparent_mass:
             mujoco.mj_objectVelocity(self.model, d, mujoco.mjtObj.mjOBJ_SITE, self._ac_site, vel, 1)
             w = vel[:3]
-            v = vel[3:] - self.canopy_rotation.T @ np.asarray(self.config.wind)
+            v = vel[3:] - self.canopy_rotation.T @ self.wind_at(self.canopy_position)
             energy += 0.5 * float(np.sum(np.asarray(am.mass) * v * v))
             energy += 0.5 * float(np.sum(np.asarray(am.inertia) * w * w))
         return energy

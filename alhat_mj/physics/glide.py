@@ -1,9 +1,10 @@
 """Open-loop glide experiments and their steady-state figures (``alhat glide``).
 
-Figures (world frame: x, y horizontal, z up; wind given in the same frame):
+Figures (world frame: x, y horizontal, z up; wind given in the same frame,
+``alhat_mj.physics.wind``):
 
 * ``horizontal_speed``     mean ground speed of C in the horizontal plane [m/s]
-* ``horizontal_airspeed``  mean horizontal speed of C relative to the air [m/s]
+* ``horizontal_airspeed``  mean horizontal speed of C relative to the air there [m/s]
 * ``sink_rate``            mean descent rate -v_z [m/s]
 * ``glide_ratio``          horizontal_airspeed / sink_rate (air-relative L/D) [-]
 * ``turn_rate``            slope of the canopy heading (aircraft yaw, unwrapped) [deg/s],
@@ -29,6 +30,7 @@ from .flight import FlightModel
 from .model import FlightConfig
 from .params import ParafoilParams
 from .reference import ReferenceModel
+from .wind import WindField
 
 __all__ = ["ENGINES", "DEMO_SCHEDULE", "GlideResult", "make_engine", "fly", "glide",
            "schedule_function", "steady_state"]
@@ -60,7 +62,7 @@ class GlideResult:
     engine: str
     brakes: tuple[float, float]
     duration: float
-    wind: tuple[float, float, float]
+    wind: dict
     horizontal_speed: float
     horizontal_airspeed: float
     sink_rate: float
@@ -104,12 +106,15 @@ def fly(sim, duration: float, schedule: Callable[[float], tuple[float, float]]):
         raise ValueError(f"duration must be finite and > 0 s, got {duration!r}")
     substeps = max(1, round(SAMPLE_PERIOD / sim.config.timestep))
     n = int(round(duration / (substeps * sim.config.timestep)))
-    rec = {k: [] for k in ("t", "position", "velocity", "euler", "alpha", "brakes")}
+    rec = {k: [] for k in ("t", "position", "velocity", "air_velocity", "euler", "alpha",
+                           "brakes")}
 
     def record():
         rec["t"].append(sim.time)
         rec["position"].append(sim.confluence_position)
         rec["velocity"].append(sim.confluence_velocity)
+        rec["air_velocity"].append(sim.confluence_velocity - np.asarray(
+            sim.wind.velocity(sim.time, float(sim.confluence_position[2]))))
         rec["euler"].append(sim.canopy_euler())
         rec["alpha"].append(sim.angle_of_attack())
         rec["brakes"].append(sim.brake_deflection)
@@ -123,9 +128,9 @@ def fly(sim, duration: float, schedule: Callable[[float], tuple[float, float]]):
     return {k: np.asarray(v) for k, v in rec.items()}
 
 
-def steady_state(track: dict, wind: Sequence[float] = (0.0, 0.0, 0.0),
-                 settle: float | None = None) -> dict:
-    """Steady-state figures of a recorded ``track`` (see the module docstring)."""
+def steady_state(track: dict, settle: float | None = None) -> dict:
+    """Steady-state figures of a recorded ``track`` (see the module docstring): ground speed
+    from its velocities, air speed from its air-relative velocities of C."""
     t = track["t"] - track["t"][0]
     duration = float(t[-1])
     if settle is None:
@@ -135,8 +140,7 @@ def steady_state(track: dict, wind: Sequence[float] = (0.0, 0.0, 0.0),
         raise ValueError(f"duration {duration:.1f} s leaves fewer than 10 samples after the "
                          f"{settle:.1f} s settling time; fly longer")
     v = track["velocity"][keep]
-    wind = np.asarray(wind, dtype=float)
-    v_air = v - wind
+    v_air = track["air_velocity"][keep]
     speed = float(np.mean(np.hypot(v[:, 0], v[:, 1])))
     airspeed = float(np.mean(np.hypot(v_air[:, 0], v_air[:, 1])))
     sink = float(-np.mean(v[:, 2]))
@@ -153,20 +157,23 @@ def steady_state(track: dict, wind: Sequence[float] = (0.0, 0.0, 0.0),
 
 
 def glide(brakes: tuple[float, float] = (0.0, 0.0), duration: float = 60.0,
-          engine: str = "mujoco", wind: Sequence[float] = (0.0, 0.0, 0.0),
+          engine: str = "mujoco", wind: Sequence[float] | WindField = (0.0, 0.0, 0.0),
           params: ParafoilParams | None = None, timestep: float | None = None,
           settle: float | None = None) -> tuple[GlideResult, dict]:
-    """Fly open-loop from the trim keyframe with constant brakes; figures and the track."""
+    """Fly open-loop from the trim keyframe with constant brakes; figures and the track.
+    ``wind``: a ``WindField`` or a steady uniform wind, world frame [m/s]."""
     left, right = (float(b) for b in brakes)
     for name, value in (("left brake", left), ("right brake", right)):
         if not (math.isfinite(value) and 0.0 <= value <= 1.0):
             raise ValueError(f"{name} must be in [0, 1], got {value!r}")
     kw = {} if timestep is None else {"timestep": timestep}
-    config = FlightConfig(scene=False, wind=tuple(wind), **kw)
+    config = FlightConfig(scene=False, wind=wind if isinstance(wind, WindField) else tuple(wind),
+                          **kw)
     sim = make_engine(engine, params, config)
     track = fly(sim, duration, lambda t: (left, right))
-    figures = steady_state(track, config.wind, settle)
+    figures = steady_state(track, settle)
     result = GlideResult(engine=engine, brakes=(left, right), duration=float(duration),
-                         wind=config.wind, final_position=tuple(track["position"][-1].tolist()),
+                         wind=config.wind.to_dict(),
+                         final_position=tuple(track["position"][-1].tolist()),
                          **figures)
     return result, track

@@ -15,6 +15,7 @@ import mujoco
 
 from . import callbacks, names
 from .params import ParafoilParams
+from .wind import WindField
 
 __all__ = ["FlightConfig", "SimulationDivergedError", "INTEGRATORS", "build_model", "make_spec"]
 
@@ -33,14 +34,15 @@ class FlightConfig:
     timestep:      physics step [s]; 0.02 s with RK4 converges in the timestep (measured by
                    tests/test_flight.py::test_timestep_convergence against 2.5 ms).
     integrator:    "RK4" (default), "Euler" or "implicitfast".
-    wind:          steady wind velocity in the world frame (x, y, z up) [m/s].
+    wind:          the wind (``wind.WindField``), or a steady uniform wind as three numbers,
+                   world frame (x, y, z up) [m/s]; stored as a ``WindField``.
     aerodynamics, apparent_mass, gravity, yaw_joint: switches for the energy and unit tests.
     scene:         build ``scene.xml`` (with a ground plane) instead of the bare parafoil.
     """
 
     timestep: float = 0.02
     integrator: str = "RK4"
-    wind: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    wind: WindField | tuple[float, float, float] = WindField()
     aerodynamics: bool = True
     apparent_mass: bool = True
     gravity: bool = True
@@ -59,12 +61,15 @@ class FlightConfig:
                 f"FlightConfig.integrator must be one of {sorted(INTEGRATORS)}, "
                 f"got {self.integrator!r}"
             )
-        wind = tuple(float(w) for w in self.wind)
-        if len(wind) != 3 or not all(math.isfinite(w) for w in wind):
-            raise ValueError(
-                f"FlightConfig.wind must be three finite numbers [m/s], got {self.wind!r}"
-            )
-        object.__setattr__(self, "wind", wind)
+        if not isinstance(self.wind, WindField):
+            try:
+                wind = tuple(float(w) for w in self.wind)
+            except (TypeError, ValueError):
+                wind = ()
+            if len(wind) != 3 or not all(math.isfinite(w) for w in wind):
+                raise ValueError(f"FlightConfig.wind must be a WindField or three finite "
+                                 f"numbers [m/s], got {self.wind!r}")
+            object.__setattr__(self, "wind", WindField(steady=wind))
 
 
 def build_model(params: ParafoilParams, config: FlightConfig) -> mujoco.MjModel:

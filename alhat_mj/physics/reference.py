@@ -101,7 +101,7 @@ class ReferenceModel:
         self.r_cb = np.array([0.0, 0.0, p.payload_depth])
         self.R_cp = _skew(self.r_cp)
         self.R_cb = _skew(self.r_cb)
-        self.wind_ned = FLIP @ np.asarray(self.config.wind, dtype=float)
+        self.set_wind(self.config.wind)
         self.g = p.gravity if self.config.gravity else 0.0
         self.command = np.zeros(2)
         self.state = np.zeros(20)
@@ -131,9 +131,36 @@ class ReferenceModel:
         self.time = float(time)
 
     # -- dynamics ---------------------------------------------------------------------------
-    def derivative(self, x: np.ndarray) -> np.ndarray:
-        """Time derivative of the 20-element state (paper eqs. 3, 4, 6, 7, 9)."""
+    def set_wind(self, wind) -> None:
+        """Fly in ``wind`` (``alhat_mj.physics.wind.WindField``) from now on."""
+        self.wind = wind
+        uniform = wind.uniform_vector
+        self.wind_ned = None if uniform is None else FLIP @ np.asarray(uniform, dtype=float)
+
+    def _air_velocities(self, x, t, t_p, t_b, om_p, om_b):
+        """(v_P, v_B): air-relative velocities of the canopy point and the payload centre of
+        mass in their body axes (eq. 9), and the wind's rate of change at the canopy point in
+        NED [m/s^2] (zero in a uniform constant wind)."""
+        v_c = x[3:6]
+        if self.wind_ned is not None:
+            v_air_c = v_c - self.wind_ned
+            return t_p @ v_air_c + om_p @ self.r_cp, t_b @ v_air_c + om_b @ self.r_cb, None
+        # heights (up) of the canopy point and the payload centre of mass, and the canopy
+        # point's vertical velocity (up), from the NED position and velocity of C
+        r_p = t_p.T @ self.r_cp
+        z_p, z_b = -(x[2] + r_p[2]), -(x[2] + (t_b.T @ self.r_cb)[2])
+        vz_p = -(v_c[2] + (t_p.T @ (om_p @ self.r_cp))[2])
+        w_p = self.wind.velocity_and_rate(t, z_p, vz_p)
+        w_b = self.wind.velocity(t, z_b)
+        v_p = t_p @ (v_c - FLIP @ np.asarray(w_p[:3])) + om_p @ self.r_cp
+        v_b = t_b @ (v_c - FLIP @ np.asarray(w_b)) + om_b @ self.r_cb
+        return v_p, v_b, FLIP @ np.asarray(w_p[3:])
+
+    def derivative(self, x: np.ndarray, t: float | None = None) -> np.ndarray:
+        """Time derivative of the 20-element state at time ``t`` [s] (default: the model's
+        time; paper eqs. 3, 4, 6, 7, 9)."""
         cfg, p = self.config, self.params
+        t = self.time if t is None else t
         v_c = x[3:6]
         eul_p, w_p = x[6:9], x[9:12]
         eul_b, w_b = x[12:15], x[15:18]
@@ -141,9 +168,7 @@ class ReferenceModel:
         t_p = rotation_inertial_to_body(*eul_p)
         t_b = rotation_inertial_to_body(*eul_b)
         om_p, om_b = _skew(w_p), _skew(w_b)
-        v_air_c = v_c - self.wind_ned
-        v_p = t_p @ v_air_c + om_p @ self.r_cp          # eq. 9, air-relative
-        v_b = t_b @ v_air_c + om_b @ self.r_cb
+        v_p, v_b, wind_rate = self._air_velocities(x, t, t_p, t_b, om_p, om_b)
         f_a = np.zeros(3)
         m_a = np.zeros(3)
         f_b = np.zeros(3)
@@ -161,6 +186,8 @@ class ReferenceModel:
             i_pf = self.i_p + self.i_f
             f_k, m_k = kirchhoff_terms(tuple(v_p), tuple(w_p), self.am)
             f_k = np.array(f_k) + self.m_f @ np.cross(w_p, v_p)
+            if wind_rate is not None:       # the carried air accelerates with the wind
+                f_k = f_k + self.m_f @ (t_p @ wind_rate)
             m_k = np.array(m_k)
         else:
             i_pf = self.i_p
@@ -225,10 +252,11 @@ class ReferenceModel:
         f = self.derivative
         x = self.state
         for _ in range(n):
-            k1 = f(x)
-            k2 = f(x + 0.5 * dt * k1)
-            k3 = f(x + 0.5 * dt * k2)
-            k4 = f(x + dt * k3)
+            t = self.time
+            k1 = f(x, t)
+            k2 = f(x + 0.5 * dt * k1, t + 0.5 * dt)
+            k3 = f(x + 0.5 * dt * k2, t + 0.5 * dt)
+            k4 = f(x + dt * k3, t + dt)
             x = x + dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
             self.time += dt
         if not np.all(np.isfinite(x)):
@@ -250,10 +278,18 @@ class ReferenceModel:
     def payload_euler(self) -> np.ndarray:
         return self.state[12:15].copy()
 
+    def _canopy_wind_ned(self, t_p: np.ndarray) -> np.ndarray:
+        """The wind at the canopy point now, NED [m/s]."""
+        if self.wind_ned is not None:
+            return self.wind_ned
+        z_p = -(self.state[2] + (t_p.T @ self.r_cp)[2])
+        return FLIP @ np.asarray(self.wind.velocity(self.time, z_p))
+
     def canopy_air_velocity(self) -> np.ndarray:
         """Air-relative velocity of the canopy aerodynamic centre, canopy FRD axes [m/s]."""
         t_p = rotation_inertial_to_body(*self.state[6:9])
-        return t_p @ (self.state[3:6] - self.wind_ned) + np.cross(self.state[9:12], self.r_cp)
+        return (t_p @ (self.state[3:6] - self._canopy_wind_ned(t_p))
+                + np.cross(self.state[9:12], self.r_cp))
 
     def angle_of_attack(self) -> float:
         u, _, w = self.canopy_air_velocity()
@@ -274,6 +310,6 @@ class ReferenceModel:
         e = 0.5 * self.m_p * v_p @ v_p + 0.5 * w_p @ self.i_p @ w_p
         e += 0.5 * self.m_b * v_b @ v_b + 0.5 * w_b @ self.i_b @ w_b
         if self.config.apparent_mass:
-            va = v_p - t_p @ self.wind_ned
+            va = v_p - t_p @ self._canopy_wind_ned(t_p)
             e += 0.5 * va @ self.m_f @ va + 0.5 * w_p @ self.i_f @ w_p
         return float(e)

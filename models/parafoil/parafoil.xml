@@ -8,7 +8,7 @@
               aerodynamic centre and apparent-mass point ("canopy_ac") are 1.1 m above C.
     payload - ball joint "confluence" at C (payload attitude relative to the canopy); its
               centre of mass ("payload_cm") hangs 0.15 m below C.
-  Masses and inertias here are the Snowflake 9-DOF split of alhat_mj/params.py; alhat_mj
+  Masses and inertias here are the Snowflake 9-DOF split of alhat_mj/physics/params.py; alhat_mj
   rewrites them from a ParafoilParams object when it builds the model, so this file is also a
   valid stand-alone model of the default preset.  No geom collides: touchdown is detected
   geometrically by the landing task (payload bottom at z = 0), not by contact.  Aerodynamics, apparent mass and the
