@@ -1,6 +1,7 @@
 """alhat-mj: MuJoCo parafoil simulator and RL pipeline for autonomous landing hazard avoidance.
 
-Importing the package registers the Gymnasium environment ``alhat_mj/ParafoilALHAT-v0``
+Importing the package registers the Gymnasium environments ``alhat_mj/ParafoilALHAT-v0``
+(calm air) and ``alhat_mj/ParafoilALHATBreezy-v0`` / ``alhat_mj/ParafoilALHATWindy-v0``
 (Gymnasium 1.x loads no entry-point plugins, so registration happens here).
 
 Offscreen rendering: on Linux without a display, ``MUJOCO_GL`` defaults to ``egl`` (set before
@@ -17,9 +18,11 @@ if _sys.platform.startswith("linux") and not _os.environ.get("DISPLAY"):
 
 import gymnasium as _gym  # noqa: E402
 
-from .task.envs import ENV_ID  # noqa: E402
+from .task.envs import ENV_ID, ENV_IDS  # noqa: E402
 
-if ENV_ID not in _gym.registry:
-    _gym.register(id=ENV_ID, entry_point="alhat_mj.task.envs:ParafoilALHATEnv")
+for _id, _condition in ENV_IDS.items():
+    if _id not in _gym.registry:
+        _gym.register(id=_id, entry_point="alhat_mj.task.envs:ParafoilALHATEnv",
+                      kwargs={"condition": _condition})
 
-__all__ = ["ENV_ID", "__version__"]
+__all__ = ["ENV_ID", "ENV_IDS", "__version__"]

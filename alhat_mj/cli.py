@@ -48,6 +48,29 @@ def _assignments(items, option: str) -> dict:
     return out
 
 
+def _add_task_options(parser, backend: bool = True) -> None:
+    """--condition and --set (task parameters), and --backend, of the policy commands."""
+    from .task import CONDITIONS
+    parser.add_argument("--condition", choices=sorted(CONDITIONS), default="calm",
+                        help="the air the episodes are flown in (default calm; see docs/task.md)")
+    parser.add_argument("--set", action="append", metavar="NAME=VALUE", default=[],
+                        help="a task parameter (alhat_mj.task.TaskConfig), e.g. "
+                             "wind_speed=[2,2] turbulence_w20=light; repeatable")
+    if backend:
+        parser.add_argument("--backend", choices=("camera", "analytic"), default="camera",
+                            help="observation backend (default camera)")
+
+
+def _task_kwargs(args) -> dict:
+    """The task parameters of --backend, --condition and --set, validated."""
+    from .task import TaskConfig
+    kwargs = dict(condition=args.condition, **_assignments(args.set, "--set"))
+    if getattr(args, "backend", None):
+        kwargs.setdefault("observation_backend", args.backend)
+    TaskConfig.from_kwargs(**kwargs)
+    return kwargs
+
+
 def _print_glide(result) -> None:
     r = result
     radius = "straight" if r.turn_radius is None else f"{r.turn_radius:8.2f} m"
@@ -121,15 +144,10 @@ def cmd_evaluate(args) -> int:
 
     _positive("episodes", args.episodes)
     _one_inference_thread()
-    env_kwargs = dict(observation_backend=args.backend)
+    env_kwargs = _task_kwargs(args)
     policy = load_policy(args.policy, env_kwargs)
-    result = evaluate(
-        policy,
-        episodes=args.episodes,
-        seed=args.seed,
-        env_kwargs=env_kwargs,
-        progress=not args.no_progress,
-    )
+    result = evaluate(policy, episodes=args.episodes, seed=args.seed, env_kwargs=env_kwargs,
+                      progress=not args.no_progress)
     print(format_table([result]))
     if args.json:
         print(f"written to {result.save_json(args.json)}")
@@ -165,17 +183,31 @@ def cmd_results(args) -> int:
     return 0
 
 
+def cmd_robustness(args) -> int:
+    from .learning.policies import SHIPPED_POLICY
+    from .robustness import run_robustness
+
+    _positive("episodes", args.episodes)
+    _one_inference_thread()
+    policy = Path(args.policy) if args.policy else SHIPPED_POLICY
+    text = run_robustness(policy, args.episodes, args.seed, Path(args.out) if args.out else None,
+                          backend=args.backend,
+                          policies=args.policies or None, progress=not args.no_progress)
+    print(text)
+    if args.write_readme:
+        from .validation import write_section
+        write_section(text, Path(args.write_readme), "robustness")
+        print(f"written to {args.write_readme}")
+    return 0
+
+
 def cmd_render(args) -> int:
     from .results import render_episode
 
     _one_inference_thread()
-    video, plot, rec = render_episode(
-        args.policy,
-        args.seed,
-        Path(args.out),
-        Path(args.plot) if args.plot else None,
-        tuple(args.size),
-    )
+    video, plot, rec = render_episode(args.policy, args.seed, Path(args.out),
+                                      Path(args.plot) if args.plot else None, tuple(args.size),
+                                      env_kwargs=_task_kwargs(args))
     print(
         f"seed {args.seed}: {rec.outcome_text()}; video {video}"
         + (f", plot {plot}" if plot else "")
@@ -244,63 +276,32 @@ def cmd_trim(args) -> int:
 def _add_flight_commands(sub) -> None:
     """glide, glide-demo, trim: the flight model."""
     g = sub.add_parser("glide", help="fly open-loop from trim and print steady-state figures")
-    g.add_argument(
-        "--brakes",
-        nargs=2,
-        type=_finite("brake"),
-        default=[0.0, 0.0],
-        metavar=("L", "R"),
-        help="left and right brake deflection in [0, 1] (default 0 0)",
-    )
-    g.add_argument(
-        "--duration",
-        type=_finite("duration"),
-        default=60.0,
-        help="flight time [s] (default 60; figures average the second half)",
-    )
-    g.add_argument(
-        "--engine",
-        choices=("mujoco", "reference"),
-        default="mujoco",
-        help="MuJoCo model or the independent paper-eq.-4 reference (default mujoco)",
-    )
-    g.add_argument(
-        "--wind",
-        nargs=3,
-        type=_finite("wind"),
-        default=[0.0, 0.0, 0.0],
-        metavar=("WX", "WY", "WZ"),
-        help="steady wind, world frame x y z-up [m/s]",
-    )
+    g.add_argument("--brakes", nargs=2, type=_finite("brake"), default=[0.0, 0.0],
+                   metavar=("L", "R"), help="left and right brake deflection in [0, 1] "
+                   "(default 0 0)")
+    g.add_argument("--duration", type=_finite("duration"), default=60.0,
+                   help="flight time [s] (default 60; figures average the second half)")
+    g.add_argument("--engine", choices=("mujoco", "reference"), default="mujoco",
+                   help="MuJoCo model or the independent paper-eq.-4 reference (default mujoco)")
+    g.add_argument("--wind", nargs=3, type=_finite("wind"), default=[0.0, 0.0, 0.0],
+                   metavar=("WX", "WY", "WZ"), help="steady wind, world frame x y z-up [m/s]")
     g.add_argument("--wind-param", action="append", metavar="NAME=VALUE", default=[],
                    help="a parameter of the wind field (alhat_mj.physics.wind.WindField), e.g. "
                         "speed=3 direction=90 shear=log turbulence_w20=7.7 turbulence_seed=1 "
                         "gust_amplitude=[0,2,0] gust_start=10 gust_duration=4; repeatable")
-    g.add_argument(
-        "--timestep",
-        type=_finite("timestep"),
-        default=None,
-        help="physics timestep [s] (default 0.02, RK4)",
-    )
+    g.add_argument("--timestep", type=_finite("timestep"), default=None,
+                   help="physics timestep [s] (default 0.02, RK4)")
     g.add_argument("--json", action="store_true", help="print the figures as JSON")
     g.set_defaults(func=cmd_glide)
-
-    d = sub.add_parser(
-        "glide-demo", help="glide demo: figures for four brake settings and a ground-track plot"
-    )
-    d.add_argument(
-        "--out", default="renders/glide_demo.png", help="plot file (default renders/glide_demo.png)"
-    )
+    d = sub.add_parser("glide-demo", help="glide demo: figures for four brake settings and a "
+                       "ground-track plot")
+    d.add_argument("--out", default="renders/glide_demo.png",
+                   help="plot file (default renders/glide_demo.png)")
     d.set_defaults(func=cmd_glide_demo)
-
-    t = sub.add_parser(
-        "trim", help="compute the trim state; --write stores it as the MJCF keyframe"
-    )
-    t.add_argument(
-        "--write",
-        action="store_true",
-        help="rewrite the trim keyframe in models/parafoil/parafoil.xml",
-    )
+    t = sub.add_parser("trim", help="compute the trim state; --write stores it as the MJCF "
+                       "keyframe")
+    t.add_argument("--write", action="store_true",
+                   help="rewrite the trim keyframe in models/parafoil/parafoil.xml")
     t.set_defaults(func=cmd_trim)
 
 
@@ -338,12 +339,7 @@ def _add_policy_commands(sub) -> None:
         default=TEST.start,
         help=f"seeds S, S+1, ... (default {TEST.start}, the test seeds)",
     )
-    ev.add_argument(
-        "--backend",
-        choices=("camera", "analytic"),
-        default="camera",
-        help="observation backend (default camera)",
-    )
+    _add_task_options(ev)
     ev.add_argument(
         "--json", metavar="FILE", default=None, help="write summary + per-episode records"
     )
@@ -373,6 +369,7 @@ def _add_results_commands(sub) -> None:
                     "entries (same seeds, episodes) of an earlier results.json")
     rs.set_defaults(func=cmd_results)
 
+
     rn = sub.add_parser("render", help="video (and trajectory plot) of one episode")
     rn.add_argument("--policy", default=None, metavar="NAME_OR_PATH", help="as for evaluate")
     rn.add_argument(
@@ -392,6 +389,7 @@ def _add_results_commands(sub) -> None:
         metavar=("H", "W"),
         help="chase view size in pixels (default 360 480)",
     )
+    _add_task_options(rn, backend=False)
     rn.set_defaults(func=cmd_render)
 
 
@@ -446,6 +444,27 @@ def _add_tool_commands(sub) -> None:
     tr.set_defaults(func=cmd_train)
 
 
+def _add_robustness_command(sub) -> None:
+    """robustness: every baseline and the shipped policy in every condition."""
+    rb = sub.add_parser("robustness", help="every baseline and the shipped policy in calm air, "
+                        "with aerodynamic coefficients +-20 %, breezy and windy (resumable)")
+    rb.add_argument("--episodes", type=int, default=TEST.count,
+                    help=f"episodes per cell (default {TEST.count})")
+    rb.add_argument("--seed", type=int, default=TEST.start,
+                    help=f"first test seed (default {TEST.start})")
+    rb.add_argument("--policy", default=None, help="the SAC policy (default: shipped)")
+    rb.add_argument("--policies", nargs="+", default=None, metavar="NAME_OR_PATH",
+                    help="evaluate only these (default: every baseline and --policy)")
+    rb.add_argument("--backend", choices=("camera", "analytic"), default="camera",
+                    help="observation backend (default camera)")
+    rb.add_argument("--out", default=None, help="folder for robustness.json / robustness.md "
+                    "(default: the policy folder); an interrupted run continues from its json")
+    rb.add_argument("--write-readme", metavar="FILE", nargs="?", const="README.md", default=None,
+                    help="replace the robustness section of FILE (default README.md)")
+    rb.add_argument("--no-progress", action="store_true", help="no progress bars")
+    rb.set_defaults(func=cmd_robustness)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="alhat", description=__doc__)
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
@@ -453,6 +472,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_flight_commands(sub)
     _add_policy_commands(sub)
     _add_results_commands(sub)
+    _add_robustness_command(sub)
     _add_tool_commands(sub)
     return parser
 

@@ -65,6 +65,9 @@ class EpisodeRecord:
     episode_return: float
     length: int
     clipped_actions: int
+    #: the episode's mean wind at the reference height [m/s] and its direction [deg]
+    wind_speed: float | None = None
+    wind_direction: float | None = None
 
 
 @dataclass
@@ -75,6 +78,8 @@ class EvaluationResult:
     seed: int
     episodes: int
     records: list[EpisodeRecord] = field(default_factory=list)
+    #: the task parameters the episodes were flown with (``TaskConfig.to_dict``)
+    task: dict | None = None
 
     def rate(self, outcome: str) -> float:
         """Fraction of the episodes that ended in ``outcome``."""
@@ -101,9 +106,23 @@ class EvaluationResult:
         out["mean_clearance"] = float(np.mean(clear)) if clear else math.nan
         return out
 
+    @classmethod
+    def from_dict(cls, entry: dict) -> EvaluationResult:
+        """The result ``to_dict`` wrote (summary figures are recomputed from the records)."""
+        records = []
+        for r in entry["records"]:
+            r = dict(r)
+            if r.get("touchdown_position") is not None:
+                r["touchdown_position"] = tuple(r["touchdown_position"])
+            records.append(EpisodeRecord(**r))
+        return cls(policy=entry["policy"], seed=entry["seed"], episodes=entry["episodes"],
+                   records=records, task=entry.get("task"))
+
     def to_dict(self) -> dict:
-        """``summary()`` plus ``records``, all plain JSON types (NaN/inf become None)."""
-        return _jsonable(dict(self.summary(), records=[asdict(r) for r in self.records]))
+        """``summary()``, the task parameters and ``records``, all plain JSON types (NaN/inf
+        become None)."""
+        return _jsonable(dict(self.summary(), task=self.task,
+                              records=[asdict(r) for r in self.records]))
 
     def save_json(self, path) -> Path:
         """Write ``to_dict()`` to ``path`` (parents created); returns the path."""
@@ -151,7 +170,7 @@ def evaluate(policy, episodes: int = 20, seed: int = 0, env=None, env_kwargs: di
         env = gym.make(ENV_ID, **(env_kwargs or {}))
     base = env.unwrapped
     result = EvaluationResult(policy=getattr(policy, "name", type(policy).__name__), seed=seed,
-                              episodes=episodes)
+                              episodes=episodes, task=base.task.config.to_dict())
     bar = None
     if progress:
         from tqdm.auto import tqdm
@@ -176,7 +195,8 @@ def evaluate(policy, episodes: int = 20, seed: int = 0, env=None, env_kwargs: di
                 touchdown_position=None if td is None else (float(td[0]), float(td[1])),
                 touchdown_clearance=None if cl is None else float(cl),
                 episode_return=total, length=steps,
-                clipped_actions=int(info.get("clipped_actions", 0))))
+                clipped_actions=int(info.get("clipped_actions", 0)),
+                wind_speed=info.get("wind_speed"), wind_direction=info.get("wind_direction")))
             if bar is not None:
                 bar.update(1)
                 bar.set_postfix(safe=f"{result.rate('safe_landing'):.2f}")

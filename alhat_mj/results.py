@@ -194,14 +194,14 @@ def _cached_baselines(path: Path | None, episodes: int, seed: int) -> dict:
 def _evaluate_all(names, episodes: int, seed: int, out: Path, progress: bool, cached: dict):
     """The ``EvaluationResult`` of every policy name (camera backend); results.json is
     rewritten after each, so an interrupted run keeps what it finished."""
-    from .evaluation import evaluate
+    from .evaluation import EvaluationResult, evaluate
     from .learning.policies import load_policy
 
     env_kwargs = dict(observation_backend="camera")
     results = []
     for name in names:
         if name in cached:
-            results.append(_from_dict(cached[name]))
+            results.append(EvaluationResult.from_dict(cached[name]))
             continue
         policy = load_policy(name, env_kwargs)
         results.append(
@@ -261,20 +261,6 @@ def _relative(path: Path) -> str:
         return Path(path).resolve().relative_to(root).as_posix()
     except ValueError:
         return Path(path).as_posix()
-
-
-def _from_dict(entry: dict):
-    from .evaluation import EpisodeRecord, EvaluationResult
-
-    records = []
-    for r in entry["records"]:
-        r = dict(r)
-        if r.get("touchdown_position") is not None:
-            r["touchdown_position"] = tuple(r["touchdown_position"])
-        records.append(EpisodeRecord(**r))
-    return EvaluationResult(
-        policy=entry["policy"], seed=entry["seed"], episodes=entry["episodes"], records=records
-    )
 
 
 def _range(rows: list[dict]) -> str:

@@ -7,7 +7,7 @@ logic) and ``envs`` its Gymnasium wrapper; ``seeds`` names the test, validation 
 demonstration seeds.  Imports the physics only.
 """
 
-from .config import BACKENDS, OUTCOMES, TaskConfig
+from .config import BACKENDS, CONDITIONS, OUTCOMES, TaskConfig
 from .envs import ENV_ID, ParafoilALHATEnv
 
-__all__ = ["TaskConfig", "BACKENDS", "OUTCOMES", "ENV_ID", "ParafoilALHATEnv"]
+__all__ = ["TaskConfig", "BACKENDS", "CONDITIONS", "OUTCOMES", "ENV_ID", "ParafoilALHATEnv"]

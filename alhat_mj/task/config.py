@@ -17,12 +17,21 @@ import math
 from dataclasses import dataclass, fields
 
 from ..physics.model import FlightConfig
+from ..physics.wind import SHEARS, TURBULENCE_W20
 from .reward import MASKS
 
-__all__ = ["TaskConfig", "BACKENDS", "OUTCOMES"]
+__all__ = ["TaskConfig", "BACKENDS", "OUTCOMES", "CONDITIONS"]
 
 BACKENDS = ("camera", "analytic")
 OUTCOMES = ("safe_landing", "hazard_landing", "flipped", "out_of_bounds", "time_limit")
+#: the named conditions: the values their fields take when left at None (docs/task.md)
+CONDITIONS = {
+    "calm": dict(wind_speed=(0.0, 0.0), turbulence_w20=0.0, aero_randomization=0.0),
+    "breezy": dict(wind_speed=(0.0, 3.0), turbulence_w20=TURBULENCE_W20["light"],
+                   aero_randomization=0.2),
+    "windy": dict(wind_speed=(0.0, 5.0), turbulence_w20=TURBULENCE_W20["moderate"],
+                  aero_randomization=0.2),
+}
 
 
 @dataclass(frozen=True)
@@ -45,9 +54,23 @@ class TaskConfig:
     physics_timestep     MuJoCo step [s] (the flight model's 0.02 s RK4)
     observation_backend  "camera" (MuJoCo offscreen rendering) or "analytic" (eq. 16 exactly)
     mask_shape           "pyramid" (paper Fig. 3) or "forward" (ahead-weighted variant)
-    wind                 steady wind, world frame [m/s]
+    condition            the named condition (``CONDITIONS``: "calm", "breezy", "windy") whose
+                         values the fields left at None take: wind_speed, turbulence_w20,
+                         aero_randomization
+    wind                 steady uniform wind added to the episode's wind, world frame [m/s]
+    wind_speed           (min, max) of the episode's mean wind at wind_reference_height, drawn
+                         uniformly [m/s] (calm 0-0, breezy 0-3, windy 0-5)
+    wind_direction       (min, max) of the direction the mean wind blows towards, drawn
+                         uniformly [deg, counter-clockwise from world +x] (-180, 180)
+    wind_shear           "power", "log" or "none": the mean wind's profile with height
+                         (``alhat_mj.physics.wind``)
+    wind_shear_exponent  alpha of the power law [-] (1/7: open terrain)
+    wind_reference_height  height at which wind_speed holds [m] (10: the meteorological one)
+    turbulence_w20       Dryden turbulence intensity, the W20 of MIL-HDBK-1797 [m/s], or a
+                         level ("none", "light", "moderate", "severe"); each episode draws its
+                         own seeded gust history (calm none, breezy light, windy moderate)
     aero_randomization   relative bound r: every aerodynamic coefficient is scaled by
-                         U(1 - r, 1 + r) each episode (0: off)
+                         U(1 - r, 1 + r) each episode (0: off; calm 0, breezy and windy 0.2)
     spawn_height         (min, max) initial height of C [m] (Table 1: 100, 150)
     spawn_half_extent    initial x, y of C ~ U(-s, s) [m] (Table 1: 150)
     heading_noise        initial heading = towards the world centre + U(-n, n) [deg] (2.5)
@@ -76,8 +99,15 @@ class TaskConfig:
     physics_timestep: float = 0.02
     observation_backend: str = "camera"
     mask_shape: str = "pyramid"
+    condition: str = "calm"
     wind: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    aero_randomization: float = 0.0
+    wind_speed: tuple[float, float] | None = None
+    wind_direction: tuple[float, float] = (-180.0, 180.0)
+    wind_shear: str = "power"
+    wind_shear_exponent: float = 1.0 / 7.0
+    wind_reference_height: float = 10.0
+    turbulence_w20: float | str | None = None
+    aero_randomization: float | None = None
     spawn_height: tuple[float, float] = (100.0, 150.0)
     spawn_half_extent: float = 150.0
     heading_noise: float = 2.5
@@ -88,6 +118,16 @@ class TaskConfig:
     time_limit: float = 90.0
 
     def __post_init__(self) -> None:
+        if self.condition not in CONDITIONS:
+            _fail("condition", self.condition, f"must be one of {sorted(CONDITIONS)}")
+        for name, value in CONDITIONS[self.condition].items():
+            if getattr(self, name) is None:
+                object.__setattr__(self, name, value)
+        if isinstance(self.turbulence_w20, str):
+            if self.turbulence_w20 not in TURBULENCE_W20:
+                _fail("turbulence_w20", self.turbulence_w20,
+                      f"must be a W20 [m/s] or one of {sorted(TURBULENCE_W20)}")
+            object.__setattr__(self, "turbulence_w20", TURBULENCE_W20[self.turbulence_w20])
         for name, check in _FIELD_CHECKS.items():
             value = check(name, getattr(self, name))
             if value is not None:                       # a normalised form (tuples of floats)
@@ -115,6 +155,16 @@ class TaskConfig:
         if unknown:
             raise ValueError(f"unknown task parameter(s) {unknown}; known: {sorted(known)}")
         return cls(**kwargs)
+
+    @property
+    def has_wind_field(self) -> bool:
+        """Whether episodes draw a wind field of their own (mean wind or turbulence)."""
+        return self.wind_speed[1] > 0 or self.turbulence_w20 > 0
+
+    def to_dict(self) -> dict:
+        """Every parameter as plain JSON types (what evaluation records)."""
+        return {f.name: (list(v) if isinstance(v := getattr(self, f.name), tuple) else v)
+                for f in fields(self)}
 
     def flight_config(self) -> FlightConfig:
         return FlightConfig(timestep=self.physics_timestep, wind=self.wind, scene=True)
@@ -145,16 +195,19 @@ def _count(minimum: int):
     return check
 
 
-def _range(name, value):
-    """A (min, max) pair of positive numbers, min < max."""
+def _range(name, value, minimum: float | None = 0.0, closed: bool = False):
+    """A (min, max) pair of numbers: min < max, and min > ``minimum`` (``closed``: min <= max
+    and min >= ``minimum``; ``minimum`` None: no bound)."""
     try:
         lo, hi = (_number(name, v) for v in value)
-    except TypeError:
+    except (TypeError, ValueError):
         _fail(name, value, "must be a pair of numbers")
-    if lo <= 0:
-        _fail(name, value, "must be positive")
-    if not lo < hi:
-        _fail(name, value, "must be a non-empty range (min < max)")
+    if minimum is not None and (lo < minimum if closed else lo <= minimum):
+        _fail(name, value, "must be positive" if minimum == 0.0 and not closed
+              else f"must be >= {minimum:g}")
+    if not (lo <= hi if closed else lo < hi):
+        _fail(name, value, "must be a range (min <= max)" if closed
+              else "must be a non-empty range (min < max)")
     return (lo, hi)
 
 
@@ -205,4 +258,10 @@ _FIELD_CHECKS = {
     "mask_shape": _choice(MASKS, f"must be one of {MASKS}"),
     "initial_velocity": _choice(("trim", "table1"), "must be 'trim' or 'table1'"),
     "wind": _wind,
+    "wind_speed": lambda name, value: _range(name, value, minimum=0.0, closed=True),
+    "wind_direction": lambda name, value: _range(name, value, minimum=None, closed=True),
+    "wind_shear": _choice(SHEARS, f"must be one of {SHEARS}"),
+    "wind_shear_exponent": _real(lambda v: 0 <= v <= 1, "must be in [0, 1]"),
+    "wind_reference_height": _real(lambda v: v > 0, "must be > 0 [m]"),
+    "turbulence_w20": _real(lambda v: v >= 0, "must be >= 0 [m/s]"),
 }

@@ -38,9 +38,13 @@ Episode End
 Arguments
     Any ``alhat_mj.task.TaskConfig`` field as a keyword of ``gymnasium.make``, plus
     ``render_mode="rgb_array"`` and ``render_size=(height, width)`` of the chase view.
+    ``condition`` ("calm", "breezy", "windy") sets the wind, turbulence and aerodynamic
+    randomisation; ``alhat_mj/ParafoilALHATBreezy-v0`` and ``alhat_mj/ParafoilALHATWindy-v0``
+    are the same env with that condition.  ``info`` holds the episode's ``wind_speed`` [m/s]
+    and ``wind_direction`` [deg].
 
 Version History
-    v0: first version.
+    v0: first version (the wind conditions were added without changing calm episodes).
 """
 
 from __future__ import annotations
@@ -48,9 +52,12 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 
-__all__ = ["ParafoilALHATEnv", "ENV_ID"]
+__all__ = ["ParafoilALHATEnv", "ENV_ID", "ENV_IDS"]
 
 ENV_ID = "alhat_mj/ParafoilALHAT-v0"
+#: every registered id and its condition (``TaskConfig.condition``)
+ENV_IDS = {ENV_ID: "calm", "alhat_mj/ParafoilALHATBreezy-v0": "breezy",
+           "alhat_mj/ParafoilALHATWindy-v0": "windy"}
 
 
 class ParafoilALHATEnv(gym.Env):

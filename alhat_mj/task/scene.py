@@ -17,10 +17,11 @@ import numpy as np
 from ..physics import callbacks, names
 from ..physics.model import make_spec
 from ..physics.params import AeroCoefficients, ParafoilParams
+from ..physics.wind import WindField
 from .config import TaskConfig
 
 __all__ = ["build_task_model", "hazard_geom_range", "place_hazards", "sample_initial_state",
-           "randomized_aero"]
+           "randomized_aero", "sample_wind"]
 
 
 def build_task_model(params: ParafoilParams, config: TaskConfig) -> mujoco.MjModel:
@@ -127,3 +128,22 @@ def randomized_aero(base: AeroCoefficients, bound: float, rng) -> AeroCoefficien
         f.name: getattr(base, f.name) * rng.uniform(1.0 - bound, 1.0 + bound) for f in fields(base)
     }
     return dataclasses.replace(base, **values)
+
+
+def sample_wind(config: TaskConfig, rng, start_height: float) -> WindField:
+    """The episode's wind field: the steady ``wind`` plus a mean wind of speed
+    U(``wind_speed``) towards U(``wind_direction``) with the configured shear, and Dryden
+    turbulence of intensity ``turbulence_w20`` seeded from ``rng`` and generated along the
+    nominal descent from ``start_height`` [m].  Draws nothing from ``rng`` when the condition
+    has no wind field (calm episodes stay those of earlier versions)."""
+    if not config.has_wind_field:
+        return WindField(steady=config.wind)
+    speed = float(rng.uniform(*config.wind_speed))
+    direction = float(rng.uniform(*config.wind_direction))
+    seed = int(rng.randint(0, 2 ** 31 - 1))
+    return WindField(steady=config.wind, speed=speed, direction=direction,
+                     shear=config.wind_shear, shear_exponent=config.wind_shear_exponent,
+                     reference_height=config.wind_reference_height,
+                     turbulence_w20=float(config.turbulence_w20), turbulence_seed=seed,
+                     start_height=float(start_height),
+                     turbulence_duration=float(config.time_limit) + 1.0)

@@ -42,9 +42,11 @@ from ..scene import (
     place_hazards,
     randomized_aero,
     sample_initial_state,
+    sample_wind,
 )
 
-__all__ = ["SUITE", "Physics", "HazardLanding", "alhat", "alhat_analytic"]
+__all__ = ["SUITE", "Physics", "HazardLanding", "alhat", "alhat_analytic", "alhat_breezy",
+           "alhat_windy"]
 
 SUITE = containers.TaggedTasks()
 
@@ -143,6 +145,8 @@ class HazardLanding(base.Task):
         state = sample_initial_state(physics.model.ptr, cfg, rng)
         aero = randomized_aero(ParafoilParams().aero, cfg.aero_randomization, rng)
         physics.flight.set_aero(aero)
+        self.wind = sample_wind(cfg, rng, state["height"])
+        physics.flight.set_wind(self.wind)
         physics.flight.set_state(state["qpos"], state["qvel"], state["act"])
         self.initial_height = float(state["height"])
         self.steps = 0
@@ -156,7 +160,8 @@ class HazardLanding(base.Task):
                          hazard_coverage=self.hazards.coverage(cfg.world_half_extent),
                          touchdown_position=None, touchdown_clearance=None,
                          clipped_actions=0, steps=0, time=0.0,
-                         initial_height=self.initial_height, initial_heading=state["heading"])
+                         initial_height=self.initial_height, initial_heading=state["heading"],
+                         wind_speed=self.wind.speed, wind_direction=self.wind.direction)
         self.aero = aero
 
     def before_step(self, action, physics: Physics) -> None:
@@ -252,4 +257,20 @@ def alhat(random=None, environment_kwargs=None, **task_kwargs):
 def alhat_analytic(random=None, environment_kwargs=None, **task_kwargs):
     """The same task with the analytic eq. 16 frames (no rendering)."""
     task_kwargs.setdefault("observation_backend", "analytic")
+    return _make(random, environment_kwargs, **task_kwargs)
+
+
+@SUITE.add("wind")
+def alhat_breezy(random=None, environment_kwargs=None, **task_kwargs):
+    """The task in the "breezy" condition (``TaskConfig.condition``): 0-3 m/s sheared mean
+    wind from any direction, light turbulence, aerodynamic coefficients +-20 %."""
+    task_kwargs.setdefault("condition", "breezy")
+    return _make(random, environment_kwargs, **task_kwargs)
+
+
+@SUITE.add("wind")
+def alhat_windy(random=None, environment_kwargs=None, **task_kwargs):
+    """The task in the "windy" condition: 0-5 m/s sheared mean wind from any direction,
+    moderate turbulence, aerodynamic coefficients +-20 %."""
+    task_kwargs.setdefault("condition", "windy")
     return _make(random, environment_kwargs, **task_kwargs)

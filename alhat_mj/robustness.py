@@ -1,0 +1,114 @@
+"""The robustness table (``alhat robustness``): every baseline and the shipped policy in every
+condition of ``CONDITIONS`` — calm air, aerodynamic coefficients +-20 %, the breezy and the
+windy condition (``alhat_mj.task.CONDITIONS``) — on the same test episodes.
+
+A cell is one ``evaluate`` of a policy in a condition (deterministic actions, seeds
+``seed`` ... ``seed + episodes - 1``, so every cell meets the same hazard fields and starts;
+the conditions differ only in the air and the coefficients).  ``robustness.json`` in the output
+folder keeps every finished cell, written atomically after each, so an interrupted run
+continues where it stopped; calm cells are taken from the policy folder's ``results.json``
+(``alhat results``) when it holds the same episodes.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+from .task.seeds import TEST
+
+__all__ = ["CONDITIONS", "run_robustness", "format_robustness"]
+
+#: the table's columns: label -> task parameters (on top of the observation backend)
+CONDITIONS = {
+    "calm": {},
+    "aero ±20 %": {"aero_randomization": 0.2},
+    "breezy": {"condition": "breezy"},
+    "windy": {"condition": "windy"},
+}
+
+
+def run_robustness(policy_dir: Path, episodes: int = TEST.count, seed: int = TEST.start,
+                   out: Path | None = None, backend: str = "camera", policies=None,
+                   progress: bool = True) -> str:
+    """Evaluate ``policies`` (default: every baseline of ``results.BASELINE_ORDER`` and the
+    policy in ``policy_dir``) in every condition; returns the Markdown table and writes
+    ``robustness.json`` and ``robustness.md`` into ``out`` (default: the policy folder)."""
+    from .evaluation import EvaluationResult, evaluate
+    from .learning.policies import load_policy
+    from .results import BASELINE_ORDER
+    out = Path(out) if out is not None else Path(policy_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    names = list(policies) if policies is not None else [*BASELINE_ORDER, str(policy_dir)]
+    store = out / "robustness.json"
+    cells = _load_cells(store, episodes, seed, backend, policy_dir)
+    for label, task in CONDITIONS.items():
+        env_kwargs = dict(observation_backend=backend, **task)
+        for name in names:
+            key = _key(label, name)
+            if key in cells:
+                continue
+            result = evaluate(load_policy(name, env_kwargs), episodes=episodes, seed=seed,
+                              env_kwargs=env_kwargs, progress=progress)
+            cells[key] = dict(result.to_dict(), condition=label)
+            _write_atomically(store, dict(episodes=episodes, seed=seed, backend=backend,
+                                          cells=cells))
+    results = {k: EvaluationResult.from_dict(v) for k, v in cells.items()}
+    labels = {str(policy_dir): "sac"} if policy_dir is not None else {}
+    text = format_robustness(results, names, episodes, seed, backend, labels)
+    (out / "robustness.md").write_text(text)
+    return text
+
+
+def _key(condition: str, policy: str) -> str:
+    return f"{condition} | {policy}"
+
+
+def _load_cells(store: Path, episodes: int, seed: int, backend: str, policy_dir) -> dict:
+    """Finished cells of an earlier run with the same episodes, plus the calm cells that the
+    policy folder's results.json holds for them."""
+    cells = {}
+    results = Path(policy_dir) / "results.json" if policy_dir is not None else None
+    if backend == "camera" and results is not None and results.is_file():
+        for entry in json.loads(results.read_text()):
+            if entry["seed"] == seed and entry["episodes"] == episodes:
+                name = str(policy_dir) if entry["policy"] == "sac" else entry["policy"]
+                cells[_key("calm", name)] = dict(entry, condition="calm")
+    if store.is_file():
+        saved = json.loads(store.read_text())
+        if (saved.get("episodes"), saved.get("seed"), saved.get("backend")) == (
+                episodes, seed, backend):
+            cells.update(saved["cells"])
+    return cells
+
+
+def _write_atomically(path: Path, data: dict) -> None:
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(json.dumps(data, indent=1))
+    tmp.replace(path)
+
+
+def format_robustness(results: dict, names, episodes: int, seed: int, backend: str,
+                      labels: dict | None = None) -> str:
+    """The Markdown table: a row per policy, a column per condition; each cell the safe-landing
+    rate with its 95 % Wilson interval, then the hazard and out-of-bounds rates [%]."""
+    lines = [f"{episodes} episodes per cell on test seeds {seed}-{seed + episodes - 1}, "
+             f"{backend} backend, deterministic actions (`alhat robustness --episodes "
+             f"{episodes} --seed {seed}`); each cell: safe landing % [95% CI], then hazard / "
+             f"out-of-bounds %:", "",
+             "| policy | " + " | ".join(CONDITIONS) + " |",
+             "|---|" + "---|" * len(CONDITIONS)]
+    for name in names:
+        row = []
+        for label in CONDITIONS:
+            r = results.get(_key(label, name))
+            if r is None:
+                row.append("-")
+                continue
+            s = r.summary()
+            low, high = s["safe_landing_ci95"]
+            row.append(f"{100 * s['safe_landing']:.1f} [{100 * low:.1f}, {100 * high:.1f}] "
+                       f"· {100 * s['hazard_landing']:.1f} / {100 * s['out_of_bounds']:.1f}")
+        lines.append(f"| {(labels or {}).get(name, name)} | " + " | ".join(row) + " |")
+    return "\n".join(lines) + "\n"
