@@ -13,7 +13,7 @@ The wind at time t and height z is
 * ``steady``: a uniform, constant vector;
 * U d: the mean wind, speed U = ``speed`` at ``reference_height`` z_r, horizontal direction d;
 * s(z), the shear: 1 (``"none"``), (z / z_r)^alpha (``"power"``, alpha = ``shear_exponent``),
-  or ln(z / z0) / ln(z_r / z0) (``"log"``, z0 = ``roughness_length``; MIL-F-8785C 3.7.2.1); z is
+  or ln(z / z0) / ln(z_r / z0) (``"log"``, z0 = ``roughness_length``; MIL-F-8785C 3.7.2); z is
   floored at ``_Z_FLOOR`` (power) or z0 (log: no wind below z0);
 * g(t), Dryden turbulence in the MIL-F-8785C / MIL-HDBK-1797 low-altitude form: longitudinal
   (along d), lateral and vertical components with sigma_w = 0.1 W20 (``turbulence_w20``: the

@@ -1,0 +1,118 @@
+"""The task's wind conditions: presets and their validation, the registered ids and suite
+tasks, per-episode wind fields that leave calm episodes as they were, and the records."""
+
+import json
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import alhat_mj
+from alhat_mj import suite
+from alhat_mj.cli import main
+from alhat_mj.physics.wind import TURBULENCE_W20
+from alhat_mj.task import CONDITIONS, TaskConfig
+
+FAST = dict(observation_backend="analytic", image_size=(32, 32))
+
+
+def test_conditions_fill_the_fields_left_at_none_and_explicit_values_win():
+    assert TaskConfig().condition == "calm" and not TaskConfig().has_wind_field
+    windy = TaskConfig(condition="windy")
+    assert (windy.wind_speed, windy.turbulence_w20, windy.aero_randomization) == (
+        (0.0, 5.0), TURBULENCE_W20["moderate"], 0.2)
+    mixed = TaskConfig(condition="windy", aero_randomization=0.0, turbulence_w20="light")
+    assert mixed.aero_randomization == 0.0 and mixed.turbulence_w20 == TURBULENCE_W20["light"]
+    assert set(CONDITIONS) == {"calm", "breezy", "windy"}
+
+
+@pytest.mark.parametrize("kwargs, name", [
+    (dict(condition="stormy"), "condition.*calm"), (dict(wind_speed=(-1.0, 2.0)), "wind_speed"),
+    (dict(wind_speed=(3.0, 2.0)), "wind_speed"), (dict(wind_speed=(0.0, math.inf)), "wind_speed"),
+    (dict(turbulence_w20=-1.0), "turbulence_w20"), (dict(turbulence_w20="heavy"), "turbulence"),
+    (dict(wind_shear="cubic"), "wind_shear"), (dict(wind_shear_exponent=2.0), "exponent"),
+    (dict(wind_reference_height=0.0), "wind_reference_height"),
+    (dict(wind_direction=(0.0, "north")), "wind_direction"),
+])
+def test_bad_wind_parameters_name_the_field(kwargs, name):
+    with pytest.raises(ValueError, match=name):
+        TaskConfig(**kwargs)
+
+
+def _first_steps(env, seed, steps=20):
+    obs, info = env.reset(seed=seed)
+    frames, positions = [obs], [env.unwrapped.physics.confluence_position()]
+    for _ in range(steps):
+        obs, *_ = env.step([0.2, 0.0])
+        frames.append(obs)
+        positions.append(env.unwrapped.physics.confluence_position())
+    return info, np.array(frames), np.array(positions)
+
+
+def test_windy_episodes_share_the_calm_hazards_and_start_and_calm_is_unchanged():
+    """Same seed: the windy episode has the calm episode's hazard field and initial state (the
+    wind is drawn after them), then drifts with the wind; the calm env with explicit zero
+    wind parameters flies exactly the default env's episode."""
+    calm = gym.make(alhat_mj.ENV_ID, **FAST)
+    windy = gym.make("alhat_mj/ParafoilALHATWindy-v0", **FAST)
+    explicit = gym.make(alhat_mj.ENV_ID, wind_speed=(0.0, 0.0), turbulence_w20=0.0, **FAST)
+    a, b, c = (_first_steps(e, 11) for e in (calm, windy, explicit))
+    np.testing.assert_array_equal(a[1], c[1])
+    np.testing.assert_array_equal(a[2], c[2])
+    np.testing.assert_array_equal(calm.unwrapped.task.hazards.centers,
+                                  windy.unwrapped.task.hazards.centers)
+    np.testing.assert_array_equal(a[2][0], b[2][0])
+    assert a[0]["wind_speed"] == 0.0 and 0.0 < b[0]["wind_speed"] <= 5.0
+    assert np.abs(a[2][-1] - b[2][-1]).max() > 0.05          # the wind moved it
+    assert windy.unwrapped.task.config.condition == "windy"
+    # the same seed draws the same wind field, another seed another one
+    assert _first_steps(windy, 11)[0]["wind_speed"] == b[0]["wind_speed"]
+    assert _first_steps(windy, 12)[0]["wind_speed"] != b[0]["wind_speed"]
+    for e in (calm, windy, explicit):
+        e.close()
+
+
+def test_registered_ids_and_suite_tasks():
+    assert set(alhat_mj.ENV_IDS.values()) == {"calm", "breezy", "windy"}
+    for env_id, condition in alhat_mj.ENV_IDS.items():
+        env = gym.make(env_id, **FAST)
+        assert env.unwrapped.task.config.condition == condition
+        env.close()
+    for task, condition in (("alhat_breezy", "breezy"), ("alhat_windy", "windy")):
+        env = suite.load("parafoil", task, task_kwargs=dict(random=0, **FAST))
+        env.reset()
+        assert env.task.config.condition == condition
+        assert env.task.wind.speed <= CONDITIONS[condition]["wind_speed"][1]
+        assert env.physics.flight.wind is env.task.wind
+
+
+def test_evaluate_takes_the_condition_and_records_it(tmp_path, capsys):
+    out = tmp_path / "windy.json"
+    assert main(["evaluate", "--policy", "straight", "--episodes", "2", "--condition", "windy",
+                 "--set", "wind_speed=[4,4]", "--backend", "analytic", "--json", str(out),
+                 "--no-progress"]) == 0
+    data = json.loads(out.read_text())
+    assert data["task"]["condition"] == "windy" and data["task"]["wind_speed"] == [4.0, 4.0]
+    assert [r["wind_speed"] for r in data["records"]] == [4.0, 4.0]
+    capsys.readouterr()
+    assert main(["evaluate", "--policy", "straight", "--set", "gale=1"]) == 2
+    assert "gale" in capsys.readouterr().err
+    assert main(["evaluate", "--policy", "straight", "--set", "turbulence_w20"]) == 2
+    assert "NAME=VALUE" in capsys.readouterr().err
+
+
+def test_robustness_table_resumes_from_its_json(tmp_path):
+    from alhat_mj.robustness import CONDITIONS as COLUMNS
+    from alhat_mj.robustness import run_robustness
+    text = run_robustness(None, episodes=1, seed=3, out=tmp_path, backend="analytic",
+                          policies=["straight"], progress=False)
+    cells = json.loads((tmp_path / "robustness.json").read_text())["cells"]
+    assert len(cells) == len(COLUMNS) and "| straight |" in text
+    assert cells["windy | straight"]["task"]["condition"] == "windy"
+    cells["windy | straight"]["records"][0]["outcome"] = "flipped"      # a marker
+    (tmp_path / "robustness.json").write_text(json.dumps(dict(
+        episodes=1, seed=3, backend="analytic", cells=cells)))
+    again = run_robustness(None, episodes=1, seed=3, out=tmp_path, backend="analytic",
+                           policies=["straight"], progress=False)
+    assert "0.0 [0.0, 79.3] · 0.0 / 0.0 |" in again.splitlines()[-1]    # the kept cell
