@@ -347,14 +347,19 @@ def _add_policy_commands(sub) -> None:
     ev.set_defaults(func=cmd_evaluate)
 
 
+def _add_test_episodes(parser, per: str) -> None:
+    """--episodes and --seed of the published tables (default: the test seeds)."""
+    parser.add_argument("--episodes", type=int, default=TEST.count,
+                        help=f"episodes per {per} (default {TEST.count})")
+    parser.add_argument("--seed", type=int, default=TEST.start,
+                        help=f"first test seed (default {TEST.start})")
+
+
 def _add_results_commands(sub) -> None:
     """results, render: the published tables and videos."""
     rs = sub.add_parser("results", help="the README results table: every baseline and the "
                         "shipped policy on the test seeds")
-    rs.add_argument("--episodes", type=int, default=TEST.count,
-                    help=f"episodes per policy (default {TEST.count})")
-    rs.add_argument("--seed", type=int, default=TEST.start,
-                    help=f"first test seed (default {TEST.start})")
+    _add_test_episodes(rs, "policy")
     rs.add_argument("--policy", default=None, help="the SAC policy to include (default: shipped)")
     rs.add_argument("--out", default=None, help="folder for results.json / results.md / "
                     "curve.png (default: the policy folder)")
@@ -448,10 +453,7 @@ def _add_robustness_command(sub) -> None:
     """robustness: every baseline and the shipped policy in every condition."""
     rb = sub.add_parser("robustness", help="every baseline and the shipped policy in calm air, "
                         "with aerodynamic coefficients +-20 %, breezy and windy (resumable)")
-    rb.add_argument("--episodes", type=int, default=TEST.count,
-                    help=f"episodes per cell (default {TEST.count})")
-    rb.add_argument("--seed", type=int, default=TEST.start,
-                    help=f"first test seed (default {TEST.start})")
+    _add_test_episodes(rb, "cell")
     rb.add_argument("--policy", default=None, help="the SAC policy (default: shipped)")
     rb.add_argument("--policies", nargs="+", default=None, metavar="NAME_OR_PATH",
                     help="evaluate only these (default: every baseline and --policy)")

@@ -19,6 +19,13 @@ BC_TEST_WEIGHT = 50.0
 PLAIN = dict(demo_policy="", bc_weight=0.0, history=())
 
 
+def _tiny(**changes) -> TrainConfig:
+    """A 40-decision run of the shipped recipe on 32 x 32 frames, validated once."""
+    return TrainConfig(total_steps=40, learning_starts=20, buffer_size=200, batch_size=16,
+                       eval_every=40, eval_episodes=1, checkpoint_every=40, env=ENV,
+                       torch_threads=1, **changes)
+
+
 @pytest.fixture(scope="module")
 def run(tmp_path_factory):
     out = tmp_path_factory.mktemp("run")
@@ -163,20 +170,7 @@ def test_demonstration_batches_mix_at_the_configured_fraction():
 
 
 def test_demonstrations_collected_and_kept_apart(tmp_path):
-    cfg = TrainConfig(
-        total_steps=40,
-        learning_starts=20,
-        buffer_size=200,
-        batch_size=16,
-        eval_every=40,
-        eval_episodes=1,
-        checkpoint_every=40,
-        env=ENV,
-        torch_threads=1,
-        history=(),
-        demo_policy="image-heuristic",
-        demo_episodes=1,
-    )
+    cfg = _tiny(history=(), demo_policy="image-heuristic", demo_episodes=1)
     model = train(cfg, tmp_path, progress=False)
     state = json.loads((tmp_path / "state.json").read_text())
     demo = state["demonstrations"]
@@ -321,18 +315,7 @@ def _decisions_beside_training(cfg, commands, seed):
 def test_history_run_trains_ships_and_acts_like_in_training(tmp_path):
     """A run with a frame memory: the training env and the shipped agent build the same
     observation (the agent's memory is rebuilt from the frames it is shown every env step)."""
-    cfg = TrainConfig(
-        total_steps=40,
-        learning_starts=20,
-        buffer_size=200,
-        batch_size=16,
-        eval_every=40,
-        eval_episodes=1,
-        checkpoint_every=40,
-        env=ENV,
-        torch_threads=1,
-        **{**PLAIN, "history": (2, 6)},
-    )
+    cfg = _tiny(**{**PLAIN, "history": (2, 6)})
     model = train(cfg, tmp_path / "run", progress=False)
     assert model.observation_space.shape[0] == 4 + 2
     policy = load_policy(ship_policy(tmp_path / "run", tmp_path / "policy"), ENV)
