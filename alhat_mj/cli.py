@@ -183,6 +183,24 @@ def cmd_results(args) -> int:
     return 0
 
 
+def cmd_compare(args) -> int:
+    import json as _json
+
+    from .evaluation import EvaluationResult, paired_comparison
+    results = []
+    for path in (args.first, args.second):
+        try:
+            results.append(EvaluationResult.from_dict(_json.loads(Path(path).read_text())))
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            raise ValueError(f"{path} is not an `alhat evaluate --json` file ({exc})") from None
+    r = paired_comparison(*results)
+    print(f"{r['episodes']} shared episodes: {r['first']} {r['first_safe']} safe, "
+          f"{r['second']} {r['second_safe']} safe; only {r['first']}: {r['only_first_safe']}, "
+          f"only {r['second']}: {r['only_second_safe']}; difference "
+          f"{r['difference_pp']:+.1f} points, exact McNemar p = {r['mcnemar_p']:.3g}")
+    return 0
+
+
 def cmd_robustness(args) -> int:
     from .learning.policies import SHIPPED_POLICY
     from .robustness import run_robustness
@@ -475,6 +493,11 @@ def build_parser() -> argparse.ArgumentParser:
     _add_policy_commands(sub)
     _add_results_commands(sub)
     _add_robustness_command(sub)
+    cp = sub.add_parser("compare", help="paired comparison of two evaluations on their shared "
+                        "seeds (exact McNemar test)")
+    cp.add_argument("first", help="an `alhat evaluate --json` file")
+    cp.add_argument("second", help="another, on the same seeds")
+    cp.set_defaults(func=cmd_compare)
     _add_tool_commands(sub)
     return parser
 

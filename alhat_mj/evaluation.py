@@ -21,7 +21,8 @@ import numpy as np
 
 from .task import ENV_ID, OUTCOMES
 
-__all__ = ["wilson_interval", "EpisodeRecord", "EvaluationResult", "evaluate", "format_table"]
+__all__ = ["wilson_interval", "mcnemar_exact", "paired_comparison", "EpisodeRecord",
+           "EvaluationResult", "evaluate", "format_table"]
 
 
 def wilson_interval(successes: int, n: int, z: float = 1.959964) -> tuple[float, float]:
@@ -49,6 +50,38 @@ def wilson_interval(successes: int, n: int, z: float = 1.959964) -> tuple[float,
     low = 0.0 if successes == 0 else max(0.0, centre - half)
     high = 1.0 if successes == n else min(1.0, centre + half)
     return low, high
+
+
+def mcnemar_exact(b: int, c: int) -> float:
+    """Two-sided exact McNemar test (McNemar 1947; the exact binomial form): the p-value of
+    ``b`` and ``c`` discordant pairs (episodes only the first, only the second policy landed
+    safely) under "either is equally likely", 2 P(X <= min(b, c)), X ~ Binomial(b + c, 1/2),
+    capped at 1; 1 when there is no discordant pair."""
+    for name, v in (("b", b), ("c", c)):
+        if isinstance(v, bool) or not isinstance(v, numbers.Integral) or v < 0:
+            raise ValueError(f"mcnemar_exact: {name} must be an integer >= 0, got {v!r}")
+    n = b + c
+    if n == 0:
+        return 1.0
+    tail = sum(math.comb(n, k) for k in range(min(b, c) + 1)) / 2.0 ** n
+    return min(1.0, 2.0 * tail)
+
+
+def paired_comparison(first, second) -> dict:
+    """Safe landings of two ``EvaluationResult`` on the seeds both flew: counts, the
+    discordant pairs, the difference [percentage points] and the exact McNemar p-value."""
+    a = {r.seed: r.outcome == "safe_landing" for r in first.records}
+    b = {r.seed: r.outcome == "safe_landing" for r in second.records}
+    shared = sorted(set(a) & set(b))
+    if not shared:
+        raise ValueError(f"paired_comparison: {first.policy} and {second.policy} share no seed")
+    only_first = sum(a[s] and not b[s] for s in shared)
+    only_second = sum(b[s] and not a[s] for s in shared)
+    return dict(first=first.policy, second=second.policy, episodes=len(shared),
+                first_safe=sum(a[s] for s in shared), second_safe=sum(b[s] for s in shared),
+                only_first_safe=only_first, only_second_safe=only_second,
+                difference_pp=100.0 * (only_first - only_second) / len(shared),
+                mcnemar_p=mcnemar_exact(only_first, only_second))
 
 
 @dataclass(frozen=True)

@@ -391,3 +391,31 @@ def test_evaluate_bad_input_names_the_parameter(kwargs, name):
 def test_evaluate_makes_its_own_env_with_progress():
     result = evaluate(StraightPolicy(), episodes=1, seed=2, env_kwargs=ENV_KWARGS, progress=True)
     assert len(result.records) == 1 and result.records[0].seed == 2
+
+
+def test_mcnemar_exact_known_values_and_bad_input():
+    from alhat_mj.evaluation import mcnemar_exact
+    assert mcnemar_exact(0, 0) == 1.0
+    assert mcnemar_exact(4, 0) == pytest.approx(0.125)              # 2 / 2^4
+    assert mcnemar_exact(10, 2) == pytest.approx(2 * (1 + 12 + 66) / 4096)
+    assert mcnemar_exact(2, 10) == mcnemar_exact(10, 2)
+    assert mcnemar_exact(5, 5) == 1.0                                # capped
+    with pytest.raises(ValueError, match="b must be"):
+        mcnemar_exact(-1, 2)
+
+
+def test_paired_comparison_counts_the_discordant_episodes_on_shared_seeds():
+    from alhat_mj.evaluation import paired_comparison
+
+    def result(name, outcomes, first_seed=0):
+        return EvaluationResult(name, first_seed, len(outcomes), [
+            EpisodeRecord(first_seed + i, o, None, None, 0.0, 1, 0)
+            for i, o in enumerate(outcomes)])
+    a = result("a", ["safe_landing", "safe_landing", "hazard_landing", "safe_landing"])
+    b = result("b", ["hazard_landing", "safe_landing", "safe_landing", "out_of_bounds", "x"], 0)
+    r = paired_comparison(a, b)
+    assert (r["episodes"], r["first_safe"], r["second_safe"]) == (4, 3, 2)
+    assert (r["only_first_safe"], r["only_second_safe"]) == (2, 1)
+    assert r["difference_pp"] == pytest.approx(25.0) and r["mcnemar_p"] == pytest.approx(1.0)
+    with pytest.raises(ValueError, match="share no seed"):
+        paired_comparison(a, result("c", ["safe_landing"], first_seed=10))
