@@ -164,13 +164,10 @@ def cmd_results(args) -> int:
     if policy is None and not args.out:
         raise ValueError("--baselines-only needs --out")
     out = Path(args.out) if args.out else (policy if policy.is_dir() else policy.parent)
-    text, recipes = run_results(
-        policy,
-        args.episodes,
-        args.seed,
-        out,
-        baselines_from=Path(args.baselines_from) if args.baselines_from else None,
-    )
+    task = {k: v for k, v in _task_kwargs(args).items() if k != "condition" or v != "calm"}
+    text, recipes = run_results(policy, args.episodes, args.seed, out,
+                                baselines_from=Path(args.baselines_from) if args.baselines_from
+                                else None, task=task)
     print(text)
     if args.write_readme:
         from .validation import write_section
@@ -386,6 +383,7 @@ def _add_results_commands(sub) -> None:
     rs.add_argument("--experiments", metavar="FILE", default="training/EXPERIMENTS.md",
                     help="with --write-readme, also replace the recipe comparison of FILE "
                          "(default training/EXPERIMENTS.md)")
+    _add_task_options(rs, backend=False)
     rs.add_argument("--baselines-only", action="store_true",
                     help="evaluate only the baselines (into --out/results.json)")
     rs.add_argument("--baselines-from", metavar="JSON", default=None, help="reuse the baseline "

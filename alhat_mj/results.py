@@ -129,29 +129,34 @@ def run_results(
     out: Path | None = None,
     progress: bool = True,
     baselines_from: Path | None = None,
+    task: dict | None = None,
 ) -> tuple[str, str]:
     """Evaluate the baselines and the policy on the same episodes; returns (the README's
     results section, the recipe comparison table of ``training/EXPERIMENTS.md``; "" without a
     training curve) and writes ``results.json``, ``results.md`` and ``curve.png`` into ``out``
     (default: the policy folder).  ``baselines_from`` may name a results.json of an earlier
     run of this function whose baseline entries (same seeds and episode count) are reused
-    instead of re-run (the baselines do not change when a policy is retrained)."""
+    instead of re-run (the baselines do not change when a policy is retrained).  ``task``:
+    task parameters (e.g. ``condition``) of the episodes, camera backend."""
     from .evaluation import format_table
+    from .task import TaskConfig
+    env_kwargs = dict(observation_backend="camera", **(task or {}))
+    config = TaskConfig.from_kwargs(**env_kwargs).to_dict()
 
     if policy_dir is None and out is None:
         raise ValueError("run_results: give out= when evaluating the baselines only")
     out = Path(out) if out is not None else Path(policy_dir)
     out.mkdir(parents=True, exist_ok=True)
     names = BASELINE_ORDER if policy_dir is None else (*BASELINE_ORDER, str(policy_dir))
-    results = _evaluate_all(
-        names, episodes, seed, out, progress, _cached_baselines(baselines_from, episodes, seed)
-    )
+    results = _evaluate_all(names, episodes, seed, out, progress, env_kwargs,
+                            _cached_baselines(baselines_from, episodes, seed, config))
     table = format_table(results)
     if policy_dir is None:
         return table + "\n", ""
     lines = [
-        f"{episodes} episodes on test seeds {seed}-{seed + episodes - 1}, camera backend, "
-        f"deterministic actions (`alhat results --episodes {episodes} --seed {seed}`):",
+        f"{episodes} episodes on test seeds {seed}-{seed + episodes - 1}, camera backend"
+        + (f", task parameters {task}" if task else "") + ", deterministic actions "
+        f"(`alhat results --episodes {episodes} --seed {seed}`):",
         "",
         table,
         "",
@@ -180,24 +185,25 @@ def run_results(
     return text, recipes
 
 
-def _cached_baselines(path: Path | None, episodes: int, seed: int) -> dict:
-    """policy -> entry of an earlier results.json with the same seeds and episode count."""
+def _cached_baselines(path: Path | None, episodes: int, seed: int, config: dict) -> dict:
+    """policy -> entry of an earlier results.json with the same seeds, episode count and task
+    parameters ``config`` (an entry without them was flown in the default task)."""
     if path is None or not Path(path).is_file():
         return {}
-    return {
-        e["policy"]: e
-        for e in json.loads(Path(path).read_text())
-        if e["seed"] == seed and e["episodes"] == episodes
-    }
+    from .task import TaskConfig
+    default = TaskConfig.from_kwargs(observation_backend="camera").to_dict()
+    return {e["policy"]: e for e in json.loads(Path(path).read_text())
+            if e["seed"] == seed and e["episodes"] == episodes
+            and (e.get("task") or default) == config}
 
 
-def _evaluate_all(names, episodes: int, seed: int, out: Path, progress: bool, cached: dict):
-    """The ``EvaluationResult`` of every policy name (camera backend); results.json is
-    rewritten after each, so an interrupted run keeps what it finished."""
+def _evaluate_all(names, episodes: int, seed: int, out: Path, progress: bool, env_kwargs: dict,
+                  cached: dict):
+    """The ``EvaluationResult`` of every policy name in the env of ``env_kwargs``;
+    results.json is rewritten after each, so an interrupted run keeps what it finished."""
     from .evaluation import EvaluationResult, evaluate
     from .learning.policies import load_policy
 
-    env_kwargs = dict(observation_backend="camera")
     results = []
     for name in names:
         if name in cached:
