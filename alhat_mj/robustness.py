@@ -41,12 +41,14 @@ def run_robustness(policy_dir: Path, episodes: int = TEST.count, seed: int = TES
     out = Path(out) if out is not None else Path(policy_dir)
     out.mkdir(parents=True, exist_ok=True)
     names = list(policies) if policies is not None else [*BASELINE_ORDER, str(policy_dir)]
+    # the shipped policy's cells are keyed "sac", whatever folder it is read from
+    labels = {str(policy_dir): "sac"} if policy_dir is not None else {}
     store = out / "robustness.json"
     cells = _load_cells(store, episodes, seed, backend, policy_dir)
     for label, task in CONDITIONS.items():
         env_kwargs = dict(observation_backend=backend, **task)
         for name in names:
-            key = _key(label, name)
+            key = _key(label, labels.get(name, name))
             if key in cells:
                 continue
             result = evaluate(load_policy(name, env_kwargs), episodes=episodes, seed=seed,
@@ -55,8 +57,8 @@ def run_robustness(policy_dir: Path, episodes: int = TEST.count, seed: int = TES
             _write_atomically(store, dict(episodes=episodes, seed=seed, backend=backend,
                                           cells=cells))
     results = {k: EvaluationResult.from_dict(v) for k, v in cells.items()}
-    labels = {str(policy_dir): "sac"} if policy_dir is not None else {}
-    text = format_robustness(results, names, episodes, seed, backend, labels)
+    text = format_robustness(results, [labels.get(n, n) for n in names], episodes, seed,
+                             backend)
     (out / "robustness.md").write_text(text)
     return text
 
@@ -73,8 +75,7 @@ def _load_cells(store: Path, episodes: int, seed: int, backend: str, policy_dir)
     if backend == "camera" and results is not None and results.is_file():
         for entry in json.loads(results.read_text()):
             if entry["seed"] == seed and entry["episodes"] == episodes:
-                name = str(policy_dir) if entry["policy"] == "sac" else entry["policy"]
-                cells[_key("calm", name)] = dict(entry, condition="calm")
+                cells[_key("calm", entry["policy"])] = dict(entry, condition="calm")
     if store.is_file():
         saved = json.loads(store.read_text())
         if (saved.get("episodes"), saved.get("seed"), saved.get("backend")) == (
@@ -89,8 +90,7 @@ def _write_atomically(path: Path, data: dict) -> None:
     tmp.replace(path)
 
 
-def format_robustness(results: dict, names, episodes: int, seed: int, backend: str,
-                      labels: dict | None = None) -> str:
+def format_robustness(results: dict, names, episodes: int, seed: int, backend: str) -> str:
     """The Markdown table: a row per policy, a column per condition; each cell the safe-landing
     rate with its 95 % Wilson interval, then the hazard and out-of-bounds rates [%]."""
     lines = [f"{episodes} episodes per cell on test seeds {seed}-{seed + episodes - 1}, "
@@ -110,5 +110,5 @@ def format_robustness(results: dict, names, episodes: int, seed: int, backend: s
             low, high = s["safe_landing_ci95"]
             row.append(f"{100 * s['safe_landing']:.1f} [{100 * low:.1f}, {100 * high:.1f}] "
                        f"· {100 * s['hazard_landing']:.1f} / {100 * s['out_of_bounds']:.1f}")
-        lines.append(f"| {(labels or {}).get(name, name)} | " + " | ".join(row) + " |")
+        lines.append(f"| {name} | " + " | ".join(row) + " |")
     return "\n".join(lines) + "\n"
