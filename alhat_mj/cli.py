@@ -322,42 +322,26 @@ def _add_flight_commands(sub) -> None:
 
 def _add_policy_commands(sub) -> None:
     """demo, evaluate: policies on the landing task."""
-    dm = sub.add_parser(
-        "demo", help="the shipped policy on 20 seeded episodes: table, video, trajectory plots"
-    )
+    dm = sub.add_parser("demo", help="the shipped policy on 20 seeded episodes: table, video, "
+                        "trajectory plots")
     dm.add_argument("--episodes", type=int, default=20, help="episodes (default 20)")
-    dm.add_argument(
-        "--seed",
-        type=int,
-        default=TEST.start,
-        help=f"first episode seed (default {TEST.start}, the test seeds)",
-    )
+    dm.add_argument("--seed", type=int, default=TEST.start,
+                    help=f"first episode seed (default {TEST.start}, the test seeds)")
     dm.add_argument("--videos", type=int, default=1, help="episodes to film (default 1)")
     dm.add_argument("--out", default="renders", help="output folder (default renders/)")
     dm.set_defaults(func=cmd_demo)
-
-    ev = sub.add_parser(
-        "evaluate", help="deterministic evaluation on seeded episodes, with honest statistics"
-    )
-    ev.add_argument(
-        "--policy",
-        default=None,
-        metavar="NAME_OR_PATH",
-        help=f"a baseline ({', '.join(BASELINES)}), a saved "
-        "policy folder / model.zip, or a training run's folder (its best "
-        "model) / one of its model_N.zip (default: the shipped policy)",
-    )
+    ev = sub.add_parser("evaluate", help="deterministic evaluation on seeded episodes, with "
+                        "honest statistics")
+    ev.add_argument("--policy", default=None, metavar="NAME_OR_PATH",
+                    help=f"a baseline ({', '.join(BASELINES)}), a saved policy folder / "
+                         "model.zip, or a training run's folder (its best model) / one of its "
+                         "model_N.zip (default: the shipped policy)")
     ev.add_argument("--episodes", type=int, default=100, help="episodes (default 100)")
-    ev.add_argument(
-        "--seed",
-        type=int,
-        default=TEST.start,
-        help=f"seeds S, S+1, ... (default {TEST.start}, the test seeds)",
-    )
+    ev.add_argument("--seed", type=int, default=TEST.start,
+                    help=f"seeds S, S+1, ... (default {TEST.start}, the test seeds)")
     _add_task_options(ev)
-    ev.add_argument(
-        "--json", metavar="FILE", default=None, help="write summary + per-episode records"
-    )
+    ev.add_argument("--json", metavar="FILE", default=None,
+                    help="write summary + per-episode records")
     ev.add_argument("--no-progress", action="store_true", help="no progress bar")
     ev.set_defaults(func=cmd_evaluate)
 

@@ -122,15 +122,9 @@ def compare_recipes(recipes: dict[str, tuple[Path, dict]]) -> str:
     return "\n".join(lines)
 
 
-def run_results(
-    policy_dir: Path | None,
-    episodes: int = TEST.count,
-    seed: int = TEST.start,
-    out: Path | None = None,
-    progress: bool = True,
-    baselines_from: Path | None = None,
-    task: dict | None = None,
-) -> tuple[str, str]:
+def run_results(policy_dir: Path | None, episodes: int = TEST.count, seed: int = TEST.start,
+                out: Path | None = None, progress: bool = True,
+                baselines_from: Path | None = None, task: dict | None = None) -> tuple[str, str]:
     """Evaluate the baselines and the policy on the same episodes; returns (the README's
     results section, the recipe comparison table of ``training/EXPERIMENTS.md``; "" without a
     training curve) and writes ``results.json``, ``results.md`` and ``curve.png`` into ``out``

@@ -86,7 +86,7 @@ def _load_cells(store: Path, episodes: int, seed: int, backend: str, policy_dir)
 
 def _write_atomically(path: Path, data: dict) -> None:
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(data, indent=1))
+    tmp.write_text(json.dumps(data))
     tmp.replace(path)
 
 
