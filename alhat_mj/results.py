@@ -96,6 +96,10 @@ def compare_recipes(recipes: dict[str, tuple[Path, dict]]) -> str:
         last = rows[-1]
         demo = (f", demonstrations: {config['demo_episodes']} x {config['demo_policy']}"
                 if config.get("demo_policy") else "")
+        if config.get("demo_safe_only"):
+            demo += " (safe ones kept)"
+        if (config.get("env") or {}).get("condition", "calm") != "calm":
+            demo += f", trained {config['env']['condition']}"
         if config.get("bc_weight"):
             demo += f", BC weight {config['bc_weight']}"
         if config.get("drq") is False:

@@ -70,6 +70,9 @@ class TrainConfig:
     demo_episodes     demonstration episodes, seeds ``demo_seed`` ...
     demo_seed         first demonstration seed (``task.seeds.DEMONSTRATIONS``)
     demo_fraction     fraction of every batch drawn from the demonstrations, in [0, 1)
+    demo_safe_only    keep only the demonstration episodes that landed safely (filtered
+                      behaviour cloning, "%BC" of Chen et al. 2021): for a teacher that fails
+                      often, e.g. the image heuristic in wind
     bc_weight         weight of the behaviour-cloning term on the demonstration rows (0 = none;
                       0.4 is TD3+BC's alpha = 2.5)
     """
@@ -104,6 +107,7 @@ class TrainConfig:
     demo_episodes: int = seeds.DEMONSTRATIONS.count
     demo_seed: int = seeds.DEMONSTRATIONS.start
     demo_fraction: float = 0.5
+    demo_safe_only: bool = False
     bc_weight: float = 0.4
 
     def __post_init__(self):
@@ -237,6 +241,7 @@ _FIELD_CHECKS: dict[str, Callable] = {
     "channels": _integers(3),
     "net_arch": _integers(None),
     "drq": _boolean,
+    "demo_safe_only": _boolean,
     "env": _table,
     "demo_policy": _demo_policy,
     "ent_coef": _temperature,

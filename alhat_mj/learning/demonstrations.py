@@ -23,7 +23,8 @@ def collect_demonstrations(config, model, progress: bool = True):
     """Fly ``config.demo_episodes`` episodes of the training env (seeds ``config.demo_seed``,
     ...) with the baseline ``config.demo_policy``; returns (an n-step buffer holding exactly
     their transitions, the list of outcomes).  Actions are stored scaled to the policy's
-    [-1, 1] box, as SAC stores its own."""
+    [-1, 1] box, as SAC stores its own.  With ``config.demo_safe_only`` the buffer holds only
+    the episodes that landed safely (the outcomes list still has every episode's)."""
     teacher = make_baseline(config.demo_policy, seed=config.demo_seed)
     env = make_train_env(config)
     rows, outcomes = [], []
@@ -34,16 +35,21 @@ def collect_demonstrations(config, model, progress: bool = True):
     for i in episodes:
         obs, _ = env.reset(seed=config.demo_seed + i)
         teacher.reset(env)
-        done = False
+        done, episode = False, []
         while not done:
             action = np.asarray(teacher.act(obs, env), dtype=np.float32)
             next_obs, reward, terminated, truncated, info = env.step(action)
             done = terminated or truncated
-            rows.append((obs, next_obs, model.policy.scale_action(action), reward, done,
-                         truncated and not terminated))
+            episode.append((obs, next_obs, model.policy.scale_action(action), reward, done,
+                            truncated and not terminated))
             obs = next_obs
         outcomes.append(info.get("outcome"))
+        if not config.demo_safe_only or outcomes[-1] == "safe_landing":
+            rows.extend(episode)
     env.close()
+    if not rows:
+        raise ValueError(f"demo_safe_only: none of the {config.demo_episodes} demonstration "
+                         f"episodes of {config.demo_policy} landed safely")
     buffer = NStepReplayBuffer(len(rows), model.observation_space, model.action_space,
                                device="cpu", n_steps=config.n_steps, gamma=config.gamma)
     for o, no, a, r, d, timeout in rows:
@@ -58,5 +64,7 @@ def add_demonstrations(config, model, progress: bool = True) -> dict:
     demos, outcomes = collect_demonstrations(config, model, progress)
     model.replay_buffer.attach_demonstrations(demos, config.demo_fraction)
     return dict(policy=config.demo_policy, episodes=config.demo_episodes,
+                kept=(sum(o == "safe_landing" for o in outcomes) if config.demo_safe_only
+                      else len(outcomes)),
                 transitions=int(demos.size()),
                 safe_landing=sum(o == "safe_landing" for o in outcomes) / len(outcomes))

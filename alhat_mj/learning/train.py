@@ -62,8 +62,9 @@ def _start(config: TrainConfig, out: Path, env, progress: bool):
     if config.demo_policy:
         state["demonstrations"] = d = add_demonstrations(config, model, progress)
         if progress:
-            print(f"demonstrations: {d['episodes']} episodes of {d['policy']}, "
-                  f"{d['transitions']} transitions, safe landings {d['safe_landing']:.0%}")
+            print(f"demonstrations: {d['episodes']} episodes of {d['policy']} "
+                  f"({d['kept']} kept), {d['transitions']} transitions, "
+                  f"safe landings {d['safe_landing']:.0%}")
     return model, state
 
 
