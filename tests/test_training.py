@@ -191,6 +191,34 @@ def test_demonstrations_collected_and_kept_apart(tmp_path):
     assert meta["recipe"] == "x.toml" and meta["demonstrations"] == demo
 
 
+def test_safe_only_demonstrations_keep_exactly_the_safe_episodes():
+    from alhat_mj.learning.agent import build_model
+    from alhat_mj.learning.demonstrations import collect_demonstrations
+    from alhat_mj.learning.view import make_train_env
+
+    cfg = _tiny(history=(), demo_policy="straight", demo_episodes=6)
+    env = make_train_env(cfg)
+    model = build_model(cfg, env)
+    every, outcomes = collect_demonstrations(cfg, model, progress=False)
+    kept, outcomes_kept = collect_demonstrations(cfg.replace(demo_safe_only=True), model,
+                                                 progress=False)
+    assert outcomes_kept == outcomes                      # every episode's outcome, as flown
+    safe = [o == "safe_landing" for o in outcomes]
+    assert 0 < sum(safe) < len(safe), outcomes            # a mixed teacher, or nothing is shown
+    ends = np.flatnonzero(every.dones[: every.size(), 0]) + 1
+    starts = np.concatenate([[0], ends[:-1]])
+    assert len(ends) == len(outcomes)
+    rows = np.concatenate([np.arange(a, b) for a, b, s in zip(starts, ends, safe) if s])
+    assert kept.size() == len(rows)
+    np.testing.assert_array_equal(kept.observations[: kept.size()], every.observations[rows])
+    np.testing.assert_array_equal(kept.actions[: kept.size()], every.actions[rows])
+    none_safe = cfg.replace(demo_safe_only=True, demo_episodes=1,
+                            demo_seed=cfg.demo_seed + int(np.argmin(safe)))
+    with pytest.raises(ValueError, match="none of the 1 demonstration episodes of straight"):
+        collect_demonstrations(none_safe, model, progress=False)
+    env.close()
+
+
 @pytest.mark.parametrize(
     "changes, match",
     [
@@ -331,7 +359,10 @@ def test_defaults_are_the_shipped_recipe_and_every_recipe_loads():
     import pathlib
 
     shipped = json.loads(pathlib.Path("policies/sac_default/metadata.json").read_text())
-    assert TrainConfig().to_dict() == shipped["config"]
+    # fields added since the policy was shipped are absent from its metadata: their defaults
+    # must be "off", which from_dict fills in
+    assert TrainConfig.from_dict(shipped["config"]) == TrainConfig()
+    assert set(shipped["config"]) <= set(TrainConfig().to_dict())
     assert TrainConfig.from_file("training/configs/default.toml") == TrainConfig()
     recipes = sorted(pathlib.Path("training/configs").glob("*.toml"))
     assert len(recipes) >= 5
@@ -362,6 +393,7 @@ def test_removed_experiments_are_refused_by_name_and_off_values_load(field, valu
         (dict(channels=(16, 32)), "channels must be a list of 3 integers"),
         (dict(net_arch=()), "net_arch"),
         (dict(drq="yes"), "drq must be true or false"),
+        (dict(demo_safe_only=1), "demo_safe_only must be true or false, got 1"),
         (dict(ent_coef="warm"), "ent_coef"),
         (dict(env=[1]), "env must be a table"),
     ],
