@@ -333,9 +333,10 @@ def _add_policy_commands(sub) -> None:
     ev = sub.add_parser("evaluate", help="deterministic evaluation on seeded episodes, with "
                         "honest statistics")
     ev.add_argument("--policy", default=None, metavar="NAME_OR_PATH",
-                    help=f"a baseline ({', '.join(BASELINES)}), a saved policy folder / "
-                         "model.zip, or a training run's folder (its best model) / one of its "
-                         "model_N.zip (default: the shipped policy)")
+                    help=f"a baseline ({', '.join(BASELINES)}), a shipped policy folder "
+                         "(policy.safetensors + metadata.json), or a training run's folder (its "
+                         "best model) / one of its model_N.zip — SB3 archives are pickled: "
+                         "only your own (default: the shipped policy)")
     ev.add_argument("--episodes", type=int, default=100, help="episodes (default 100)")
     ev.add_argument("--seed", type=int, default=TEST.start,
                     help=f"seeds S, S+1, ... (default {TEST.start}, the test seeds)")

@@ -118,6 +118,10 @@ def test_loading_errors_are_one_line(run, tmp_path, capsys):
     with pytest.raises(PolicyLoadError, match="neither a baseline"):
         load_policy(tmp_path / "nothing")
     dest = ship_policy(run[1], tmp_path / "policy")
+    (dest / "policy.safetensors").write_bytes(b"not weights at all")
+    with pytest.raises(PolicyLoadError, match="does not match the sha256"):
+        load_policy(dest, ENV)
+    (dest / "policy.safetensors").unlink()        # a folder of the SB3 format (trusted input)
     (dest / "model.zip").write_bytes(b"not a zip at all")
     with pytest.raises(PolicyLoadError, match="not a valid zip"):
         load_policy(dest, ENV)

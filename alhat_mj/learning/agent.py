@@ -18,16 +18,24 @@ from .networks import policy_class, policy_kwargs
 from .replay import ShiftAugmentedReplayBuffer, buffer_kwargs
 from .view import AgentView, agent_view
 
-__all__ = ["SACAgent", "agent_for", "build_model", "load_model"]
+__all__ = ["SACAgent", "agent_for", "build_model", "load_model", "INFERENCE_THREADS"]
+
+#: torch threads for acting: one 1 x 8 x 32 x 32 forward pass took ~29 ms with torch's default
+#: thread count while another process ran on this 2-core machine, ~1 ms with one thread
+#: (``docs/platform.md``); an agent lowers torch's thread count to this when it is higher
+INFERENCE_THREADS = 1
 
 
 class SACAgent:
-    """A trained SAC model acting in the default env: ``view`` (an ``AgentView``) keeps the
+    """A trained SAC policy acting in the default env: ``view`` (an ``AgentView``) keeps the
     earlier frames, pools the frame stack and holds each decision for ``action_repeat`` env
     steps, exactly as in training (``act`` must be called every env step, as ``evaluate``
-    does)."""
+    does).  ``model``: anything with SB3's ``predict`` (a ``SACPolicy`` or a ``SAC`` model).
+    Creating an agent lowers torch's thread count to ``INFERENCE_THREADS`` if it is higher."""
 
     def __init__(self, model, view: AgentView, name: str = "sac"):
+        if th.get_num_threads() > INFERENCE_THREADS:
+            th.set_num_threads(INFERENCE_THREADS)
         self.model = model
         self.view = view
         self.name = name
@@ -76,7 +84,9 @@ def build_model(config, env: gym.Env, tensorboard_log: str | None = None):
 def load_model(path: str | Path, config, env: gym.Env | None = None):
     """A saved SAC model (``model.save``) trained with ``config``.  The entries of the archive
     that name this package's classes (policy and buffer settings) are rebuilt from ``config``
-    instead of being unpickled, so a model saved under an earlier module layout still loads."""
+    instead of being unpickled, so a model saved under an earlier module layout still loads.
+    The archive's other entries are cloudpickled: trusted input only (your own runs); shipped
+    policies use ``policy_file`` instead."""
     from stable_baselines3 import SAC
     custom = dict(policy_class=policy_class(config), policy_kwargs=policy_kwargs(config),
                   replay_buffer_class=ShiftAugmentedReplayBuffer,

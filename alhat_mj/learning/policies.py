@@ -1,12 +1,17 @@
 """Loading policies by name or path — the baselines, saved SAC models, the shipped policy —
 and shipping a training run's model.
 
-A saved SAC policy is a folder (or the ``model.zip`` inside it) holding ``model.zip`` (the
-stable-baselines3 model) and ``metadata.json``: the training config, seed, env id, the commit it
-was trained at, and the frames the model expects (``env_observation_shape``).  ``load_policy``
-checks them against the env it will act in, builds the agent's view from the config
-(``view.agent_view``) and refuses a model whose observation space is not that view's, all with
-a one-line ``PolicyLoadError``.
+A shipped SAC policy is a folder holding ``policy.safetensors`` and ``metadata.json``
+(``policy_file``: weights that cannot execute code, their hash, the training config, seed, env
+id, the commit it was trained at, the frames the model expects ``env_observation_shape`` and the
+observation layout).  ``load_policy`` checks them against the env it will act in, rebuilds the
+network from this package's code, builds the agent's view from the config (``view.agent_view``)
+and refuses a policy whose observation space is not that view's, all with a one-line
+``PolicyLoadError``.
+
+A training run's models (``model_N.zip``, ``best_model.zip``: stable-baselines3 archives, which
+are cloudpickled) and a folder holding a ``model.zip`` load too, as trusted input: only load the
+archives you trained yourself.
 """
 
 from __future__ import annotations
@@ -19,10 +24,11 @@ from pathlib import Path
 from ..baselines import BASELINES, make_baseline
 from .agent import agent_for, load_model
 from .config import TrainConfig
+from .policy_file import WEIGHTS_FILE, read_policy, write_policy
 from .view import agent_view, frame_space
 
 __all__ = ["PolicyLoadError", "SHIPPED_POLICY", "DEFAULT_RECIPE", "load_policy", "run_metadata",
-           "ship_policy"]
+           "ship_policy", "convert_policy"]
 
 #: the shipped trained policy (committed)
 SHIPPED_POLICY = Path(__file__).resolve().parents[2] / "policies" / "sac_default"
@@ -38,8 +44,9 @@ def load_policy(name_or_path: str | Path | None = None, env_kwargs: dict | None 
                 seed: int = 0):
     """A policy object (``name``, ``reset(env)``, ``act(obs, env)``).
 
-    ``name_or_path``: a baseline name (``alhat_mj.baselines.BASELINES``), a saved SAC policy
-    folder or its ``model.zip``, a training run's folder (its ``best_model.zip``) or one of its
+    ``name_or_path``: a baseline name (``alhat_mj.baselines.BASELINES``), a shipped policy
+    folder (or its ``policy.safetensors``), a folder with a ``model.zip`` and metadata (trusted
+    input), a training run's folder (its ``best_model.zip``) or one of its
     models (``model_N.zip``, ``final_model.zip``, ...; metadata from the run's config and
     state, as ``ship_policy`` would write them), or None for the shipped policy.
     ``env_kwargs`` are the task parameters of the env it will act in.
@@ -60,13 +67,7 @@ def load_policy(name_or_path: str | Path | None = None, env_kwargs: dict | None 
     if space.shape != expected:
         raise PolicyLoadError(f"policy {folder} was trained for observations of shape "
                               f"{expected}, the env gives {space.shape}")
-    if not zipfile.is_zipfile(model_file):
-        raise PolicyLoadError(f"policy {model_file} is not a valid zip file (corrupt or truncated)")
-    try:
-        model = load_model(model_file, config)
-    except Exception as exc:      # noqa: BLE001 - any failure of the SB3 loader is one message
-        raise PolicyLoadError(f"policy {model_file} could not be loaded: "
-                              f"{type(exc).__name__}: {exc}") from None
+    model = _read_network(model_file, folder, meta, config, space)
     want = agent_view(config, space).observation_space.shape
     if tuple(model.observation_space.shape) != want:
         raise PolicyLoadError(f"policy {model_file}: the model expects "
@@ -75,13 +76,33 @@ def load_policy(name_or_path: str | Path | None = None, env_kwargs: dict | None 
     return agent_for(model, config, name=meta.get("name", folder.name), space=space)
 
 
+def _read_network(model_file: Path, folder: Path, meta: dict, config: TrainConfig, space):
+    """The SB3 policy network in ``model_file`` (safetensors, or a trusted SB3 archive)."""
+    if model_file.name == WEIGHTS_FILE:
+        try:
+            return read_policy(folder, meta, config, space)
+        except ValueError as exc:
+            raise PolicyLoadError(f"policy {folder}: {exc}") from None
+    if not zipfile.is_zipfile(model_file):
+        raise PolicyLoadError(f"policy {model_file} is not a valid zip file (corrupt or truncated)")
+    try:
+        return load_model(model_file, config).policy
+    except Exception as exc:      # noqa: BLE001 - any failure of the SB3 loader is one message
+        raise PolicyLoadError(f"policy {model_file} could not be loaded: "
+                              f"{type(exc).__name__}: {exc}") from None
+
+
 def _locate(name_or_path) -> tuple[Path, Path, dict]:
     """(model file, its folder, its metadata) of a saved policy or a training run's model."""
     path = Path(name_or_path) if name_or_path is not None else SHIPPED_POLICY
-    folder = path.parent if path.suffix == ".zip" else path
+    folder = path.parent if path.suffix in (".zip", ".safetensors") else path
     run = _is_run(folder) and not (folder / "metadata.json").is_file()
-    model_file = (path if path.suffix == ".zip" else
-                  path / ("best_model.zip" if run else "model.zip"))
+    if path.suffix in (".zip", ".safetensors"):
+        model_file = path
+    elif (path / WEIGHTS_FILE).is_file() or not (path / "model.zip").is_file() and not run:
+        model_file = path / WEIGHTS_FILE
+    else:
+        model_file = path / ("best_model.zip" if run else "model.zip")
     if not model_file.is_file():
         known = ", ".join(sorted(BASELINES))
         raise PolicyLoadError(f"policy {str(name_or_path)!r} is neither a baseline ({known}) nor "
@@ -130,13 +151,26 @@ def run_metadata(run: str | Path, which: str = "best_model.zip",
 
 def ship_policy(run: str | Path, dest: str | Path = SHIPPED_POLICY,
                 which: str = "best_model.zip", recipe: str = DEFAULT_RECIPE) -> Path:
-    """Copy a run's model ``which`` into ``dest`` with its metadata (``run_metadata``) and the
-    run's curve."""
+    """Write a run's model ``which`` into ``dest`` as a policy file (``policy_file``: weights
+    and metadata, ``run_metadata``) with the run's curve."""
     run, dest = Path(run), Path(dest)
     meta = run_metadata(run, which, recipe)
-    dest.mkdir(parents=True, exist_ok=True)
-    shutil.copyfile(run / which, dest / "model.zip")
+    config = TrainConfig.from_dict(meta["config"], source=f"run {run}")
+    model = load_model(run / which, config)              # the run's own archive: trusted
+    write_policy(model.policy, config, frame_space(config.env), dest, meta)
     if (run / "curve.csv").is_file():
         shutil.copyfile(run / "curve.csv", dest / "curve.csv")
-    (dest / "metadata.json").write_text(json.dumps(meta, indent=1))
     return dest
+
+
+def convert_policy(folder: str | Path) -> Path:
+    """Write the policy file (``policy.safetensors`` and the metadata fields of ``policy_file``)
+    of a policy folder saved as an SB3 ``model.zip`` with ``metadata.json`` (the format before
+    policy files; trusted input: the archive is unpickled).  The ``model.zip`` is left in place
+    (delete it once the converted policy is checked)."""
+    folder = Path(folder)
+    model_file, _, meta = _locate(folder / "model.zip")
+    config = TrainConfig.from_dict(meta.get("config") or {}, source=f"policy {folder}")
+    model = load_model(model_file, config)
+    write_policy(model.policy, config, frame_space(config.env), folder, meta)
+    return folder

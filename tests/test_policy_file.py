@@ -1,0 +1,103 @@
+"""The policy file format: the shipped policy loads without unpickling, reproduces its recorded
+episodes, and every tampering with weights or metadata is a one-line error."""
+
+import json
+import shutil
+
+import pytest
+
+from alhat_mj.evaluation import evaluate
+from alhat_mj.learning.policies import SHIPPED_POLICY, PolicyLoadError, load_policy
+from alhat_mj.learning.policy_file import WEIGHTS_FILE, sha256
+
+
+@pytest.fixture
+def copy(tmp_path):
+    dest = tmp_path / "policy"
+    shutil.copytree(SHIPPED_POLICY, dest, ignore=shutil.ignore_patterns("robustness.*"))
+    return dest
+
+
+def _edit_metadata(folder, change):
+    meta = json.loads((folder / "metadata.json").read_text())
+    change(meta)
+    (folder / "metadata.json").write_text(json.dumps(meta))
+
+
+def test_the_shipped_policy_is_a_policy_file_and_loads_without_pickle(monkeypatch):
+    import pickle
+
+    assert not (SHIPPED_POLICY / "model.zip").exists()
+    meta = json.loads((SHIPPED_POLICY / "metadata.json").read_text())
+    assert meta["weights"]["sha256"] == sha256(SHIPPED_POLICY / WEIGHTS_FILE)
+    assert meta["observation"]["shape"] == [8, 32, 32]
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("loading the shipped policy unpickled something")
+
+    monkeypatch.setattr(pickle, "loads", refuse)
+    monkeypatch.setattr(pickle, "load", refuse)
+    agent = load_policy(None)
+    assert agent.model.observation_space.shape == (8, 32, 32)
+
+
+def test_the_shipped_policy_reproduces_its_recorded_test_episodes():
+    """The records of ``results.json`` (written from the SB3 archive before the conversion)."""
+    stored = next(r for r in json.loads((SHIPPED_POLICY / "results.json").read_text())
+                  if r["policy"] == "sac")
+    now = evaluate(load_policy(None), episodes=5, seed=stored["seed"], progress=False)
+    for old, new in zip(stored["records"], now.to_dict()["records"]):
+        assert (old["seed"], old["outcome"], old["length"]) == (
+            new["seed"], new["outcome"], new["length"])
+        assert new["touchdown_position"] == pytest.approx(old["touchdown_position"], abs=1e-6)
+
+
+@pytest.mark.parametrize(
+    "change, match",
+    [
+        (lambda m: (m["config"].update(action_repeat=4), m.update(action_repeat=4)),
+         r"config differs from the one the weights were saved with in \['action_repeat'\]"),
+        (lambda m: m["config"].update(history=[10, 30]),
+         r"config differs .* \['history'\]"),
+        (lambda m: m["observation"].update(pool=1), "observation layout"),
+        (lambda m: m.update(format="sb3"), "metadata format 'sb3'"),
+        (lambda m: m["weights"].update(sha256="0" * 64), "does not match the sha256"),
+    ],
+)
+def test_edited_metadata_is_refused(copy, change, match):
+    _edit_metadata(copy, change)
+    with pytest.raises(PolicyLoadError, match=match):
+        load_policy(copy)
+
+
+def test_changed_truncated_or_missing_weights_are_refused(copy):
+    weights = copy / WEIGHTS_FILE
+    data = bytearray(weights.read_bytes())
+    data[-1] ^= 0xFF
+    weights.write_bytes(bytes(data))
+    with pytest.raises(PolicyLoadError, match="does not match the sha256"):
+        load_policy(copy)
+    weights.write_bytes(bytes(data[: len(data) // 2]))
+    with pytest.raises(PolicyLoadError, match="does not match the sha256"):
+        load_policy(copy)
+    weights.unlink()
+    with pytest.raises(PolicyLoadError, match="policy.safetensors does not exist"):
+        load_policy(copy)
+
+
+def test_weights_saved_with_another_header_are_refused(copy):
+    """Rewriting metadata.json's hash after swapping in weights whose header says another
+    config is still caught by the header."""
+    from safetensors.torch import load_file, save_file
+
+    weights = copy / WEIGHTS_FILE
+    from safetensors import safe_open
+    with safe_open(str(weights), framework="pt") as f:
+        header = f.metadata()
+    config = json.loads(header["config"])
+    config["pool"] = 1
+    save_file(load_file(str(weights)), str(weights), metadata=dict(header,
+                                                                   config=json.dumps(config)))
+    _edit_metadata(copy, lambda m: m["weights"].update(sha256=sha256(weights)))
+    with pytest.raises(PolicyLoadError, match=r"\['pool'\]"):
+        load_policy(copy)
