@@ -52,3 +52,34 @@ def test_gymnasium_and_sb3_checkers():
     check_env(env, skip_render_check=True)
     with pytest.warns(UserWarning, match="symmetric"):    # SB3 advises [-1, 1]; brakes are [0, 1]
         sb3_check_env(env)
+
+
+def test_step_before_reset_and_after_the_end_is_refused_and_success_reported():
+    env = gym.make(ENV_ID, image_size=(32, 32), observation_backend="analytic").unwrapped
+    with pytest.raises(gym.error.ResetNeeded, match="before reset"):
+        env.step(np.zeros(2, np.float32))
+    env.reset(seed=3)
+    done, info = False, {}
+    while not done:
+        assert "is_success" not in info
+        _, _, terminated, truncated, info = env.step(np.zeros(2, np.float32))
+        done = terminated or truncated
+    assert info["is_success"] == (info["outcome"] == "safe_landing")
+    with pytest.raises(gym.error.ResetNeeded, match="after the episode ended"):
+        env.step(np.zeros(2, np.float32))
+    env.reset(seed=3)                     # a reset starts the next episode as usual
+    env.step(np.zeros(2, np.float32))
+    env.close()
+
+
+def test_sb3_monitor_logs_the_success_rate():
+    from stable_baselines3.common.monitor import Monitor
+
+    env = Monitor(gym.make(ENV_ID, image_size=(32, 32), observation_backend="analytic"),
+                  info_keywords=("is_success",))
+    env.reset(seed=2)
+    done = False
+    while not done:
+        _, _, terminated, truncated, info = env.step(np.array([0.0, 0.3], np.float32))
+        done = terminated or truncated
+    assert info["episode"]["l"] > 0 and info["is_success"] in (True, False)

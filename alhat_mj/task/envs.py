@@ -33,7 +33,10 @@ Starting State
 Episode End
     Terminated on ``outcome`` = ``safe_landing`` / ``hazard_landing`` (payload reaches the
     ground), ``flipped`` (canopy roll or pitch beyond 60 deg), ``out_of_bounds``; truncated on
-    ``time_limit`` (90 s).
+    ``time_limit`` (90 s).  ``step`` before the first ``reset`` or after the episode ended
+    raises ``gymnasium.error.ResetNeeded`` (the env does not start an unseeded episode itself).
+    The last step's ``info["is_success"]`` is whether the payload landed safely (what
+    stable-baselines3's ``Monitor`` and ``EvalCallback`` log as the success rate).
 
 Arguments
     Any ``alhat_mj.task.TaskConfig`` field as a keyword of ``gymnasium.make``, plus
@@ -81,6 +84,7 @@ class ParafoilALHATEnv(gym.Env):
         self.action_space = gym.spaces.Box(0.0, 1.0, (2,), np.float32)
         self._chase = None
         self._seeded = False
+        self._needs_reset = True
 
     def _info(self) -> dict:
         return dict(self.task.info)
@@ -92,13 +96,22 @@ class ParafoilALHATEnv(gym.Env):
             self.task.seed(int(self.np_random.integers(0, 2 ** 31 - 1)) if seed is None else seed)
             self._seeded = True
         ts = self._env.reset()
+        self._needs_reset = False
         return ts.observation["pixels"], self._info()
 
     def step(self, action):
+        if self._needs_reset:
+            raise gym.error.ResetNeeded(
+                "step() called before reset()" if not self._seeded else
+                "step() called after the episode ended (terminated or truncated): call reset()")
         ts = self._env.step(np.asarray(action, dtype=np.float64))
         terminated = bool(ts.last() and ts.discount == 0.0)
         truncated = bool(ts.last() and not terminated)
-        return ts.observation["pixels"], float(ts.reward), terminated, truncated, self._info()
+        info = self._info()
+        if ts.last():
+            self._needs_reset = True
+            info["is_success"] = info.get("outcome") == "safe_landing"
+        return ts.observation["pixels"], float(ts.reward), terminated, truncated, info
 
     def render(self):
         if self.render_mode != "rgb_array":
