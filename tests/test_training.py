@@ -38,9 +38,13 @@ def run(tmp_path_factory):
 
 def test_run_folder_contents(run):
     cfg, out = run
-    for name in ("config.json", "checkpoint.zip", "replay_buffer.pkl", "state.json",
+    for name in ("config.json", "checkpoint.json", "state.json", "checkpoints/step_120/model.zip",
+                 "checkpoints/step_120/replay_buffer.pkl", "checkpoints/step_120/state.json",
                  "best_model.zip", "curve.csv", "final_model.zip", "model_60.zip", "model_120.zip"):
         assert (out / name).is_file(), name
+    assert json.loads((out / "checkpoint.json").read_text()) == {"latest": "step_120"}
+    assert sorted(p.name for p in (out / "checkpoints").iterdir()) == ["step_120", "step_60"]
+    assert not list(out.rglob("*.tmp*"))
     assert any((out / "tensorboard").rglob("events.out.tfevents.*"))
     state = json.loads((out / "state.json").read_text())
     assert state["num_timesteps"] == 120 and len(state["curve"]) == 2

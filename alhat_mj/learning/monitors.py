@@ -7,7 +7,7 @@ not confused with the MuJoCo callbacks of ``alhat_mj.physics.callbacks``):
   validation seeds; keeps the model of every validation (``model_N.zip``), the best one
   (``best_model.zip``) and the curve (``curve.csv``);
 * ``CheckpointMonitor``: every ``checkpoint_every`` decisions, model + replay buffer + loop
-  state (``save_checkpoint``), so ``--resume`` loses at most that much.
+  state (``checkpoints.save_checkpoint``), so ``--resume`` loses at most that much.
 
 They share the run's ``state`` dict (saved as ``state.json``): ``recent`` outcomes, ``curve``,
 ``best``, ``wall_s``.
@@ -16,15 +16,16 @@ They share the run's ``state`` dict (saved as ``state.json``): ``recent`` outcom
 from __future__ import annotations
 
 import csv
-import json
 import shutil
 import time
 from pathlib import Path
 
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 
+from .checkpoints import save_checkpoint
+
 __all__ = ["ProgressMonitor", "ValidationMonitor", "CheckpointMonitor", "training_monitors",
-           "save_checkpoint", "write_curve"]
+           "write_curve"]
 
 
 class ProgressMonitor(BaseCallback):
@@ -48,8 +49,9 @@ class ProgressMonitor(BaseCallback):
             if done and info.get("outcome"):
                 self.recent.append(info["outcome"])
                 del self.recent[:-50]
-                self.logger.record("outcome/safe_landing",
-                                   float(info["outcome"] == "safe_landing"))
+                # the mean over the episodes since the last dump (``record`` would keep the last)
+                self.logger.record_mean("outcome/safe_landing",
+                                        float(info["outcome"] == "safe_landing"))
         n = self.num_timesteps
         if self.bar is not None:
             self.bar.update(n - self.bar.n)
@@ -95,14 +97,17 @@ class ValidationMonitor(BaseCallback):
         state.setdefault("curve", []).append(row)
         # every validated model is kept, so that a run's models can be compared on further
         # validation seeds (a validation of tens of episodes ranks models only roughly)
-        self.model.save(out / f"model_{n}.zip")
+        tmp = out / f".model_{n}.tmp.zip"
+        self.model.save(tmp)
+        tmp.replace(out / f"model_{n}.zip")
         self.logger.record("eval/safe_landing", s["safe_landing"])
         self.logger.record("eval/mean_return", s["mean_return"])
         best = state.get("best")
         if best is None or ((s["safe_landing"], s["mean_return"])
                             > (best["safe_landing"], best["mean_return"])):
             state["best"] = row
-            shutil.copyfile(out / f"model_{n}.zip", out / "best_model.zip")   # the same bytes
+            shutil.copyfile(out / f"model_{n}.zip", out / ".best_model.zip.tmp")  # same bytes
+            (out / ".best_model.zip.tmp").replace(out / "best_model.zip")
         write_curve(state["curve"], out / "curve.csv")
         if self.report is not None:
             low, high = s["safe_landing_ci95"]
@@ -112,16 +117,24 @@ class ValidationMonitor(BaseCallback):
 
 
 class CheckpointMonitor(BaseCallback):
-    """``save_checkpoint`` every ``every`` decisions."""
+    """``save_checkpoint`` every ``every`` decisions, at the end of the rollout that reached
+    them: SB3 calls ``on_step`` before it stores the step's transition, so a checkpoint taken
+    there would lack it (a resumed run lost one transition per checkpoint)."""
 
     def __init__(self, every: int, out: Path, state: dict):
         super().__init__()
         self.every, self.out, self.state = every, Path(out), state
+        self.due = False
 
     def _on_step(self) -> bool:
         if self.num_timesteps % self.every == 0:
-            save_checkpoint(self.model, self.out, self.state)
+            self.due = True
         return True
+
+    def _on_rollout_end(self) -> None:
+        if self.due:
+            save_checkpoint(self.model, self.out, self.state)
+            self.due = False
 
 
 def training_monitors(config, out: Path, state: dict, progress: bool) -> CallbackList:
@@ -134,24 +147,14 @@ def training_monitors(config, out: Path, state: dict, progress: bool) -> Callbac
 
 
 def write_curve(rows: list[dict], path: Path) -> None:
-    """The validation rows as CSV (one row per validation)."""
+    """The validation rows as CSV (one row per validation), written atomically; no rows: no
+    file."""
     if not rows:
+        path.unlink(missing_ok=True)
         return
-    with open(path, "w", newline="") as f:
+    tmp = path.with_name(f".{path.name}.tmp")
+    with open(tmp, "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=list(rows[0]))
         w.writeheader()
         w.writerows(rows)
-
-
-def save_checkpoint(model, out: Path, state: dict) -> None:
-    """Model, replay buffer and loop state, each written to a temporary name then renamed so a
-    stop mid-write leaves the previous checkpoint intact."""
-    tmp = out / "checkpoint.tmp.zip"
-    model.save(tmp)
-    tmp.replace(out / "checkpoint.zip")
-    tmp_buf = out / "replay_buffer.tmp.pkl"
-    model.save_replay_buffer(tmp_buf)
-    tmp_buf.replace(out / "replay_buffer.pkl")
-    state["num_timesteps"] = int(model.num_timesteps)
-    (out / "state.tmp.json").write_text(json.dumps(state, indent=1, default=str))
-    (out / "state.tmp.json").replace(out / "state.json")
+    tmp.replace(path)

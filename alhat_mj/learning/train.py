@@ -1,27 +1,43 @@
 """The training loop: ``train(config, out)`` runs (or, with ``resume``, continues) a SAC run in
 the folder ``out``.
 
-``out`` receives: config.json, tensorboard/, checkpoint.zip + replay_buffer.pkl + state.json
-(every ``checkpoint_every`` decisions and at the end; ``monitors.save_checkpoint``),
-model_N.zip (the model validated at N decisions, one per point of the curve), best_model.zip
-(best validation safe-landing rate, ties broken by mean return), curve.csv (validation curve),
-final_model.zip.  ``state.json`` also records where the run comes from (``provenance``), its
-demonstrations, wall time and peak memory.
+``out`` receives: config.json, tensorboard/, checkpoints/step_N/ (model, replay buffer and
+loop state as one unit, every ``checkpoint_every`` decisions and at the end, with the pointer
+checkpoint.json and a copy of the newest state.json; ``checkpoints``), model_N.zip (the model
+validated at N decisions, one per point of the curve), best_model.zip (best validation
+safe-landing rate, ties broken by mean return), curve.csv (validation curve), final_model.zip.
+``state.json`` also records where the run comes from (``provenance``), its demonstrations, wall
+time and peak memory.  A run holds the folder's lock (``checkpoints.RunLock``) while it runs.
+
+Resuming takes the newest complete checkpoint; the validation files follow it (curve.csv
+rewritten from its curve, best_model.zip its best, models validated after it removed), the
+episode it interrupted ends in the replay buffer as a truncation (so n-step returns do not run
+into the next episode), and the training env's random stream continues where it was.
 """
 
 from __future__ import annotations
 
 import json
 import resource
+import shutil
 import time
 from pathlib import Path
 
 import torch as th
 
 from .agent import build_model, load_model
+from .checkpoints import (
+    CHECKPOINTS,
+    RunLock,
+    atomic_write_text,
+    latest_checkpoint,
+    remove_stale_temporaries,
+    restore_env_random,
+    save_checkpoint,
+)
 from .config import TrainConfig
 from .demonstrations import add_demonstrations
-from .monitors import save_checkpoint, training_monitors
+from .monitors import training_monitors, write_curve
 from .replay import BehaviourCloning
 from .view import make_train_env
 
@@ -53,7 +69,7 @@ def provenance() -> dict:
 
 def _start(config: TrainConfig, out: Path, env, progress: bool):
     """A new run in ``out``: config.json, the model, its demonstrations; (model, state)."""
-    if (out / "checkpoint.zip").exists():
+    if (out / "checkpoint.zip").exists() or (out / CHECKPOINTS).exists():
         raise ValueError(f"{out} already holds a run; use --resume or another --out")
     out.mkdir(parents=True, exist_ok=True)
     state = dict(provenance=provenance())
@@ -69,10 +85,11 @@ def _start(config: TrainConfig, out: Path, env, progress: bool):
 
 
 def _resume(config: TrainConfig, out: Path, env):
-    """The run in ``out`` from its last checkpoint (only ``total_steps`` may differ from the
-    run's config); (model, state)."""
-    if not (out / "checkpoint.zip").is_file():
-        raise ValueError(f"--resume: no checkpoint.zip in {out}")
+    """The run in ``out`` from its newest complete checkpoint (only ``total_steps`` may differ
+    from the run's config); (model, state)."""
+    if not (out / "config.json").is_file():
+        raise ValueError(f"--resume: no run in {out} (config.json is missing)")
+    model_file, buffer_file, state = latest_checkpoint(out)
     saved = TrainConfig.from_dict(json.loads((out / "config.json").read_text()),
                                   source=f"--resume: {out}/config.json").to_dict()
     wanted = config.to_dict()
@@ -80,19 +97,59 @@ def _resume(config: TrainConfig, out: Path, env):
     if changed:
         raise ValueError(f"--resume: the run in {out} was started with other values of "
                          f"{changed}; only total_steps (--steps) may change on resume")
-    (out / "config.json").write_text(json.dumps(wanted, indent=1))
-    state = json.loads((out / "state.json").read_text())
+    done = int(state.get("num_timesteps", 0))
+    if config.total_steps < done:
+        raise ValueError(f"--resume: total_steps {config.total_steps} is below the {done} "
+                         f"decisions the run in {out} has trained")
+    if config.total_steps > saved["total_steps"]:
+        atomic_write_text(out / "config.json", json.dumps(wanted, indent=1))
     th.set_num_threads(config.torch_threads)
-    model = load_model(out / "checkpoint.zip", config, env=env)
-    model.load_replay_buffer(out / "replay_buffer.pkl")     # demonstrations included
+    model = load_model(model_file, config, env=env)
+    model.load_replay_buffer(buffer_file)     # demonstrations included
+    _end_interrupted_episode(model.replay_buffer)
+    if restore_env_random(model, state):
+        model.get_env()._reset_seeds()         # SB3 would re-seed the first reset: no replay
+    _follow_checkpoint(out, state)
     state.setdefault("resumed", []).append(dict(at_decisions=int(model.num_timesteps),
                                                 provenance=provenance()))
     return model, state
 
 
+def _end_interrupted_episode(buffer) -> None:
+    """The last stored transition, if its episode did not end, becomes a truncation."""
+    if buffer.size() == 0:
+        return
+    last = (buffer.pos - 1) % buffer.buffer_size
+    if not buffer.dones[last].any():
+        buffer.timeouts[last] = True
+
+
+def _follow_checkpoint(out: Path, state: dict) -> None:
+    """The validation files of the run as they were at the checkpoint ``state``."""
+    remove_stale_temporaries(out)
+    n = int(state.get("num_timesteps", 0))
+    for model in out.glob("model_*.zip"):
+        step = model.name[len("model_"):-len(".zip")]
+        if step.isdigit() and int(step) > n:
+            model.unlink()
+    write_curve(state.get("curve") or [], out / "curve.csv")
+    best = state.get("best")
+    if best is not None and (out / f"model_{best['decisions']}.zip").is_file():
+        tmp = out / ".best_model.zip.tmp"
+        shutil.copyfile(out / f"model_{best['decisions']}.zip", tmp)
+        tmp.replace(out / "best_model.zip")
+    atomic_write_text(out / "state.json", json.dumps(state, indent=1, default=str))
+
+
 def train(config: TrainConfig, out: str | Path, resume: bool = False, progress: bool = True):
-    """Train (or, with ``resume``, continue the run in ``out``); returns the model."""
+    """Train (or, with ``resume``, continue the run in ``out``); returns the model.  The run
+    holds the lock of ``out`` throughout (a second run on it is a ValueError)."""
     out = Path(out)
+    with RunLock(out):
+        return _train(config, out, resume, progress)
+
+
+def _train(config: TrainConfig, out: Path, resume: bool, progress: bool):
     env = make_train_env(config)
     env.reset(seed=config.seed)
     model, state = (_resume(config, out, env) if resume else
@@ -108,5 +165,6 @@ def train(config: TrainConfig, out: str | Path, resume: bool = False, progress: 
     state["peak_rss_mb"] = max(state.get("peak_rss_mb", 0.0),
                                resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0)
     save_checkpoint(model, out, state)
-    model.save(out / "final_model.zip")
+    model.save(out / ".final_model.tmp.zip")
+    (out / ".final_model.tmp.zip").replace(out / "final_model.zip")
     return model

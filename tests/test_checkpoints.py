@@ -1,0 +1,135 @@
+"""Checkpoints as one unit: a training process killed at several points (inside the checkpoint
+write included) resumes from the newest complete checkpoint without losing what it held; the
+run folder's lock; the resumed env's random stream and the interrupted episode."""
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+
+from alhat_mj.learning import TrainConfig, train
+from alhat_mj.learning.checkpoints import RunLock, latest_checkpoint
+
+ENV = {"observation_backend": "analytic", "image_size": [32, 32]}
+CONFIG = dict(total_steps=180, learning_starts=30, buffer_size=500, batch_size=16,
+              eval_every=60, eval_episodes=1, checkpoint_every=60, env=ENV, torch_threads=1,
+              demo_policy="", bc_weight=0.0, history=())
+
+# run in a child process: train, and die (os._exit, no clean-up) at ``point`` of the work
+# at 120 decisions
+CHILD = textwrap.dedent("""
+    import os, sys, json
+    from pathlib import Path
+    from alhat_mj.learning import TrainConfig, train, checkpoints, monitors
+    out, point = Path(sys.argv[1]), sys.argv[2]
+    cfg = TrainConfig(**json.loads(sys.argv[3]))
+
+    def die():
+        os._exit(9)
+
+    if point == "after-validation":            # model_120, best, curve written; no checkpoint
+        write = monitors.write_curve
+        def write_then_die(rows, path):
+            write(rows, path)
+            if rows and rows[-1]["decisions"] == 120:
+                die()
+        monitors.write_curve = write_then_die
+    if point == "inside-buffer-write":          # half a replay buffer on disk
+        from stable_baselines3 import SAC
+        save = SAC.save_replay_buffer
+        def save_half(self, path):
+            if self.num_timesteps == 120:
+                Path(path).write_bytes(b"half a buffer")
+                die()
+            save(self, path)
+        SAC.save_replay_buffer = save_half
+    if point == "before-pointer":               # step_120 complete, pointer still at step_60
+        write_text = checkpoints.atomic_write_text
+        def write_or_die(path, text):
+            if path.name == checkpoints.POINTER and "step_120" in text:
+                die()
+            write_text(path, text)
+        checkpoints.atomic_write_text = write_or_die
+    train(cfg, out, progress=False)
+""")
+
+
+def _killed_run(tmp_path, point):
+    out = tmp_path / point
+    proc = subprocess.run([sys.executable, "-c", CHILD, str(out), point, json.dumps(CONFIG)],
+                          capture_output=True, text=True, timeout=600,
+                          env=dict(os.environ, MUJOCO_GL="egl"))
+    assert proc.returncode == 9, proc.stderr[-2000:]
+    return out
+
+
+@pytest.mark.parametrize("point, resumes_at", [("after-validation", 60),
+                                                ("inside-buffer-write", 60),
+                                                ("before-pointer", 120)])
+def test_a_killed_run_resumes_from_its_newest_complete_checkpoint(tmp_path, point, resumes_at):
+    out = _killed_run(tmp_path, point)
+    _, _, state = latest_checkpoint(out, report=lambda line: None)
+    assert state["num_timesteps"] == resumes_at
+    model = train(TrainConfig(**CONFIG), out, resume=True, progress=False)
+    assert model.num_timesteps == 180
+    assert model.replay_buffer.size() == 180          # every transition once, none lost
+    final = json.loads((out / "state.json").read_text())
+    assert [r["decisions"] for r in final["curve"]] == [60, 120, 180]
+    assert final["resumed"][0]["at_decisions"] == resumes_at
+    rows = (out / "curve.csv").read_text().strip().splitlines()
+    assert [r.split(",")[0] for r in rows[1:]] == ["60", "120", "180"]
+    best = out / f"model_{final['best']['decisions']}.zip"
+    assert (out / "best_model.zip").read_bytes() == best.read_bytes()
+    assert sorted(p.name for p in (out / "checkpoints").iterdir()) == ["step_120", "step_180"]
+    assert not list(out.rglob("*.tmp*"))
+
+
+def test_a_damaged_checkpoint_falls_back_to_the_previous(tmp_path):
+    out = tmp_path / "run"
+    train(TrainConfig(**dict(CONFIG, total_steps=120)), out, progress=False)
+    (out / "checkpoints" / "step_120" / "replay_buffer.pkl").write_bytes(b"truncated")
+    lines = []
+    model_file, _, state = latest_checkpoint(out, report=lines.append)
+    assert state["num_timesteps"] == 60 and model_file.parent.name == "step_60"
+    assert lines == ["--resume: skipping the checkpoint step_120 (replay_buffer.pkl does not "
+                     "match its sha256)"]
+
+
+def test_a_second_run_on_the_same_folder_is_refused(tmp_path):
+    out = tmp_path / "run"
+    with RunLock(out):
+        with pytest.raises(ValueError, match=rf"in use by another training process \(pid "
+                                             rf"{os.getpid()}\)"):
+            train(TrainConfig(**CONFIG), out, progress=False)
+    assert not (out / "config.json").exists()          # nothing of the refused run written
+
+
+def test_resume_continues_the_random_stream_and_ends_the_interrupted_episode(tmp_path):
+    from alhat_mj.learning.train import _resume
+    from alhat_mj.learning.view import make_train_env
+
+    cfg = TrainConfig(**dict(CONFIG, total_steps=70, checkpoint_every=70, eval_every=70))
+    out = tmp_path / "run"
+    train(cfg, out, progress=False)
+    _, _, state = latest_checkpoint(out)
+    fresh = make_train_env(cfg)
+    fresh.reset(seed=cfg.seed)
+    first_hazards = fresh.unwrapped.task.hazards.centers.copy()
+    env = make_train_env(cfg)
+    env.reset(seed=cfg.seed)
+    model, _ = _resume(cfg.replace(total_steps=100), out, env)
+    task = model.get_env().envs[0].unwrapped.task
+    assert task.random.get_state()[1].tolist() == state["env_random_state"][1]
+    model.get_env().reset()                 # what learn() does first: the next episode, drawn
+    assert not np.array_equal(task.hazards.centers, first_hazards)
+    buffer = model.replay_buffer
+    last = (buffer.pos - 1) % buffer.buffer_size
+    assert buffer.timeouts[last].all() or buffer.dones[last].all()
+    with pytest.raises(ValueError, match="total_steps 50 is below the 70 decisions"):
+        train(cfg.replace(total_steps=50), out, resume=True, progress=False)
+    # the resume to 100 above extended the run's config; the refused one left it alone
+    assert json.loads((out / "config.json").read_text())["total_steps"] == 100
