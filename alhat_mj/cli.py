@@ -444,7 +444,7 @@ def _add_tool_commands(sub) -> None:
         "--resume",
         metavar="DIR",
         default=None,
-        help="continue the run in DIR from its newest complete checkpoint (model + replay buffer + loop state)",
+        help="continue the run in DIR from its newest complete checkpoint",
     )
     tr.add_argument("--no-progress", action="store_true", help="no progress bar")
     tr.set_defaults(func=cmd_train)
