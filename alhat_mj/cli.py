@@ -129,23 +129,13 @@ def _positive(name, value):
         raise ValueError(f"--{name} must be >= 1, got {value}")
 
 
-def _one_inference_thread() -> None:
-    """Run the policy network on one torch thread: as fast as two alone, and several times
-    faster when other processes share the cores (``docs/platform.md``, "torch threads under
-    load")."""
-    import torch
-
-    torch.set_num_threads(1)
-
-
 def cmd_evaluate(args) -> int:
     from .evaluation import evaluate, format_table
-    from .learning.policies import load_policy
+    from .results import policy_named
 
     _positive("episodes", args.episodes)
-    _one_inference_thread()
     env_kwargs = _task_kwargs(args)
-    policy = load_policy(args.policy, env_kwargs)
+    policy = policy_named(args.policy, env_kwargs)
     result = evaluate(policy, episodes=args.episodes, seed=args.seed, env_kwargs=env_kwargs,
                       progress=not args.no_progress)
     print(format_table([result]))
@@ -159,7 +149,6 @@ def cmd_results(args) -> int:
     from .results import run_results
 
     _positive("episodes", args.episodes)
-    _one_inference_thread()
     policy = None if args.baselines_only else (Path(args.policy) if args.policy else SHIPPED_POLICY)
     if policy is None and not args.out:
         raise ValueError("--baselines-only needs --out")
@@ -203,7 +192,6 @@ def cmd_robustness(args) -> int:
     from .robustness import run_robustness
 
     _positive("episodes", args.episodes)
-    _one_inference_thread()
     policy = Path(args.policy) if args.policy else SHIPPED_POLICY
     text = run_robustness(policy, args.episodes, args.seed, Path(args.out) if args.out else None,
                           backend=args.backend,
@@ -219,7 +207,6 @@ def cmd_robustness(args) -> int:
 def cmd_render(args) -> int:
     from .results import render_episode
 
-    _one_inference_thread()
     video, plot, rec = render_episode(args.policy, args.seed, Path(args.out),
                                       Path(args.plot) if args.plot else None, tuple(args.size),
                                       env_kwargs=_task_kwargs(args))
@@ -234,7 +221,6 @@ def cmd_demo(args) -> int:
     from .results import demo
 
     _positive("episodes", args.episodes)
-    _one_inference_thread()
     print(demo(args.episodes, args.seed, Path(args.out), args.videos))
     return 0
 
@@ -485,6 +471,10 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+#: the modules of the [train] extra (the env, baselines and evaluation work without them)
+LEARNING_MODULES = ("torch", "stable_baselines3", "safetensors", "tensorboard")
+
+
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -492,6 +482,12 @@ def main(argv=None) -> int:
         return args.func(args)
     except ValueError as exc:  # bad input and PolicyLoadError: one line, no traceback
         print(f"alhat {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except ModuleNotFoundError as exc:
+        if exc.name not in LEARNING_MODULES:
+            raise
+        print(f"alhat {args.command}: error: this needs the learning extra ({exc.name} is not "
+              f"installed): pip install 'alhat_mj[train]'", file=sys.stderr)
         return 2
 
 

@@ -15,11 +15,10 @@ import csv
 import json
 from pathlib import Path
 
-from .learning.policies import DEFAULT_RECIPE
 from .task.seeds import TEST
 
 __all__ = ["run_results", "plot_curve", "archive_curve", "recipe_curves", "compare_recipes",
-           "render_episode", "demo"]
+           "render_episode", "demo", "policy_named"]
 
 BASELINE_ORDER = ("straight", "random", "vector-field", "vector-field-seen",
                   "vector-field-seen-ground", "image-heuristic", "circle-heuristic")
@@ -195,19 +194,28 @@ def _cached_baselines(path: Path | None, episodes: int, seed: int, config: dict)
             and (e.get("task") or default) == config}
 
 
+def policy_named(name, env_kwargs: dict | None = None, seed: int = 0):
+    """A baseline by name (without importing the learning, so without torch), else
+    ``learning.policies.load_policy`` (a saved policy, a run; None: the shipped policy)."""
+    from .baselines import BASELINES, make_baseline
+    if name is not None and str(name) in BASELINES:
+        return make_baseline(str(name), seed=seed)
+    from .learning.policies import load_policy
+    return load_policy(name, env_kwargs, seed=seed)
+
+
 def _evaluate_all(names, episodes: int, seed: int, out: Path, progress: bool, env_kwargs: dict,
                   cached: dict):
     """The ``EvaluationResult`` of every policy name in the env of ``env_kwargs``;
     results.json is rewritten after each, so an interrupted run keeps what it finished."""
     from .evaluation import EvaluationResult, evaluate
-    from .learning.policies import load_policy
 
     results = []
     for name in names:
         if name in cached:
             results.append(EvaluationResult.from_dict(cached[name]))
             continue
-        policy = load_policy(name, env_kwargs)
+        policy = policy_named(name, env_kwargs)
         results.append(
             evaluate(policy, episodes=episodes, seed=seed, env_kwargs=env_kwargs, progress=progress)
         )
@@ -236,6 +244,7 @@ def _differences(by: dict, sac: dict) -> str:
 
 def _shipped_text(meta: dict, meta_file: Path) -> str:
     """Where the shipped policy comes from, from its metadata."""
+    from .learning.policies import DEFAULT_RECIPE
     best = meta.get("best_validation") or {}
     shipped = meta.get("validation") or {}
     prov = meta.get("provenance") or {}
@@ -285,13 +294,12 @@ def render_episode(
     """Film one episode: mp4 (chase view + agent frames + outcome) and optional plot."""
     import gymnasium as gym
 
-    from .learning.policies import load_policy
     from .plots import plot_episode
     from .rendering import record_episode, write_video
     from .task import ENV_ID
 
     env_kwargs = dict(env_kwargs or {})
-    policy = load_policy(policy_name, env_kwargs)
+    policy = policy_named(policy_name, env_kwargs)
     env = gym.make(ENV_ID, render_mode="rgb_array", render_size=tuple(size), **env_kwargs)
     try:
         rec = record_episode(env, policy, seed)
@@ -310,14 +318,13 @@ def demo(
     import gymnasium as gym
 
     from .evaluation import evaluate, format_table
-    from .learning.policies import load_policy
     from .plots import plot_episodes
     from .rendering import record_episode
     from .task import ENV_ID
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    policy = load_policy(None)
+    policy = policy_named(None)
     result = evaluate(policy, episodes=episodes, seed=seed, progress=True)
     lines = [
         f"Shipped policy on {episodes} episodes (seeds {seed}-{seed + episodes - 1}):",
@@ -332,7 +339,7 @@ def demo(
         lines.append(f"seed {seed + k}: {rec.outcome_text()} -> {video}")
     env = gym.make(ENV_ID)
     recs = [
-        record_episode(env, load_policy(None), seed + k, video=False)
+        record_episode(env, policy_named(None), seed + k, video=False)
         for k in range(min(6, episodes))
     ]
     env.close()

@@ -36,8 +36,7 @@ def run_robustness(policy_dir: Path, episodes: int = TEST.count, seed: int = TES
     policy in ``policy_dir``) in every condition; returns the Markdown table and writes
     ``robustness.json`` and ``robustness.md`` into ``out`` (default: the policy folder)."""
     from .evaluation import EvaluationResult, evaluate
-    from .learning.policies import load_policy
-    from .results import BASELINE_ORDER
+    from .results import BASELINE_ORDER, policy_named
     out = Path(out) if out is not None else Path(policy_dir)
     out.mkdir(parents=True, exist_ok=True)
     names = list(policies) if policies is not None else [*BASELINE_ORDER, str(policy_dir)]
@@ -51,7 +50,7 @@ def run_robustness(policy_dir: Path, episodes: int = TEST.count, seed: int = TES
             key = _key(label, labels.get(name, name))
             if key in cells:
                 continue
-            result = evaluate(load_policy(name, env_kwargs), episodes=episodes, seed=seed,
+            result = evaluate(policy_named(name, env_kwargs), episodes=episodes, seed=seed,
                               env_kwargs=env_kwargs, progress=progress)
             cells[key] = dict(result.to_dict(), condition=label)
             _write_atomically(store, dict(episodes=episodes, seed=seed, backend=backend,

@@ -22,6 +22,7 @@ import zipfile
 from pathlib import Path
 
 from ..baselines import BASELINES, make_baseline
+from ..resources import POLICIES
 from .agent import agent_for, load_model
 from .config import TrainConfig
 from .policy_file import WEIGHTS_FILE, read_policy, write_policy
@@ -31,7 +32,7 @@ __all__ = ["PolicyLoadError", "SHIPPED_POLICY", "DEFAULT_RECIPE", "load_policy",
            "ship_policy", "convert_policy"]
 
 #: the shipped trained policy (committed)
-SHIPPED_POLICY = Path(__file__).resolve().parents[2] / "policies" / "sac_default"
+SHIPPED_POLICY = POLICIES / "sac_default"
 #: the recipe file of the shipped policy (the ``TrainConfig`` defaults)
 DEFAULT_RECIPE = "training/configs/default.toml"
 

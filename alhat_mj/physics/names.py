@@ -1,9 +1,9 @@
 """Every MJCF name the Python code uses, in one place (``models/parafoil/*.xml``)."""
 
-from pathlib import Path
+from ..resources import MODELS
 
-#: folder holding the MJCF files
-MODEL_DIR = Path(__file__).resolve().parents[2] / "models" / "parafoil"
+#: folder holding the MJCF files (``resources``: the checkout's ``models/`` or the wheel's copy)
+MODEL_DIR = MODELS / "parafoil"
 #: the parafoil alone, and the scene (parafoil over a ground plane) that includes it
 PARAFOIL_XML = MODEL_DIR / "parafoil.xml"
 SCENE_XML = MODEL_DIR / "scene.xml"

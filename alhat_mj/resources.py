@@ -1,0 +1,43 @@
+"""Where the package's data lie: the MJCF models, the shipped policy and the training recipes.
+
+In a checkout they are the repository's top-level folders ``models/``, ``policies/`` and
+``training/configs/``; a wheel maps the same folders into the package as ``alhat_mj/_data/...``
+at build time (``pyproject.toml``, ``[tool.setuptools] package-dir``), so an installed package
+finds them wherever it is installed and whatever the working directory.  Every path the code
+uses to read them comes from here; this module imports nothing of the package.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+__all__ = ["data_path", "MODELS", "POLICIES", "RECIPES", "recipe_path"]
+
+_PACKAGE = Path(__file__).resolve().parent
+
+
+def data_path(*parts: str) -> Path:
+    """``parts`` (e.g. ``"models", "parafoil"``) inside the installed package's data, or, in a
+    checkout, below the repository's root."""
+    installed = _PACKAGE.joinpath("_data", *parts)
+    return installed if installed.exists() else _PACKAGE.parent.joinpath(*parts)
+
+
+#: the MJCF folder, the shipped policies, the training recipes (``*.toml``)
+MODELS = data_path("models")
+POLICIES = data_path("policies")
+RECIPES = data_path("training", "configs")
+
+
+def recipe_path(name_or_path: str | Path) -> Path:
+    """A recipe file: an existing path as given, else the shipped recipe of that name
+    (``"windy"`` or ``"windy.toml"`` -> ``RECIPES / "windy.toml"``); a ValueError lists the
+    shipped ones when neither exists."""
+    path = Path(name_or_path)
+    if path.is_file():
+        return path
+    shipped = RECIPES / (path.name if path.suffix == ".toml" else f"{path.name}.toml")
+    if len(path.parts) == 1 and shipped.is_file():
+        return shipped
+    known = ", ".join(sorted(p.stem for p in RECIPES.glob("*.toml")))
+    raise ValueError(f"config file {name_or_path} does not exist (shipped recipes: {known})")
