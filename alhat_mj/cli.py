@@ -130,10 +130,12 @@ def _positive(name, value):
 
 
 def cmd_evaluate(args) -> int:
-    from .evaluation import evaluate, format_table
+    from .evaluation import check_writable, evaluate, format_table
     from .results import policy_named
 
     _positive("episodes", args.episodes)
+    if args.json:
+        check_writable(args.json)
     env_kwargs = _task_kwargs(args)
     policy = policy_named(args.policy, env_kwargs)
     result = evaluate(policy, episodes=args.episodes, seed=args.seed, env_kwargs=env_kwargs,

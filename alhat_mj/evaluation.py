@@ -14,6 +14,7 @@ from __future__ import annotations
 import json
 import math
 import numbers
+import os
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -158,11 +159,31 @@ class EvaluationResult:
                               records=[asdict(r) for r in self.records]))
 
     def save_json(self, path) -> Path:
-        """Write ``to_dict()`` to ``path`` (parents created); returns the path."""
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(self.to_dict(), indent=2, allow_nan=False))
+        """Write ``to_dict()`` to ``path`` (parents created) through a temporary file renamed
+        over it, so a reader never sees half a file; returns the path."""
+        path = check_writable(path)
+        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+        try:
+            tmp.write_text(json.dumps(self.to_dict(), indent=2, allow_nan=False))
+            os.replace(tmp, path)
+        finally:
+            tmp.unlink(missing_ok=True)
         return path
+
+
+def check_writable(path) -> Path:
+    """``path`` as a Path whose folder exists (created) and is writable, and which is not a
+    folder itself; else a ValueError naming it — checked before the episodes are run."""
+    path = Path(path)
+    if path.is_dir():
+        raise ValueError(f"--json {path}: is a folder")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ValueError(f"--json {path}: cannot create its folder ({exc.strerror})") from None
+    if not os.access(path.parent, os.W_OK) or (path.exists() and not os.access(path, os.W_OK)):
+        raise ValueError(f"--json {path}: not writable")
+    return path
 
 
 def _jsonable(value):

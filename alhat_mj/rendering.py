@@ -240,22 +240,42 @@ def hold_frame_count(fps: float, hold_seconds: float = 1.5) -> int:
     return int(round(hold_seconds * fps))
 
 
+#: video file suffixes and their ffmpeg codec (mediapy)
+VIDEO_CODECS = {".mp4": "h264", ".gif": "gif"}
+
+
+def check_video_path(path) -> Path:
+    """``path`` as a Path if its suffix is a video format ``write_video`` writes, else a
+    ValueError naming it (checked before an episode is flown)."""
+    path = Path(path)
+    if path.suffix.lower() not in VIDEO_CODECS:
+        raise ValueError(f"video path {str(path)!r}: the suffix must be one of "
+                         f"{sorted(VIDEO_CODECS)}")
+    return path
+
+
 def write_video(
     recording: EpisodeRecording, path, fps: float | None = None, hold_seconds: float = 1.5
 ) -> Path:
-    """MP4 (H.264, mediapy) of the recording: ``n_steps + 1`` frames at ``fps`` (default: the
-    control rate) and then the final frame with the outcome held ``hold_seconds``
-    (``hold_frame_count(fps, hold_seconds)`` frames)."""
+    """MP4 (H.264) or GIF (mediapy, by the suffix of ``path``) of the recording: ``n_steps + 1``
+    frames at ``fps`` (default: the control rate) and then the final frame with the outcome
+    held ``hold_seconds`` (``hold_frame_count(fps, hold_seconds)`` frames).  Written under a
+    temporary name first, so a failure leaves no partial file."""
     import imageio_ffmpeg
     import mediapy
 
+    path = check_video_path(path)
     if fps is None:
         fps = 1.0 / recording.control_timestep
     if not fps > 0:
         raise ValueError(f"fps must be > 0, got {fps}")
     frames = video_frames(recording, hold_frame_count(fps, hold_seconds))
-    path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     mediapy.set_ffmpeg(imageio_ffmpeg.get_ffmpeg_exe())
-    mediapy.write_video(path, frames, fps=fps)
+    tmp = path.with_name(f".{path.stem}.partial{path.suffix}")
+    try:
+        mediapy.write_video(tmp, frames, fps=fps, codec=VIDEO_CODECS[path.suffix.lower()])
+        tmp.replace(path)
+    finally:
+        tmp.unlink(missing_ok=True)
     return path

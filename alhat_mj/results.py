@@ -295,9 +295,10 @@ def render_episode(
     import gymnasium as gym
 
     from .plots import plot_episode
-    from .rendering import record_episode, write_video
+    from .rendering import check_video_path, record_episode, write_video
     from .task import ENV_ID
 
+    video = check_video_path(video)
     env_kwargs = dict(env_kwargs or {})
     policy = policy_named(policy_name, env_kwargs)
     env = gym.make(ENV_ID, render_mode="rgb_array", render_size=tuple(size), **env_kwargs)

@@ -64,6 +64,21 @@ def test_evaluate_baseline_json(tmp_path, capsys):
     assert "safe" in capsys.readouterr().out.lower()
 
 
+def test_bad_output_paths_are_refused_before_any_episode(tmp_path, capsys, monkeypatch):
+    import alhat_mj.evaluation as evaluation
+
+    def no_episodes(*args, **kwargs):
+        raise AssertionError("an episode ran before the output path was checked")
+
+    monkeypatch.setattr(evaluation, "evaluate", no_episodes)
+    assert main(["evaluate", "--policy", "straight", "--json", str(tmp_path)]) == 2
+    assert "is a folder" in capsys.readouterr().err
+    monkeypatch.setattr("alhat_mj.rendering.record_episode", no_episodes)
+    assert main(["render", "--policy", "straight", "--out", str(tmp_path / "x.webm")]) == 2
+    assert "suffix must be one of" in capsys.readouterr().err
+    assert not (tmp_path / "x.webm").exists()
+
+
 def test_evaluate_unknown_policy_one_line(capsys):
     assert main(["evaluate", "--policy", "autopilot", "--episodes", "1"]) == 2
     err = capsys.readouterr().err.strip()

@@ -273,6 +273,28 @@ def test_divergence_raises_with_time_and_quantity():
         sim.step(1)
 
 
+def test_divergence_in_a_long_step_names_the_step_and_stops_there(capfd, monkeypatch):
+    """500 steps from t = 2 s whose state is broken at t = 3 s: the error names the step from
+    3 s (not the batch's start), and MuJoCo warns once, not at every later step."""
+    import mujoco
+
+    sim = FlightModel()
+    sim.step(100)
+    t_bad = sim.time + 1.0
+    real = mujoco.mj_step
+
+    def breaking_step(m, d):
+        if d.time >= t_bad - 1e-9:
+            d.qvel[4] = math.nan
+        real(m, d)
+
+    monkeypatch.setattr(mujoco, "mj_step", breaking_step)
+    t = f"{t_bad:.3f}".replace(".", r"\.")
+    with pytest.raises(SimulationDivergedError, match=rf"in the step from t={t} s"):
+        sim.step(500)
+    assert capfd.readouterr().out.count("WARNING") <= 1
+
+
 def test_timestep_convergence():
     """The default RK4 step is accurate: a 40 s manoeuvring flight ends within 0.5 m of the
     same flight at an eighth of the step, and the steady turn figures agree to 1e-6."""

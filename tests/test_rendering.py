@@ -110,6 +110,15 @@ def test_write_video_frame_count(short, tmp_path):
     assert frames[0].shape == expected
 
 
+def test_gif_and_unknown_video_formats(short, tmp_path):
+    gif = rendering.write_video(short, tmp_path / "episode.gif")
+    assert gif.read_bytes()[:6] in (b"GIF87a", b"GIF89a")
+    with pytest.raises(ValueError, match=r"'.*x\.webm': the suffix must be one of \['\.gif', "
+                                         r"'\.mp4'\]"):
+        rendering.write_video(short, tmp_path / "x.webm")
+    assert list(tmp_path.iterdir()) == [gif]          # no partial or empty file left
+
+
 def test_write_video_without_frames_is_clear_error(landed, tmp_path):
     with pytest.raises(ValueError, match="no video frames"):
         rendering.write_video(landed, tmp_path / "x.mp4")

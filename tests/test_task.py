@@ -194,6 +194,9 @@ def test_actions_clipped_and_counted_non_finite_refused():
     "kwargs, name",
     [
         (dict(n_hazards=-1), "n_hazards"),
+        (dict(n_hazards=100_000), r"n_hazards must be an integer in \[0, 1000\], got 100000"),
+        (dict(random="abc"), r"random must be None, a seed .* got 'abc'"),
+        (dict(random=-3), "random must be"),
         (dict(world_half_extent=0.0), "world_half_extent"),
         (dict(world_half_extent=-5.0), "world_half_extent"),
         (dict(image_size=(8, 64)), "image_size"),

@@ -145,13 +145,20 @@ class FlightModel:
         self.data.ctrl[self._ctrl[1]] = right
 
     def step(self, n: int = 1) -> None:
-        """Advance ``n`` physics steps; raise ``SimulationDivergedError`` on divergence."""
+        """Advance ``n`` physics steps; raise ``SimulationDivergedError`` on divergence, at the
+        first step that diverged (MuJoCo would reset the state and go on, warning every
+        step)."""
         m, d = self.model, self.data
-        t0 = d.time
+        unstable = [d.warning[int(k)] for k in _UNSTABLE]
         warn0 = [d.warning[i].number for i in range(mujoco.mjtWarning.mjNWARNING)]
+        count0 = sum(w.number for w in unstable)
+        t0 = d.time
         with callbacks.installed():
             for _ in range(n):
+                t0 = d.time
                 mujoco.mj_step(m, d)
+                if sum(w.number for w in unstable) != count0:
+                    break
         warn1 = [d.warning[i].number for i in range(mujoco.mjtWarning.mjNWARNING)]
         if warn1 != warn0:
             raise SimulationDivergedError(
@@ -160,7 +167,7 @@ class FlightModel:
                     for i in range(len(warn0))
                     if warn1[i] != warn0[i]
                 )
-                + f", while stepping from t={t0:.3f} s (MuJoCo reset the state: it is no "
+                + f", in the step from t={t0:.3f} s (MuJoCo reset the state: it is no "
                 f"longer valid)"
             )
         s = float(d.qpos.sum() + d.qvel.sum())
@@ -291,6 +298,11 @@ QPOS_LABELS = (
     + tuple(f"canopy quaternion [{i}]" for i in range(4))
     + tuple(f"payload quaternion [{i}]" for i in range(4))
 )
+
+
+#: the MuJoCo warnings of an unstable simulation (it resets the state when they fire)
+_UNSTABLE = (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQPOS,
+             mujoco.mjtWarning.mjWARN_BADQVEL)
 
 
 def _describe_warning(kind: int, info: int) -> str:

@@ -38,7 +38,7 @@ CONDITIONS = {
 class TaskConfig:
     """Parameters of the landing task; defaults from paper Table 1 where it gives them.
 
-    n_hazards            N_h, number of ellipse hazards (Table 1: 75)
+    n_hazards            N_h, number of ellipse hazards (Table 1: 75; at most MAX_HAZARDS)
     semi_axis_range      (min, max) of the semi-axes a, b [m] (Table 1: 10, 40)
     world_half_extent    W: the world is [-W, W]^2 [m] (Table 1 "250 x 250", read as W)
     image_size           (V rows, U columns) of each frame [px] (default 64 x 64; >= 16)
@@ -188,10 +188,12 @@ def _real(test, why):
     return check
 
 
-def _count(minimum: int):
+def _count(minimum: int, maximum: int | None = None):
     def check(name, value):
-        if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
-            _fail(name, value, f"must be an integer >= {minimum}")
+        if (isinstance(value, bool) or not isinstance(value, int) or value < minimum
+                or (maximum is not None and value > maximum)):
+            bound = f">= {minimum}" if maximum is None else f"in [{minimum}, {maximum}]"
+            _fail(name, value, f"must be an integer {bound}")
     return check
 
 
@@ -240,8 +242,12 @@ def _wind(name, value):
     return wind
 
 
+#: the most hazards a task may have: Table 1 has 75, and 1000 of the largest ellipses cover the
+#: default world several times over (each is an MJCF geom: 100,000 took 605 s an episode)
+MAX_HAZARDS = 1000
+
 _FIELD_CHECKS = {
-    "n_hazards": _count(0),
+    "n_hazards": _count(0, MAX_HAZARDS),
     "semi_axis_range": _range,
     "spawn_height": _range,
     **{name: _real(lambda v: v > 0, "must be > 0") for name in (

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import collections
 import math
+import numbers
 
 import numpy as np
 from dm_control import mujoco as dm_mujoco
@@ -238,7 +239,19 @@ class HazardLanding(base.Task):
         return 0.0 if self.done else None
 
 
+def _check_random(random):
+    """``random`` as dm_control takes it: None, a seed or a ``numpy.random.RandomState``."""
+    if random is None or isinstance(random, np.random.RandomState):
+        return random
+    if isinstance(random, numbers.Integral) and not isinstance(random, bool) and (
+            0 <= random < 2 ** 32):
+        return int(random)
+    raise ValueError(f"task parameter random must be None, a seed (an integer in [0, 2**32)) "
+                     f"or a numpy.random.RandomState, got {random!r}")
+
+
 def _make(random, environment_kwargs, params=None, **task_kwargs):
+    random = _check_random(random)
     config = TaskConfig.from_kwargs(**task_kwargs)
     physics = Physics.from_task_config(config, params)
     task = HazardLanding(config, random=random)
