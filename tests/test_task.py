@@ -22,11 +22,11 @@ SMALL = dict(image_size=(32, 32))
 def run_episode_start(env, steps=25, seed_actions=0):
     rng = np.random.default_rng(seed_actions)
     ts = env.reset()
-    obs = [ts.observation["pixels"]]
+    obs = [ts.observation["frames"]]
     rewards = []
     for _ in range(steps):
         ts = env.step(rng.uniform(0, 1, size=2))
-        obs.append(ts.observation["pixels"])
+        obs.append(ts.observation["frames"])
         rewards.append(ts.reward)
         if ts.last():
             break
@@ -37,15 +37,15 @@ def run_episode_start(env, steps=25, seed_actions=0):
 class TestEveryTask:
     def test_specs_match_and_finite(self, domain, task):
         env = suite.load(domain, task, task_kwargs=dict(random=1, **SMALL))
-        spec = env.observation_spec()["pixels"]
+        spec = env.observation_spec()["frames"]
         ts = env.reset()
-        spec.validate(ts.observation["pixels"])
+        spec.validate(ts.observation["frames"])
         env.action_spec().validate(np.array([0.2, 0.9]))
         for _ in range(10):
             ts = env.step(np.array([0.3, 0.6]))
-            spec.validate(ts.observation["pixels"])
+            spec.validate(ts.observation["frames"])
             assert np.isfinite(ts.reward)
-        assert ts.observation["pixels"].dtype == np.uint8
+        assert ts.observation["frames"].dtype == np.uint8
 
     def test_deterministic_per_seed_and_resets_differ(self, domain, task):
         a = run_episode_start(suite.load(domain, task, task_kwargs=dict(random=5, **SMALL)))
@@ -54,22 +54,22 @@ class TestEveryTask:
             np.testing.assert_array_equal(x, y)
         assert a[1] == b[1]
         env = suite.load(domain, task, task_kwargs=dict(random=5, **SMALL))
-        first = env.reset().observation["pixels"]
+        first = env.reset().observation["frames"]
         hazards_first = env.task.hazards.centers.copy()
-        second = env.reset().observation["pixels"]
+        second = env.reset().observation["frames"]
         assert not np.array_equal(hazards_first, env.task.hazards.centers)
         assert not np.array_equal(first, second)
 
     def test_observations_not_aliased(self, domain, task):
         env = suite.load(domain, task, task_kwargs=dict(random=2, **SMALL))
         ts = env.reset()
-        first = ts.observation["pixels"]
+        first = ts.observation["frames"]
         keep = first.copy()
         for _ in range(30):
             ts = env.step(np.array([0.0, 1.0]))
         np.testing.assert_array_equal(first, keep)
-        assert ts.observation["pixels"] is not first
-        assert not np.shares_memory(ts.observation["pixels"], first)
+        assert ts.observation["frames"] is not first
+        assert not np.shares_memory(ts.observation["frames"], first)
 
     def test_reward_is_sum_of_info_terms(self, domain, task):
         env = suite.load(domain, task, task_kwargs=dict(random=3, **SMALL))
@@ -290,10 +290,10 @@ SEED_SCRIPT = """
 import hashlib, numpy as np
 from alhat_mj import suite
 env = suite.load("parafoil", "alhat", task_kwargs=dict(random=21, image_size=(32, 32)))
-ts = env.reset(); h = hashlib.sha256(ts.observation["pixels"].tobytes())
+ts = env.reset(); h = hashlib.sha256(ts.observation["frames"].tobytes())
 for _ in range(40):
     ts = env.step(np.array([0.1, 0.7]))
-    h.update(ts.observation["pixels"].tobytes())
+    h.update(ts.observation["frames"].tobytes())
     h.update(repr(ts.reward).encode())
 print(h.hexdigest())
 """
@@ -308,9 +308,9 @@ def test_seed_bit_identical_across_processes():
     ]
     env = suite.load("parafoil", "alhat", task_kwargs=dict(random=21, image_size=(32, 32)))
     ts = env.reset()
-    h = hashlib.sha256(ts.observation["pixels"].tobytes())
+    h = hashlib.sha256(ts.observation["frames"].tobytes())
     for _ in range(40):
         ts = env.step(np.array([0.1, 0.7]))
-        h.update(ts.observation["pixels"].tobytes())
+        h.update(ts.observation["frames"].tobytes())
         h.update(repr(ts.reward).encode())
     assert out[0] == out[1] == h.hexdigest()

@@ -70,6 +70,19 @@ class FlightModel:
         self._ball_qpos = m.joint(names.CONFLUENCE_JOINT).qposadr[0]
         self.reset()
 
+    def clone(self, model: mujoco.MjModel, data: mujoco.MjData) -> FlightModel:
+        """A flight model of the same parameters (randomised coefficients included),
+        configuration and wind that flies ``data`` — a copy of this model's state, such as
+        dm_control's ``physics.copy()`` makes — from that state (it is not reset)."""
+        qpos, qvel, act, time = (data.qpos.copy(), data.qvel.copy(), data.act.copy(), data.time)
+        ctrl = data.ctrl.copy()
+        new = FlightModel(self.params, self.config, model=model, data=data)
+        new.set_wind(self.wind)
+        data.qpos[:], data.qvel[:], data.act[:], data.ctrl[:] = qpos, qvel, act, ctrl
+        data.time = time
+        new._forward()
+        return new
+
     # -- life cycle -------------------------------------------------------------------------
     def reset(self, keyframe: str | None = names.TRIM_KEY, altitude: float | None = None) -> None:
         """Reset to ``keyframe`` (default: the trim state) or to ``qpos0`` if None.

@@ -31,4 +31,4 @@ TRIM_KEY = "trim"
 # added by the landing task's scene (alhat_mj.task.scene) to the flight model's MJCF
 AGENT_CAMERA = "agent"        # the down-looking camera of eq. 16
 HAZARD_PREFIX = "hazard_"     # hazard ellipse geoms hazard_000, hazard_001, ...
-HAZARD_GROUP = 3              # geom group of the hazard ellipses (the agent camera draws only it)
+HAZARD_GROUP = 0              # geom group of the hazards: drawn by default (viewer, renders)

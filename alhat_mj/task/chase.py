@@ -28,9 +28,7 @@ class ChaseCamera:
         self.camera.type = mujoco.mjtCamera.mjCAMERA_FREE
         self.camera.distance = distance
         self.camera.elevation = elevation
-        self.option = mujoco.MjvOption()
-        for g in range(len(self.option.geomgroup)):
-            self.option.geomgroup[g] = 1 if g <= 5 else 0    # 5: hazards culled by the agent camera
+        self.option = mujoco.MjvOption()          # the default groups: the hazards are drawn
 
     def render(self, data: mujoco.MjData, position, heading) -> np.ndarray:
         """RGB uint8 (height, width, 3) looking at the point 0.5 m above C."""

@@ -20,7 +20,7 @@ from ..physics.model import FlightConfig
 from ..physics.wind import SHEARS, TURBULENCE_W20
 from .reward import MASKS
 
-__all__ = ["TaskConfig", "BACKENDS", "OUTCOMES", "CONDITIONS"]
+__all__ = ["TaskConfig", "BACKENDS", "OUTCOMES", "CONDITIONS", "OBSERVATION_KEY"]
 
 BACKENDS = ("camera", "analytic")
 OUTCOMES = ("safe_landing", "hazard_landing", "flipped", "out_of_bounds", "time_limit")
@@ -33,6 +33,10 @@ CONDITIONS = {
                   aero_randomization=0.2),
 }
 
+
+#: the key of the frame stack in the dm_control task's observation dict (not "pixels", which
+#: dm_control's ``pixels.Wrapper`` adds for its own renders)
+OBSERVATION_KEY = "frames"
 
 @dataclass(frozen=True)
 class TaskConfig:

@@ -55,6 +55,8 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 
+from .config import OBSERVATION_KEY
+
 __all__ = ["ParafoilALHATEnv", "ENV_ID", "ENV_IDS"]
 
 ENV_ID = "alhat_mj/ParafoilALHAT-v0"
@@ -97,7 +99,7 @@ class ParafoilALHATEnv(gym.Env):
             self._seeded = True
         ts = self._env.reset()
         self._needs_reset = False
-        return ts.observation["pixels"], self._info()
+        return ts.observation[OBSERVATION_KEY], self._info()
 
     def step(self, action):
         if self._needs_reset:
@@ -111,7 +113,7 @@ class ParafoilALHATEnv(gym.Env):
         if ts.last():
             self._needs_reset = True
             info["is_success"] = info.get("outcome") == "safe_landing"
-        return ts.observation["pixels"], float(ts.reward), terminated, truncated, info
+        return ts.observation[OBSERVATION_KEY], float(ts.reward), terminated, truncated, info
 
     def render(self):
         if self.render_mode != "rgb_array":

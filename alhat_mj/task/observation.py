@@ -120,15 +120,18 @@ class MujocoCamera:
     """The down-looking camera rendered by MuJoCo (segmentation) at ``size`` = (V, U) pixels.
 
     ``camera_id`` is a world-fixed camera whose pose is written into ``data.cam_xpos`` /
-    ``cam_xmat`` before each render; ``hazard_geoms`` the ids of the hazard geoms; only the
-    geom groups in ``groups`` are drawn: the hazards alone (group 3), so there is no ground
-    plane to depth-fight with and every drawn pixel is hazard."""
+    ``cam_xmat`` before each render; ``hazard_geoms`` the ids of the hazard geoms.  Only the
+    hazards that can reach the footprint are drawn, so there is no ground plane to depth-fight
+    with and every drawn pixel is hazard: for the render alone they are put in ``AGENT_GROUP``
+    and every other geom in ``CULLED_GROUP``, and the model's geom groups are restored right
+    after, so that other cameras (viewer, chase view, ``physics.render``) see the model as
+    it is."""
 
-    #: geom group that hazards out of the camera's footprint are moved to for a frame
-    CULLED_GROUP = 5
+    #: geom groups used during the agent camera's render only (drawn / not drawn)
+    AGENT_GROUP, CULLED_GROUP = 3, 5
 
     def __init__(self, model: mujoco.MjModel, size: tuple[int, int], camera_id: int,
-                 hazard_geoms: tuple[int, int], groups=(3,), fovy_deg: float = 60.0):
+                 hazard_geoms: tuple[int, int], fovy_deg: float = 60.0):
         rows, cols = size
         self.model = model
         self.size = size
@@ -138,14 +141,14 @@ class MujocoCamera:
         self.renderer.enable_segmentation_rendering()
         self.option = mujoco.MjvOption()
         for g in range(len(self.option.geomgroup)):
-            self.option.geomgroup[g] = 1 if g in groups else 0
+            self.option.geomgroup[g] = 1 if g == self.AGENT_GROUP else 0
         # nothing else is drawn: the vehicle's sites sit at C, i.e. at the camera, and drawn
         # (groups 0-2 are on by default) they occlude a wedge of the frame (the camera-analytic
         # agreement test of tests/test_task.py fails then)
         for other in (self.option.sitegroup, self.option.jointgroup, self.option.tendongroup,
                       self.option.actuatorgroup, self.option.flexgroup, self.option.skingroup):
             other[:] = 0
-        self.group = groups[0]
+        self._groups = np.full(model.ngeom, self.CULLED_GROUP, dtype=model.geom_group.dtype)
         # footprint half-diagonal per metre of height, for culling far hazards
         self._reach = footprint_reach(size, fovy_deg)
 
@@ -156,15 +159,21 @@ class MujocoCamera:
         # camera axes (columns): x = image right, y = image up = ahead, z = up (looks down -z)
         data.cam_xmat[self.camera_id] = (ay, ax, 0.0, -ax, ay, 0.0, 0.0, 0.0, 1.0)
         # draw only the hazards that can reach the footprint (the same test as the analytic
-        # backend's culling): moving the others to a hidden group saves most of the render
+        # backend's culling): leaving the others out saves most of the render
         m = self.model
         first, last = self.first, self.last
+        groups = self._groups
         if last > first:
             centers = m.geom_pos[first:last, 0:2]
             dist = np.hypot(centers[:, 0] - x, centers[:, 1] - y)
             near = dist <= h * self._reach + m.geom_rbound[first:last]
-            m.geom_group[first:last] = np.where(near, self.group, self.CULLED_GROUP)
-        self.renderer.update_scene(data, camera=self.camera_id, scene_option=self.option)
+            groups[first:last] = np.where(near, self.AGENT_GROUP, self.CULLED_GROUP)
+        saved = m.geom_group.copy()
+        m.geom_group[:] = groups
+        try:
+            self.renderer.update_scene(data, camera=self.camera_id, scene_option=self.option)
+        finally:
+            m.geom_group[:] = saved
         seg = self.renderer.render()
         ids, types = seg[..., 0], seg[..., 1]
         return (types == _GEOM) & (ids >= self.first) & (ids < self.last)

@@ -1,7 +1,8 @@
 """Parafoil domain in the dm_control suite pattern: ``Physics``, the ``HazardLanding`` task
 (paper section III, eqs. 14–22) and the ``SUITE`` of its tasks.
 
-Observation: ``{"pixels": uint8 (n_o, V, U)}``, the last n_o eq. 16 frames stacked on the
+Observation: ``{"frames": uint8 (n_o, V, U)}`` (``OBSERVATION_KEY``; not "pixels", which
+dm_control's ``pixels.Wrapper`` adds for its own renders), the last n_o eq. 16 frames stacked on the
 channel axis (eq. 17).  Action: (left, right) brake commands in [0, 1] (clipped; non-finite
 values raise ``ValueError``).  Reward: eq. 20 (logistic of the weighted hazard measure r_bar of
 the latest frame), replaced per eq. 22 by r_fail for a touchdown in a hazard and by r_fail/10
@@ -33,7 +34,7 @@ from dm_env import specs
 from ...physics import callbacks, names
 from ...physics.flight import FlightModel, euler_frd
 from ...physics.params import ParafoilParams
-from ..config import TaskConfig
+from ..config import OBSERVATION_KEY, TaskConfig
 from ..hazards import HazardField
 from ..observation import AnalyticCamera, FrameStack, MujocoCamera, frame_from_mask, heading_vector
 from ..reward import hazard_measure, logistic, mask
@@ -46,10 +47,26 @@ from ..scene import (
     sample_wind,
 )
 
-__all__ = ["SUITE", "Physics", "HazardLanding", "alhat", "alhat_analytic", "alhat_breezy",
-           "alhat_windy"]
+__all__ = ["SUITE", "OBSERVATION_KEY", "Environment", "Physics", "HazardLanding", "alhat",
+           "alhat_analytic", "alhat_breezy", "alhat_windy"]
 
 SUITE = containers.TaggedTasks()
+
+
+class Environment(control.Environment):
+    """dm_control's ``Environment``; with ``flat_observation`` its spec is the flattened one
+    (``control.Environment`` returns a task's own spec unflattened, so spec and observations
+    disagreed)."""
+
+    def observation_spec(self):
+        spec = super().observation_spec()
+        if not self._flat_observation:
+            return spec
+        size = sum(int(np.prod(s.shape)) for s in spec.values())
+        dtypes = {np.dtype(s.dtype) for s in spec.values()}
+        dtype = dtypes.pop() if len(dtypes) == 1 else np.float64
+        return collections.OrderedDict({control.FLAT_OBSERVATION_KEY: specs.Array(
+            (size,), dtype, name=control.FLAT_OBSERVATION_KEY)})
 
 
 class Physics(dm_mujoco.Physics):
@@ -69,6 +86,13 @@ class Physics(dm_mujoco.Physics):
 
     def step(self, nstep: int = 1) -> None:
         self.flight.step(nstep)
+
+    def copy(self, share_model: bool = False) -> Physics:
+        """A copy of the state (dm_control's ``Physics.copy``) that flies on by itself, with
+        the same flight model (parameters, coefficients, wind): for planners and MPC."""
+        new = super().copy(share_model=share_model)
+        new.flight = self.flight.clone(new.model.ptr, new.data.ptr)
+        return new
 
     def forward(self) -> None:
         with callbacks.installed():
@@ -133,8 +157,8 @@ class HazardLanding(base.Task):
 
     def observation_spec(self, physics):
         rows, cols = self.config.image_size
-        return collections.OrderedDict(pixels=specs.BoundedArray(
-            (self.config.frame_stack, rows, cols), np.uint8, 0, 255, name="pixels"))
+        return collections.OrderedDict({OBSERVATION_KEY: specs.BoundedArray(
+            (self.config.frame_stack, rows, cols), np.uint8, 0, 255, name=OBSERVATION_KEY)})
 
     # -- episode ----------------------------------------------------------------------------
     def initialize_episode(self, physics: Physics) -> None:
@@ -230,7 +254,7 @@ class HazardLanding(base.Task):
         return frame_from_mask(hazard, c[2] / self.initial_height, self.config.eta)
 
     def get_observation(self, physics):
-        return collections.OrderedDict(pixels=self.stack.observation())
+        return collections.OrderedDict({OBSERVATION_KEY: self.stack.observation()})
 
     def get_reward(self, physics) -> float:
         return float(self.info["shaping"] + self.info["penalty"])
@@ -257,7 +281,7 @@ def _make(random, environment_kwargs, params=None, **task_kwargs):
     task = HazardLanding(config, random=random)
     kwargs = dict(environment_kwargs or {})
     kwargs.setdefault("time_limit", config.time_limit)
-    return control.Environment(physics, task, control_timestep=config.control_timestep, **kwargs)
+    return Environment(physics, task, control_timestep=config.control_timestep, **kwargs)
 
 
 @SUITE.add("benchmark")
