@@ -26,46 +26,47 @@ __all__ = ["wilson_interval", "mcnemar_exact", "paired_comparison", "EpisodeReco
            "EvaluationResult", "evaluate", "format_table"]
 
 
-def wilson_interval(successes: int, n: int, z: float = 1.959964) -> tuple[float, float]:
-    """Wilson score interval of a binomial proportion (Wilson 1927):
+def wilson_interval(successes: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
+    """Wilson score interval of a binomial proportion (Wilson 1927), from
+    ``scipy.stats.binomtest(successes, n).proportion_ci(confidence, method="wilson")``:
 
         centre = (p + z^2 / 2n) / (1 + z^2 / n),
-        half   = z / (1 + z^2 / n) * sqrt(p (1 - p) / n + z^2 / 4n^2),   p = successes / n;
+        half   = z / (1 + z^2 / n) * sqrt(p (1 - p) / n + z^2 / 4n^2),   p = successes / n,
 
-    returns (centre - half, centre + half), clipped to [0, 1] (exactly 0 at 0 successes and
-    1 at n).  z = 1.959964: 95%.
+    z the two-sided normal quantile of ``confidence`` (1.959964 for 95 %); (low, high) in
+    [0, 1], exactly 0 at 0 successes and 1 at n.
     """
+    from scipy.stats import binomtest
+
     if isinstance(n, bool) or not isinstance(n, numbers.Integral) or n <= 0:
         raise ValueError(f"wilson_interval: n must be a positive integer, got {n!r}")
     if (isinstance(successes, bool) or not isinstance(successes, numbers.Integral)
             or not 0 <= successes <= n):
         raise ValueError(f"wilson_interval: successes must be an integer in [0, n={n}], "
                          f"got {successes!r}")
-    if isinstance(z, bool) or not isinstance(z, numbers.Real) or not (math.isfinite(z) and z > 0):
-        raise ValueError(f"wilson_interval: z must be a positive number, got {z!r}")
-    p = successes / n
-    denom = 1.0 + z * z / n
-    centre = (p + z * z / (2.0 * n)) / denom
-    half = z / denom * math.sqrt(p * (1.0 - p) / n + z * z / (4.0 * n * n))
-    # the bounds at 0 and n successes are exactly 0 and 1 (no rounding off them)
-    low = 0.0 if successes == 0 else max(0.0, centre - half)
-    high = 1.0 if successes == n else min(1.0, centre + half)
+    if (isinstance(confidence, bool) or not isinstance(confidence, numbers.Real)
+            or not 0 < confidence < 1):
+        raise ValueError(f"wilson_interval: confidence must be in (0, 1), got {confidence!r}")
+    ci = binomtest(int(successes), int(n)).proportion_ci(float(confidence), method="wilson")
+    low = 0.0 if successes == 0 else max(0.0, float(ci.low))
+    high = 1.0 if successes == n else min(1.0, float(ci.high))
     return low, high
 
 
 def mcnemar_exact(b: int, c: int) -> float:
     """Two-sided exact McNemar test (McNemar 1947; the exact binomial form): the p-value of
     ``b`` and ``c`` discordant pairs (episodes only the first, only the second policy landed
-    safely) under "either is equally likely", 2 P(X <= min(b, c)), X ~ Binomial(b + c, 1/2),
-    capped at 1; 1 when there is no discordant pair."""
+    safely) under "either is equally likely", i.e. the two-sided exact binomial test of b
+    successes in b + c trials at 1/2 (``scipy.stats.binomtest``; 2 P(X <= min(b, c)) capped at
+    1); 1 when there is no discordant pair."""
+    from scipy.stats import binomtest
+
     for name, v in (("b", b), ("c", c)):
         if isinstance(v, bool) or not isinstance(v, numbers.Integral) or v < 0:
             raise ValueError(f"mcnemar_exact: {name} must be an integer >= 0, got {v!r}")
-    n = b + c
-    if n == 0:
+    if b + c == 0:
         return 1.0
-    tail = sum(math.comb(n, k) for k in range(min(b, c) + 1)) / 2.0 ** n
-    return min(1.0, 2.0 * tail)
+    return float(binomtest(int(b), int(b + c), 0.5).pvalue)
 
 
 def paired_comparison(first, second) -> dict:

@@ -157,7 +157,7 @@ def run_results(policy_dir: Path | None, episodes: int = TEST.count, seed: int =
         "",
         table,
         "",
-        _differences({r.policy: r.summary() for r in results}, results[-1].summary()),
+        _differences({r.policy: r for r in results}, results[-1]),
     ]
     meta_file = Path(policy_dir) / "metadata.json"
     meta = json.loads(meta_file.read_text()) if meta_file.is_file() else {}
@@ -224,11 +224,15 @@ def _evaluate_all(names, episodes: int, seed: int, out: Path, progress: bool, en
     return results
 
 
-def _differences(by: dict, sac: dict) -> str:
-    """The sentence of safe-landing differences under the table [percentage points]."""
+def _differences(by: dict, sac) -> str:
+    """The sentence of safe-landing differences under the table [percentage points], each
+    with the exact McNemar p-value of the paired outcomes on the shared seeds (``by``: the
+    ``EvaluationResult`` of each policy name; ``sac``: the SAC policy's)."""
+    from .evaluation import paired_comparison
 
     def diff(a, b):
-        return f"{100 * (a['safe_landing'] - b['safe_landing']):+.1f}"
+        r = paired_comparison(a, b)
+        return f"{r['difference_pp']:+.1f} (exact McNemar p = {r['mcnemar_p']:.2g})"
 
     vf = by["vector-field"]
     return (

@@ -55,18 +55,27 @@ def _wilson_by_formula(k, n, z=1.959964):
 def test_wilson_interval_matches_formula(k, n):
     low, high = wilson_interval(k, n)
     lo_ref, hi_ref = _wilson_by_formula(k, n)
-    assert low == pytest.approx(max(lo_ref, 0.0), abs=1e-12)
-    assert high == pytest.approx(min(hi_ref, 1.0), abs=1e-12)
+    assert low == pytest.approx(max(lo_ref, 0.0), abs=1e-8)       # z = 1.959964 vs exact
+    assert high == pytest.approx(min(hi_ref, 1.0), abs=1e-8)
     assert 0.0 <= low <= k / n <= high <= 1.0
+
+
+def test_wilson_interval_is_the_formula_to_six_decimals_for_every_count():
+    for n in (1, 7, 50, 200):
+        for k in range(n + 1):
+            lo_ref, hi_ref = _wilson_by_formula(k, n)
+            low, high = wilson_interval(k, n)
+            assert abs(low - max(lo_ref, 0.0)) < 5e-7
+            assert abs(high - min(hi_ref, 1.0)) < 5e-7
 
 
 def test_wilson_interval_known_values():
     # z^2 = 3.841459: 0/10 -> [0, z^2 / (n + z^2)]; 5/10 -> 0.5 -+ z sqrt(n/4 + z^2/4) / (n + z^2)
     z2 = 1.959964 ** 2
-    assert wilson_interval(0, 10) == pytest.approx((0.0, z2 / (10 + z2)))       # (0, 0.2775)
-    assert wilson_interval(10, 10) == pytest.approx((10 / (10 + z2), 1.0))      # (0.7225, 1)
+    assert wilson_interval(0, 10) == pytest.approx((0.0, z2 / (10 + z2)), abs=1e-8)  # (0, 0.2775)
+    assert wilson_interval(10, 10) == pytest.approx((10 / (10 + z2), 1.0), abs=1e-8)
     half = 1.959964 * math.sqrt(10 / 4 + z2 / 4) / (10 + z2)
-    assert wilson_interval(5, 10) == pytest.approx((0.5 - half, 0.5 + half))    # (0.2366, 0.7634)
+    assert wilson_interval(5, 10) == pytest.approx((0.5 - half, 0.5 + half), abs=1e-8)
     assert wilson_interval(5, 10) == pytest.approx((0.23659, 0.76341), abs=1e-5)
 
 

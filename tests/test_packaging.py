@@ -32,9 +32,17 @@ def test_the_package_list_is_the_subpackages_on_disk():
 def installed(tmp_path_factory):
     """A virtualenv with the wheel installed (no dependencies: those of this environment are
     put on its path by a .pth file, without this checkout's editable install)."""
+    import shutil
+
     tmp = tmp_path_factory.mktemp("wheel")
+    src = tmp / "src"                   # a copy: the build writes build/ into its source tree
+    for part in ("alhat_mj", "models", "policies", "training/configs"):
+        shutil.copytree(ROOT / part, src / part,
+                        ignore=shutil.ignore_patterns("__pycache__", "robustness.json"))
+    for part in ("pyproject.toml", "README.md", "LICENSE"):
+        shutil.copy(ROOT / part, src / part)
     subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation",
-                    "-q", str(ROOT), "-w", str(tmp / "dist")], check=True, timeout=600,
+                    "-q", str(src), "-w", str(tmp / "dist")], check=True, timeout=600,
                    capture_output=True)
     (wheel,) = (tmp / "dist").glob("alhat_mj-*.whl")
     venv = tmp / "venv"

@@ -101,3 +101,29 @@ def test_weights_saved_with_another_header_are_refused(copy):
     _edit_metadata(copy, lambda m: m["weights"].update(sha256=sha256(weights)))
     with pytest.raises(PolicyLoadError, match=r"\['pool'\]"):
         load_policy(copy)
+
+
+def test_the_wrapped_registered_env_takes_stock_sb3_predict_and_acts_like_the_agent():
+    """``agent.wrap(env)`` + ``agent.model.predict`` fly the same episode as the agent in
+    ``evaluate`` (the analytic backend gives the frames faster)."""
+    import gymnasium as gym
+    import numpy as np
+
+    from alhat_mj import ENV_ID
+
+    kwargs = {"observation_backend": "analytic"}
+    agent = load_policy(None, kwargs)
+    env = agent.wrap(gym.make(ENV_ID, **kwargs))
+    assert env.observation_space == agent.model.observation_space
+    obs, _ = env.reset(seed=1001)
+    done = False
+    while not done:
+        action, _ = agent.model.predict(obs, deterministic=True)
+        assert env.action_space.contains(np.asarray(action, np.float32))
+        obs, _, terminated, truncated, info = env.step(action)
+        done = terminated or truncated
+    record = evaluate(agent, episodes=1, seed=1001, env_kwargs=kwargs, progress=False).records[0]
+    assert info["outcome"] == record.outcome
+    assert info["touchdown_position"] == pytest.approx(record.touchdown_position, abs=1e-9)
+    with pytest.raises(ValueError, match="shape"):
+        agent.wrap(gym.make(ENV_ID, image_size=(32, 32)))

@@ -42,6 +42,27 @@ class SACAgent:
         self._count = 0
         self._action = None
 
+    def wrap(self, env: gym.Env) -> gym.Env:
+        """``env`` (the registered env, or one made with the same task parameters) as the
+        network sees it: ``view.AgentObservation`` with a fresh copy of this agent's view, so
+        that stock stable-baselines3 code works on it::
+
+            agent = load_policy()
+            env = agent.wrap(gym.make("alhat_mj/ParafoilALHAT-v0"))
+            obs, _ = env.reset(seed=1000)
+            action, _ = agent.model.predict(obs, deterministic=True)   # brakes in [0, 1]
+            obs, reward, terminated, truncated, info = env.step(action)  # held 0.2 s
+        """
+        import copy
+
+        from .view import AgentObservation
+        view = copy.deepcopy(self.view)
+        if tuple(env.observation_space.shape) != tuple(view.frame_space.shape):
+            raise ValueError(f"wrap: the env gives observations of shape "
+                             f"{tuple(env.observation_space.shape)}, the agent was trained on "
+                             f"{tuple(view.frame_space.shape)}")
+        return AgentObservation(env, view)
+
     def reset(self, env=None, repeat: int | None = None) -> None:
         """Forget the episode (``env`` and ``repeat`` are not read: the view counts)."""
         self._count = 0

@@ -67,13 +67,15 @@ class FrameHistory:
 class AgentView:
     """What the agent sees of env frame stacks from ``frame_space``: ``reset(obs)`` after each
     env reset, ``push(obs)`` after every env step, ``observation(obs)`` at a decision (the
-    memory's frames in front of ``obs``, pooled).  ``observation_space``: the agent's."""
+    memory's frames in front of ``obs``, pooled).  ``observation_space``: the agent's;
+    ``frame_space``: the env's it takes."""
 
     def __init__(self, frame_space: gym.spaces.Box, history=(), pool: int = 1,
                  action_repeat: int = 1):
         c, h, w = frame_space.shape
         if h % pool or w % pool:
             raise ValueError(f"pool factor {pool} must divide the image size {h} x {w}")
+        self.frame_space = frame_space
         self.history = FrameHistory(history)
         self.pool = int(pool)
         self.action_repeat = int(action_repeat)
