@@ -7,6 +7,9 @@ never an absolute number against a threshold.
 
 from __future__ import annotations
 
+import contextlib
+import dataclasses
+import os
 import platform
 import statistics
 import time
@@ -24,9 +27,43 @@ def _time_per_call(fn, n: int) -> float:
     return (time.perf_counter() - t0) / n
 
 
+def _implementations() -> tuple[str, ...]:
+    """The passive-callback implementations that can run here (native first)."""
+    from .physics.native import available
+    return ("native", "python") if available()[0] else ("python",)
+
+
+@contextlib.contextmanager
+def _callback(choice: str):
+    """Every flight model built inside the block uses the ``choice`` implementation."""
+    old = os.environ.get("ALHAT_CALLBACK")
+    os.environ["ALHAT_CALLBACK"] = choice
+    try:
+        yield
+    finally:
+        if old is None:
+            os.environ.pop("ALHAT_CALLBACK", None)
+        else:
+            os.environ["ALHAT_CALLBACK"] = old
+
+
 def physics_bench(steps: int = 2000, repeats: int = 5, config: FlightConfig | None = None) -> dict:
-    """µs per physics step of the full model and of a bare ``mj_step`` of the same MJCF."""
+    """µs per physics step of the full model with each callback implementation (native and
+    Python, in the same run) and of a bare ``mj_step`` of the same MJCF; the top-level figures
+    are those of the implementation ``FlightConfig`` chooses by default (native where it
+    builds)."""
     config = config if config is not None else FlightConfig(scene=False)
+    out = {}
+    for impl in _implementations():
+        out[impl] = _physics_one(steps, repeats, dataclasses.replace(config, callback=impl))
+    default = out[_implementations()[0]]
+    result = dict(default, implementations=out)
+    if "python" in out and "native" in out:
+        result["python_over_native"] = out["python"]["full_step_us"] / out["native"]["full_step_us"]
+    return result
+
+
+def _physics_one(steps: int, repeats: int, config: FlightConfig) -> dict:
     sim = FlightModel(config=config)
     bare_model = sim.model            # the same compiled MJCF, stepped with no callback
     bare_data = mujoco.MjData(bare_model)
@@ -61,6 +98,7 @@ def physics_bench(steps: int = 2000, repeats: int = 5, config: FlightConfig | No
     ref_us = statistics.median(t_ref) * 1e6
     sim.close()
     return {
+        "callback": config.callback,
         "integrator": config.integrator,
         "timestep_s": config.timestep,
         "full_step_us": full_us,
@@ -73,6 +111,26 @@ def physics_bench(steps: int = 2000, repeats: int = 5, config: FlightConfig | No
 
 
 def task_bench(steps: int = 600, repeats: int = 3) -> dict:
+    """``_task_one`` for each callback implementation (native and Python, in the same run);
+    the top-level figures are the default implementation's, with the limit of this machine:
+    ``n_substeps`` bare ``mj_step`` plus one frame per env step."""
+    out = {}
+    for impl in _implementations():
+        with _callback(impl):
+            out[impl] = _task_one(steps, repeats)
+    result = dict(out[_implementations()[0]], implementations=out)
+    bare_us = physics_bench(steps=500, repeats=3)["bare_step_us"]
+    from .task import TaskConfig
+    n_sub = TaskConfig().n_substeps
+    for backend, frame_ms in (("camera", result["render_ms_per_frame"]),
+                              ("analytic", result["analytic_frame_ms"])):
+        limit = 1.0 / (n_sub * bare_us * 1e-6 + frame_ms * 1e-3)
+        result[f"limit_steps_per_s_{backend}"] = limit
+        result[f"{backend}_of_limit"] = result[f"env_steps_per_s_{backend}"] / limit
+    return result
+
+
+def _task_one(steps: int, repeats: int) -> dict:
     """Env steps per second with each observation backend (default task settings, random
     brakes, resets included) and where a camera-backend step spends its time."""
     import numpy as np
@@ -219,19 +277,28 @@ def format_text(result: dict) -> str:
     lines = []
     if "physics" in result:
         p = result["physics"]
-        lines += [f"physics ({p['integrator']}, dt = {p['timestep_s'] * 1e3:.1f} ms)",
-                  f"  full model step          {p['full_step_us']:8.1f} us",
-                  f"  bare mj_step, same MJCF  {p['bare_step_us']:8.1f} us",
-                  f"  ratio full / bare        {p['full_over_bare']:8.2f}",
+        lines.append(f"physics ({p['integrator']}, dt = {p['timestep_s'] * 1e3:.1f} ms)")
+        for impl, q in p.get("implementations", {p.get("callback", "?"): p}).items():
+            lines += [f"  full model step, {impl:6s}  {q['full_step_us']:8.1f} us "
+                      f"(x{q['full_over_bare']:.2f} the bare step)"]
+        lines += [f"  bare mj_step, same MJCF  {p['bare_step_us']:8.1f} us",
                   f"  physics s per wall s     {p['physics_seconds_per_wall_second']:8.1f}",
                   f"  reference engine step    {p['reference_step_us']:8.1f} us "
                   f"({p['reference_over_full']:.1f}x the MuJoCo model)"]
     if "task" in result:
         t = result["task"]
         lines += [f"landing task ({t['image_size'][0]}x{t['image_size'][1]} frames, "
-                  f"{t['n_hazards']} hazards)",
-                  f"  env steps/s, camera      {t['env_steps_per_s_camera']:8.0f}",
-                  f"  env steps/s, analytic    {t['env_steps_per_s_analytic']:8.0f}",
+                  f"{t['n_hazards']} hazards)"]
+        for impl, q in t.get("implementations", {}).items():
+            lines.append(f"  env steps/s, {impl:6s}     camera {q['env_steps_per_s_camera']:6.0f}, "
+                         f"analytic {q['env_steps_per_s_analytic']:6.0f}")
+        lines += [f"  env steps/s, camera      {t['env_steps_per_s_camera']:8.0f}"
+                  + (f" ({t['camera_of_limit']:.0%} of the limit "
+                     f"{t['limit_steps_per_s_camera']:.0f})" if "camera_of_limit" in t else ""),
+                  f"  env steps/s, analytic    {t['env_steps_per_s_analytic']:8.0f}"
+                  + (f" ({t['analytic_of_limit']:.0%} of the limit "
+                     f"{t['limit_steps_per_s_analytic']:.0f})" if "analytic_of_limit" in t
+                     else ""),
                   f"  camera / analytic cost   {t['camera_over_analytic_step_cost']:8.2f}",
                   f"  render ms per frame      {t['render_ms_per_frame']:8.2f} "
                   f"(analytic frame {t['analytic_frame_ms']:.2f} ms)",

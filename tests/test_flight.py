@@ -283,10 +283,11 @@ def test_divergence_in_a_long_step_names_the_step_and_stops_there(capfd, monkeyp
     t_bad = sim.time + 1.0
     real = mujoco.mj_step
 
-    def breaking_step(m, d):
-        if d.time >= t_bad - 1e-9:
-            d.qvel[4] = math.nan
-        real(m, d)
+    def breaking_step(m, d, nstep=1):
+        for _ in range(nstep):
+            if abs(d.time - t_bad) < 1e-9:
+                d.qvel[4] = math.nan
+            real(m, d)
 
     monkeypatch.setattr(mujoco, "mj_step", breaking_step)
     t = f"{t_bad:.3f}".replace(".", r"\.")
@@ -313,3 +314,8 @@ def test_timestep_convergence():
     coarse, fine = (glide((0.0, 1.0), duration=30.0, timestep=step)[0] for step in (dt, dt / 8))
     assert coarse.turn_rate == pytest.approx(fine.turn_rate, rel=1e-6)
     assert coarse.sink_rate == pytest.approx(fine.sink_rate, rel=1e-6)
+
+
+def test_the_physics_tests_run_with_the_implementation_they_name(flight_callback):
+    """tests/conftest.py runs this module once per callback implementation."""
+    assert FlightModel().callback == flight_callback

@@ -5,6 +5,11 @@ the process (docs/platform.md).  This module installs a single dispatcher that l
 the address of the ``MjData`` it is handed; data nobody registered pass through untouched, so
 several models in one process do not affect each other.
 
+When every registered handler is compiled (``physics.native``), the C dispatcher is installed
+instead and MuJoCo calls it with no Python in the loop; a Python handler beside them, or a
+callback someone else installed, brings back the Python dispatcher (which calls a compiled
+handler through ctypes).
+
 The dispatcher is installed only while one of our models steps (``installed()``, re-entrant,
 restoring whatever callback was there before, even on exceptions, as dm_control's
 ``callback_context`` does).  Compiling a model while a Python callback is installed fails in
@@ -20,7 +25,8 @@ from collections.abc import Callable
 
 import mujoco
 
-__all__ = ["register", "unregister", "installed", "suspended", "compile_spec", "model_from_xml"]
+__all__ = ["register", "unregister", "installed", "suspended", "compile_spec", "model_from_xml",
+           "set_native_dispatcher"]
 
 Handler = Callable[[mujoco.MjModel, mujoco.MjData], None]
 
@@ -28,6 +34,10 @@ _handlers: dict[int, Handler] = {}
 _lock = threading.RLock()
 _depth = 0
 _previous = None
+#: a C function MuJoCo can call itself (``physics.native``: it dispatches by ``mjData`` in C),
+#: installed instead of ``_dispatch`` while every registered handler is native
+_native_dispatcher = None
+_python_handlers = 0
 
 
 def _dispatch(m: mujoco.MjModel, d: mujoco.MjData) -> None:
@@ -39,13 +49,28 @@ def _dispatch(m: mujoco.MjModel, d: mujoco.MjData) -> None:
 
 
 def register(data: mujoco.MjData, handler: Handler) -> None:
-    """Route passive callbacks of ``data`` to ``handler(model, data)``."""
-    _handlers[data._address] = handler
+    """Route passive callbacks of ``data`` to ``handler(model, data)`` (a handler with
+    ``native = True`` is also in the C dispatcher's table: ``physics.native``)."""
+    global _python_handlers
+    with _lock:
+        unregister(data)
+        _handlers[data._address] = handler
+        _python_handlers += not getattr(handler, "native", False)
 
 
 def unregister(data: mujoco.MjData) -> None:
     """Stop routing callbacks of ``data`` (no error if it was not registered)."""
-    _handlers.pop(data._address, None)
+    global _python_handlers
+    with _lock:
+        handler = _handlers.pop(data._address, None)
+        if handler is not None and not getattr(handler, "native", False):
+            _python_handlers -= 1
+
+
+def set_native_dispatcher(function) -> None:
+    """The C dispatcher to install when no Python handler is registered (``physics.native``)."""
+    global _native_dispatcher
+    _native_dispatcher = function
 
 
 @contextlib.contextmanager
@@ -55,8 +80,10 @@ def installed():
     with _lock:
         if _depth == 0:
             current = mujoco.get_mjcb_passive()
-            _previous = None if current is _dispatch else current
-            mujoco.set_mjcb_passive(_dispatch)
+            _previous = None if current is _dispatch or current is _native_dispatcher else current
+            native = (_native_dispatcher is not None and _previous is None
+                      and _python_handlers == 0)
+            mujoco.set_mjcb_passive(_native_dispatcher if native else _dispatch)
         _depth += 1
         try:
             yield

@@ -56,7 +56,12 @@ class FlightModel:
         self.data = data if data is not None else mujoco.MjData(self.model)
         self._dynamics = PassiveDynamics(self.model, self.params, self.config)
         self._dynamics.bind(self.data)
-        callbacks.register(self.data, self._dynamics)
+        self._native = None
+        if resolve_callback(self.config.callback) == "native":
+            from .native import NativeDynamics
+            self._native = NativeDynamics(self._dynamics, self.model)
+            self._native.bind(self.data)
+        callbacks.register(self.data, self._native or self._dynamics)
         m = self.model
         self._canopy = m.body(names.CANOPY).id
         self._payload = m.body(names.PAYLOAD).id
@@ -68,6 +73,8 @@ class FlightModel:
         self._ac_site = m.site(names.CANOPY_AC_SITE).id
         self._pl_site = m.site(names.PAYLOAD_CM_SITE).id
         self._ball_qpos = m.joint(names.CONFLUENCE_JOINT).qposadr[0]
+        self._warnings = [self.data.warning[i] for i in range(mujoco.mjtWarning.mjNWARNING)]
+        self._saved = np.empty(mujoco.mj_stateSize(m, _STATE))
         self.reset()
 
     def clone(self, model: mujoco.MjModel, data: mujoco.MjData) -> FlightModel:
@@ -109,6 +116,8 @@ class FlightModel:
         geometry stay those the model was built with."""
         self.params = self.params.replace(aero=aero)
         self._dynamics.params = self.params
+        if self._native is not None:
+            self._native.set_aero(aero)
 
     @property
     def wind(self):
@@ -121,6 +130,8 @@ class FlightModel:
         if not isinstance(wind, WindField):
             raise ValueError(f"wind must be a WindField, got {type(wind).__name__}")
         self._dynamics.set_wind(wind)
+        if self._native is not None:
+            self._native.set_wind(wind)
 
     def wind_at(self, point: np.ndarray) -> np.ndarray:
         """The wind at a world ``point`` [m] now, world frame [m/s]."""
@@ -137,9 +148,16 @@ class FlightModel:
         d.time = time
         self._forward()
 
+    @property
+    def callback(self) -> str:
+        """The implementation of the passive callback that runs: "native" or "python"."""
+        return "python" if self._native is None else "native"
+
     def close(self) -> None:
         """Stop routing MuJoCo callbacks of this model's data to it."""
         callbacks.unregister(self.data)
+        if self._native is not None:
+            self._native.release(self.data)
 
     def __del__(self):
         try:
@@ -158,37 +176,37 @@ class FlightModel:
         self.data.ctrl[self._ctrl[1]] = right
 
     def step(self, n: int = 1) -> None:
-        """Advance ``n`` physics steps; raise ``SimulationDivergedError`` on divergence, at the
-        first step that diverged (MuJoCo would reset the state and go on, warning every
-        step)."""
+        """Advance ``n`` physics steps; raise ``SimulationDivergedError`` on divergence, naming
+        the first step that diverged (MuJoCo resets the state there and goes on)."""
         m, d = self.model, self.data
-        unstable = [d.warning[int(k)] for k in _UNSTABLE]
-        warn0 = [d.warning[i].number for i in range(mujoco.mjtWarning.mjNWARNING)]
-        count0 = sum(w.number for w in unstable)
-        t0 = d.time
+        warnings = self._warnings
+        if sum(w.number for w in warnings):      # left by an earlier divergence: start afresh
+            for w in warnings:
+                w.number = 0
+        t_end = d.time + (n - 0.5) * m.opt.timestep
+        mujoco.mj_getState(m, d, self._saved, _STATE)
         with callbacks.installed():
-            for _ in range(n):
-                t0 = d.time
-                mujoco.mj_step(m, d)
-                if sum(w.number for w in unstable) != count0:
-                    break
-        warn1 = [d.warning[i].number for i in range(mujoco.mjtWarning.mjNWARNING)]
-        if warn1 != warn0:
-            raise SimulationDivergedError(
-                "; ".join(
-                    _describe_warning(i, int(d.warning[i].lastinfo))
-                    for i in range(len(warn0))
-                    if warn1[i] != warn0[i]
-                )
-                + f", in the step from t={t0:.3f} s (MuJoCo reset the state: it is no "
-                f"longer valid)"
-            )
-        s = float(d.qpos.sum() + d.qvel.sum())
-        if not math.isfinite(s):
-            raise SimulationDivergedError(
-                f"non-finite state at t={d.time:.3f} s: qpos={d.qpos.tolist()}, "
-                f"qvel={d.qvel.tolist()}"
-            )
+            mujoco.mj_step(m, d, nstep=n)
+            if d.time < t_end or sum(w.number for w in warnings):
+                self._replay_divergence(n)
+    def _replay_divergence(self, n: int) -> None:
+        """Fly the last ``step(n)`` again one step at a time from its saved state, stop at the
+        step that warns, and raise with its time and what MuJoCo found."""
+        m, d = self.model, self.data
+        mujoco.mj_setState(m, d, self._saved, _STATE)
+        for w in self._warnings:
+            w.number = 0
+        for _ in range(n):
+            t0 = d.time
+            mujoco.mj_step(m, d)
+            fired = [i for i, w in enumerate(self._warnings) if w.number]
+            if fired:
+                raise SimulationDivergedError(
+                    "; ".join(_describe_warning(i, int(d.warning[i].lastinfo)) for i in fired)
+                    + f", in the step from t={t0:.3f} s (MuJoCo reset the state: it is no "
+                    f"longer valid)")
+        raise SimulationDivergedError(f"MuJoCo reset the state while stepping from "
+                                      f"t={self._saved[0]:.3f} s")
 
     def _forward(self) -> None:
         with callbacks.installed():
@@ -313,9 +331,38 @@ QPOS_LABELS = (
 )
 
 
-#: the MuJoCo warnings of an unstable simulation (it resets the state when they fire)
-_UNSTABLE = (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQPOS,
-             mujoco.mjtWarning.mjWARN_BADQVEL)
+_notice_given = False
+
+
+def resolve_callback(choice: str) -> str:
+    """"native" or "python" for ``FlightConfig.callback`` ``choice`` (see there); "native"
+    where it cannot be built is a RuntimeError saying why."""
+    import os
+    import sys
+
+    global _notice_given
+    if choice == "auto":
+        choice = os.environ.get("ALHAT_CALLBACK", "auto").strip().lower() or "auto"
+        if choice not in ("auto", "native", "python"):
+            raise ValueError(f"ALHAT_CALLBACK must be native, python or auto, got {choice!r}")
+    if choice == "python":
+        return choice
+    from .native import available
+    ok, why = available()
+    if ok:
+        return "native"
+    if choice == "native":
+        raise RuntimeError(f"FlightConfig.callback 'native': the compiled callback cannot be "
+                           f"built here ({why})")
+    if not _notice_given:
+        print(f"alhat_mj: the flight model runs its Python callback (the compiled one cannot "
+              f"be built: {why})", file=sys.stderr)
+        _notice_given = True
+    return "python"
+
+
+#: the state ``step`` saves before a batch of steps, to replay a divergence exactly
+_STATE = mujoco.mjtState.mjSTATE_INTEGRATION
 
 
 def _describe_warning(kind: int, info: int) -> str:

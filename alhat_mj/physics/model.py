@@ -23,6 +23,10 @@ INTEGRATORS = {"Euler": mujoco.mjtIntegrator.mjINT_EULER, "RK4": mujoco.mjtInteg
                "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST}
 
 
+#: the implementations of the passive callback (``FlightConfig.callback``)
+CALLBACKS = ("auto", "native", "python")
+
+
 class SimulationDivergedError(RuntimeError):
     """The state became non-finite or MuJoCo flagged it as unstable."""
 
@@ -38,6 +42,10 @@ class FlightConfig:
                    world frame (x, y, z up) [m/s]; stored as a ``WindField``.
     aerodynamics, apparent_mass, gravity, yaw_joint: switches for the energy and unit tests.
     scene:         build ``scene.xml`` (with a ground plane) instead of the bare parafoil.
+    callback:      the passive callback's implementation: "native" (compiled C,
+                   ``physics.native``), "python" (``physics.dynamics``, the specification), or
+                   "auto" (default): ``$ALHAT_CALLBACK`` if set, else native where it can be
+                   built, else Python with a one-line notice.
     """
 
     timestep: float = 0.02
@@ -48,8 +56,12 @@ class FlightConfig:
     gravity: bool = True
     yaw_joint: bool = True
     scene: bool = True
+    callback: str = "auto"
 
     def __post_init__(self) -> None:
+        if self.callback not in CALLBACKS:
+            raise ValueError(f"FlightConfig.callback must be one of {CALLBACKS}, got "
+                             f"{self.callback!r}")
         if not (
             isinstance(self.timestep, (int, float))
             and math.isfinite(self.timestep)
