@@ -78,3 +78,26 @@ def test_logistic_by_hand():
     assert logistic(0.0, 0.15, 10, 7.5) == pytest.approx(-10 * (1 / (1 + math.exp(1.125)) - 0.5))
     assert logistic(0.0, 0.15, 10, 7.5) == pytest.approx(2.5491, abs=1e-4)
     assert logistic(1.0, 0.15, 10, 7.5) == pytest.approx(-4.9830, abs=1e-4)
+
+
+def test_the_analytic_camera_is_exact_membership_of_every_pixel():
+    """``AnalyticCamera.hazard_mask`` (each hazard tested on its own pixel box) gives exactly
+    ``HazardField.contains`` on every pixel's ground point, over random fields and poses."""
+    from alhat_mj.task.observation import AnalyticCamera, footprint_candidates, ground_points
+
+    rng = np.random.default_rng(7)
+    camera = AnalyticCamera((64, 64), 60.0)
+    hazardous = 0
+    for _ in range(300):
+        field = HazardField.sample(rng, 75, 250.0, (10.0, 40.0))
+        pos = (rng.uniform(-200, 200), rng.uniform(-200, 200), rng.uniform(0.5, 150.0))
+        yaw = rng.uniform(-math.pi, math.pi)
+        heading = (math.cos(yaw), math.sin(yaw))
+        pts = ground_points((64, 64), 60.0, pos, heading).reshape(-1, 2)
+        keep = footprint_candidates(field, (64, 64), 60.0, pos)
+        want = (field.subset(keep).contains(pts).reshape(64, 64) if keep.any()
+                else np.zeros((64, 64), bool))
+        got = camera.hazard_mask(field, pos, heading)
+        np.testing.assert_array_equal(got, want)
+        hazardous += int(want.any())
+    assert hazardous > 100                     # most frames show some hazard

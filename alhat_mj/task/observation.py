@@ -105,15 +105,39 @@ class AnalyticCamera:
         self.fovy = fovy_deg
 
     def hazard_mask(self, hazards: HazardField, position, heading) -> np.ndarray:
+        """(V, U) bool: pixels whose ground point lies in a hazard.  Each hazard that can reach
+        the footprint is tested only on the pixels of its bounding circle's box (plus one
+        pixel), with the same arithmetic as ``HazardField.contains`` on every pixel: the same
+        mask, several times faster."""
         rows, cols = self.size
-        pts = ground_points(self.size, self.fovy, position, heading).reshape(-1, 2)
         if len(hazards) == 0:
             return np.zeros(self.size, dtype=bool)
-        keep = footprint_candidates(hazards, self.size, self.fovy, position)
-        if not keep.any():
-            return np.zeros(self.size, dtype=bool)
+        keep = np.flatnonzero(footprint_candidates(hazards, self.size, self.fovy, position))
+        mask = np.zeros(self.size, dtype=bool)
+        if len(keep) == 0:
+            return mask
+        pts = ground_points(self.size, self.fovy, position, heading)
+        x, y, h = (float(v) for v in position)
+        ax, ay = heading
+        scale = h / focal_length(rows, self.fovy)
         near = hazards.subset(keep)
-        return near.contains(pts).reshape(rows, cols)
+        cos, sin = np.cos(near.angles), np.sin(near.angles)
+        reach = near.semi_axes.max(axis=1) / scale + 1.0           # [px]
+        for k in range(len(near)):
+            cx, cy = near.centers[k]
+            # the centre in pixel coordinates: column j (right), row i (row 0 ahead)
+            j = ((cx - x) * ay - (cy - y) * ax) / scale + cols / 2.0 - 0.5
+            i = rows / 2.0 - 0.5 - ((cx - x) * ax + (cy - y) * ay) / scale
+            i0, i1 = max(0, math.floor(i - reach[k])), min(rows, math.ceil(i + reach[k]) + 1)
+            j0, j1 = max(0, math.floor(j - reach[k])), min(cols, math.ceil(j + reach[k]) + 1)
+            if i0 >= i1 or j0 >= j1:
+                continue
+            dx = pts[i0:i1, j0:j1, 0] - near.centers[k, 0]
+            dy = pts[i0:i1, j0:j1, 1] - near.centers[k, 1]
+            xl, yl = cos[k] * dx + sin[k] * dy, -sin[k] * dx + cos[k] * dy
+            mask[i0:i1, j0:j1] |= ((xl / near.semi_axes[k, 0]) ** 2
+                                   + (yl / near.semi_axes[k, 1]) ** 2 <= 1.0)
+        return mask
 
 
 class MujocoCamera:

@@ -98,28 +98,43 @@ class Physics(dm_mujoco.Physics):
         with callbacks.installed():
             super().forward()
 
-    # named accessors (world frame: x, y horizontal, z up)
+    # named accessors (world frame: x, y horizontal, z up); the ids are looked up once per
+    # model (dm_control's ``named`` indexing costs ~30 us a call, several calls per step)
+    def _ids(self) -> tuple[int, int, int, int, int]:
+        ids = self.__dict__.get("_cached_ids")
+        if ids is None or ids[0] is not self.model.ptr:
+            m = self.model.ptr
+            ids = (m, int(m.joint(names.ROOT_JOINT).qposadr[0]),
+                   int(m.joint(names.ROOT_JOINT).dofadr[0]), m.site(names.PAYLOAD_CM_SITE).id,
+                   m.geom(names.PAYLOAD_GEOM).id, m.body(names.CANOPY).id)
+            self.__dict__["_cached_ids"] = ids
+        return ids[1:]
+
     def confluence_position(self) -> np.ndarray:
         """Position of the confluence point C [m]."""
-        return self.named.data.qpos[names.ROOT_JOINT][0:3].copy()
+        q = self._ids()[0]
+        return self.data.ptr.qpos[q:q + 3].copy()
 
     def confluence_velocity(self) -> np.ndarray:
         """Velocity of C [m/s]."""
-        return self.named.data.qvel[names.ROOT_JOINT][0:3].copy()
+        v = self._ids()[1]
+        return self.data.ptr.qvel[v:v + 3].copy()
 
     def payload_position(self) -> np.ndarray:
         """Payload centre of mass [m]."""
-        return self.named.data.site_xpos[names.PAYLOAD_CM_SITE].copy()
+        return self.data.ptr.site_xpos[self._ids()[2]].copy()
 
     def payload_bottom(self) -> float:
         """Height of the payload's lowest point above the ground [m] (box corners)."""
-        rot = self.named.data.geom_xmat[names.PAYLOAD_GEOM].reshape(3, 3)
-        half = self.named.model.geom_size[names.PAYLOAD_GEOM]
-        return float(self.named.data.geom_xpos[names.PAYLOAD_GEOM][2] - np.abs(rot[2]) @ half)
+        g = self._ids()[3]
+        d = self.data.ptr
+        rot = d.geom_xmat[g].reshape(3, 3)
+        half = self.model.ptr.geom_size[g]
+        return float(d.geom_xpos[g][2] - np.abs(rot[2]) @ half)
 
     def canopy_rotation(self) -> np.ndarray:
         """Canopy axes (FLU) in the world, 3 x 3."""
-        return self.named.data.xmat[names.CANOPY].reshape(3, 3).copy()
+        return self.data.ptr.xmat[self._ids()[4]].reshape(3, 3).copy()
 
     def canopy_euler(self) -> np.ndarray:
         """Canopy (roll, pitch, yaw) [rad], aircraft convention (yaw grows in right turns)."""
