@@ -314,3 +314,34 @@ def test_seed_bit_identical_across_processes():
         h.update(ts.observation["frames"].tobytes())
         h.update(repr(ts.reward).encode())
     assert out[0] == out[1] == h.hexdigest()
+
+
+def test_the_lean_segmentation_read_is_mujocos_renderer():
+    """The agent camera's mask equals the hazard pixels of ``mujoco.Renderer.render``'s
+    segmentation of the same scene, frame after frame of a flight."""
+    import mujoco
+
+    env = suite.load("parafoil", "alhat", task_kwargs={"random": 3, "n_hazards": 120})
+    env.reset()
+    camera = env.task._camera
+    reference = mujoco.Renderer(camera.model, *camera.size)
+    reference.enable_segmentation_rendering()
+    shown = 0
+    for k in range(40):
+        env.step([0.0, 0.6] if k < 20 else [0.4, 0.0])
+        c, heading = env.physics.confluence_position(), env.physics.heading()
+        got = camera.hazard_mask(env.physics.data.ptr, c, heading)
+        # the same scene (hazards culled as the camera did), rendered by mujoco.Renderer
+        m = camera.model
+        saved = m.geom_group.copy()
+        m.geom_group[:] = camera._groups
+        reference.update_scene(env.physics.data.ptr, camera=camera.camera_id,
+                               scene_option=camera.option)
+        m.geom_group[:] = saved
+        seg = reference.render()
+        want = ((seg[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM)) & (seg[..., 0] >= camera.first)
+                & (seg[..., 0] < camera.last))
+        np.testing.assert_array_equal(got, want)
+        shown += int(want.sum())
+    assert shown > 0
+    reference.close()

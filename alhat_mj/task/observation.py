@@ -140,6 +140,42 @@ class AnalyticCamera:
         return mask
 
 
+class _SegmentRenderer(mujoco.Renderer):
+    """``mujoco.Renderer`` with a lean segmentation read for the agent camera: which pixels
+    show a geom of a given id range.  ``Renderer.render`` remaps every pixel to (object id,
+    type) through a Python loop over the scene's geoms and copies the flags each frame; here
+    the segmentation flags are set once, the scene's few geoms give a lookup table by
+    segmentation id, and one indexing gives the mask (``tests/test_task.py`` checks it against
+    ``Renderer.render``)."""
+
+    def __init__(self, model: mujoco.MjModel, height: int, width: int):
+        super().__init__(model, height=height, width=width)
+        self._scene.flags[mujoco.mjtRndFlag.mjRND_SEGMENT] = True
+        self._scene.flags[mujoco.mjtRndFlag.mjRND_IDCOLOR] = True
+        self._rgb = np.empty((height, width, 3), dtype=np.uint8)
+
+    def mask_of_geoms(self, first: int, last: int) -> np.ndarray:
+        """(height, width) bool: pixels showing a geom with id in [first, last), for the scene
+        last built by ``update_scene``; row 0 is the image's top."""
+        if self._gl_context:
+            self._gl_context.make_current()
+        mujoco.mjr_render(self._rect, self._scene, self._mjr_context)
+        mujoco.mjr_readPixels(self._rgb, None, self._rect, self._mjr_context)
+        n = self._scene.ngeom
+        table = np.zeros(n + 1, dtype=bool)        # segmentation id (geom index + 1) -> hazard
+        for g in self._scene.geoms[:n]:
+            if g.segid != -1 and g.objtype == _GEOM and first <= g.objid < last:
+                table[g.segid + 1] = True
+        rgb = self._rgb
+        if n < 255:                                 # ids fit the red channel
+            seg = rgb[:, :, 0]
+        else:
+            seg = (rgb[:, :, 0].astype(np.int64) + (rgb[:, :, 1].astype(np.int64) << 8)
+                   + (rgb[:, :, 2].astype(np.int64) << 16))
+        mask = table[np.minimum(seg, n)]
+        return np.flipud(mask) if self._gl_context else mask
+
+
 class MujocoCamera:
     """The down-looking camera rendered by MuJoCo (segmentation) at ``size`` = (V, U) pixels.
 
@@ -161,8 +197,7 @@ class MujocoCamera:
         self.size = size
         self.camera_id = camera_id
         self.first, self.last = hazard_geoms
-        self.renderer = mujoco.Renderer(model, height=rows, width=cols)
-        self.renderer.enable_segmentation_rendering()
+        self.renderer = _SegmentRenderer(model, height=rows, width=cols)
         self.option = mujoco.MjvOption()
         for g in range(len(self.option.geomgroup)):
             self.option.geomgroup[g] = 1 if g == self.AGENT_GROUP else 0
@@ -198,9 +233,7 @@ class MujocoCamera:
             self.renderer.update_scene(data, camera=self.camera_id, scene_option=self.option)
         finally:
             m.geom_group[:] = saved
-        seg = self.renderer.render()
-        ids, types = seg[..., 0], seg[..., 1]
-        return (types == _GEOM) & (ids >= self.first) & (ids < self.last)
+        return self.renderer.mask_of_geoms(self.first, self.last)
 
     def close(self) -> None:
         self.renderer.close()
