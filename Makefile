@@ -12,6 +12,9 @@ $(BIN)/alhat: pyproject.toml constraints.txt
 	$(BIN)/pip install --quiet --upgrade pip
 	$(BIN)/pip install --quiet -c constraints.txt torch==2.13.0
 	$(BIN)/pip install --quiet -c constraints.txt -e '.[train,test]'
+	# compile the flight model's C callback now (else on first use; without a compiler the
+	# Python callback runs, and this line says why)
+	$(BIN)/python -c "from alhat_mj.physics import native; ok, why = native.available(); print('compiled flight callback:', native.build() if ok else 'unavailable (' + why + ')')"
 	touch $(BIN)/alhat
 
 install: $(BIN)/alhat

@@ -117,9 +117,12 @@ def _speed_tables(b: dict) -> list[str]:
         "",
         "| figure | value |",
         "|---|---|",
-        f"| full model step (aerodynamics + implicit apparent mass) | {p['full_step_us']:.1f} µs |",
+        *[f"| full model step (aerodynamics + implicit apparent mass), {impl} callback | "
+          f"{q['full_step_us']:.1f} µs ({q['full_over_bare']:.2f} x the bare step) |"
+          for impl, q in p.get("implementations", {}).items()],
         f"| bare `mj_step` of the same MJCF | {p['bare_step_us']:.1f} µs |",
-        f"| ratio full / bare | {p['full_over_bare']:.2f} |",
+        f"| ratio full / bare (default callback, {p.get('callback', '?')}) | "
+        f"{p['full_over_bare']:.2f} |",
         f"| physics seconds per wall second | {p['physics_seconds_per_wall_second']:.0f} |",
         f"| reference engine step / MuJoCo model step | {p['reference_over_full']:.1f} |",
     ]
@@ -132,8 +135,15 @@ def _speed_tables(b: dict) -> list[str]:
         "",
         "| figure | value |",
         "|---|---|",
-        f"| env steps per second, camera backend | {t['env_steps_per_s_camera']:.0f} |",
-        f"| env steps per second, analytic backend | {t['env_steps_per_s_analytic']:.0f} |",
+        *[f"| env steps per second, {impl} callback: camera / analytic | "
+          f"{q['env_steps_per_s_camera']:.0f} / {q['env_steps_per_s_analytic']:.0f} |"
+          for impl, q in t.get("implementations", {}).items()],
+        f"| env steps per second, camera backend | {t['env_steps_per_s_camera']:.0f} "
+        f"({t.get('camera_of_limit', float('nan')):.0%} of this machine's limit, "
+        f"{t.get('limit_steps_per_s_camera', float('nan')):.0f}: 5 bare steps + 1 frame) |",
+        f"| env steps per second, analytic backend | {t['env_steps_per_s_analytic']:.0f} "
+        f"({t.get('analytic_of_limit', float('nan')):.0%} of the limit, "
+        f"{t.get('limit_steps_per_s_analytic', float('nan')):.0f}) |",
         f"| camera / analytic step cost | {t['camera_over_analytic_step_cost']:.2f} |",
         f"| render per frame (camera) | {t['render_ms_per_frame']:.2f} ms |",
         f"| analytic frame | {t['analytic_frame_ms']:.2f} ms |",

@@ -119,3 +119,26 @@ def test_the_choice_of_implementation_and_its_errors(monkeypatch):
     monkeypatch.setenv("ALHAT_CALLBACK", "cobol")
     with pytest.raises(ValueError, match="ALHAT_CALLBACK must be"):
         FlightModel(config=FlightConfig(scene=False))
+
+
+def test_without_a_compiler_the_python_callback_runs_with_a_notice(tmp_path):
+    import os
+    import subprocess
+    import sys
+
+    env = dict(os.environ, CC=str(tmp_path / "no-such-compiler"),
+               ALHAT_NATIVE_CACHE=str(tmp_path / "cache"), MUJOCO_GL="egl")
+    env.pop("ALHAT_CALLBACK", None)
+    code = ("from alhat_mj.physics import FlightModel, FlightConfig\n"
+            "print(FlightModel().callback, FlightModel().callback)\n"
+            "try:\n    FlightModel(config=FlightConfig(callback='native'))\n"
+            "except RuntimeError as exc:\n    print('refused:', exc)\n")
+    proc = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                          timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    out = proc.stdout.splitlines()
+    assert out[0] == "python python"
+    assert out[1].startswith("refused: FlightConfig.callback 'native': the compiled callback "
+                             "cannot be built here")
+    notices = [ln for ln in proc.stderr.splitlines() if "runs its Python callback" in ln]
+    assert len(notices) == 1                                   # one line, once per process
