@@ -81,12 +81,13 @@ def test_logistic_by_hand():
 
 
 def test_the_analytic_camera_is_exact_membership_of_every_pixel():
-    """``AnalyticCamera.hazard_mask`` (each hazard tested on its own pixel box) gives exactly
-    ``HazardField.contains`` on every pixel's ground point, over random fields and poses."""
+    """``AnalyticCamera.hazard_mask`` (each hazard tested on its own pixel box, in C or numpy)
+    gives exactly ``HazardField.contains`` on every pixel's ground point, over random fields and
+    poses."""
     from alhat_mj.task.observation import AnalyticCamera, footprint_candidates, ground_points
 
     rng = np.random.default_rng(7)
-    camera = AnalyticCamera((64, 64), 60.0)
+    cameras = [AnalyticCamera((64, 64), 60.0, native=n) for n in (True, False)]
     hazardous = 0
     for _ in range(300):
         field = HazardField.sample(rng, 75, 250.0, (10.0, 40.0))
@@ -97,7 +98,7 @@ def test_the_analytic_camera_is_exact_membership_of_every_pixel():
         keep = footprint_candidates(field, (64, 64), 60.0, pos)
         want = (field.subset(keep).contains(pts).reshape(64, 64) if keep.any()
                 else np.zeros((64, 64), bool))
-        got = camera.hazard_mask(field, pos, heading)
-        np.testing.assert_array_equal(got, want)
+        for camera in cameras:      # the compiled kernel (where it builds) and numpy
+            np.testing.assert_array_equal(camera.hazard_mask(field, pos, heading), want)
         hazardous += int(want.any())
     assert hazardous > 100                     # most frames show some hazard

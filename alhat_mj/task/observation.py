@@ -27,6 +27,7 @@ import math
 import mujoco
 import numpy as np
 
+from ..physics import native
 from .hazards import HazardField
 
 _GEOM = int(mujoco.mjtObj.mjOBJ_GEOM)   # a plain int: comparing arrays with the enum is slow
@@ -100,15 +101,17 @@ def frame_from_mask(mask: np.ndarray, h_bar: float, eta: float) -> np.ndarray:
 class AnalyticCamera:
     """Eq. 16 without rendering: exact ellipse membership of each pixel's ground point."""
 
-    def __init__(self, size: tuple[int, int], fovy_deg: float = 60.0):
+    def __init__(self, size: tuple[int, int], fovy_deg: float = 60.0, native: bool = True):
         self.size = size
         self.fovy = fovy_deg
+        #: use the compiled kernel (``physics.native.hazard_mask``) where it is available
+        self.native = native
 
     def hazard_mask(self, hazards: HazardField, position, heading) -> np.ndarray:
         """(V, U) bool: pixels whose ground point lies in a hazard.  Each hazard that can reach
         the footprint is tested only on the pixels of its bounding circle's box (plus one
         pixel), with the same arithmetic as ``HazardField.contains`` on every pixel: the same
-        mask, several times faster."""
+        mask, several times faster; in C (``physics.native``) where it is compiled."""
         rows, cols = self.size
         if len(hazards) == 0:
             return np.zeros(self.size, dtype=bool)
@@ -116,27 +119,34 @@ class AnalyticCamera:
         mask = np.zeros(self.size, dtype=bool)
         if len(keep) == 0:
             return mask
-        pts = ground_points(self.size, self.fovy, position, heading)
         x, y, h = (float(v) for v in position)
-        ax, ay = heading
+        ax, ay = float(heading[0]), float(heading[1])
         scale = h / focal_length(rows, self.fovy)
-        near = hazards.subset(keep)
-        cos, sin = np.cos(near.angles), np.sin(near.angles)
-        reach = near.semi_axes.max(axis=1) / scale + 1.0           # [px]
-        for k in range(len(near)):
-            cx, cy = near.centers[k]
-            # the centre in pixel coordinates: column j (right), row i (row 0 ahead)
-            j = ((cx - x) * ay - (cy - y) * ax) / scale + cols / 2.0 - 0.5
-            i = rows / 2.0 - 0.5 - ((cx - x) * ax + (cy - y) * ay) / scale
-            i0, i1 = max(0, math.floor(i - reach[k])), min(rows, math.ceil(i + reach[k]) + 1)
-            j0, j1 = max(0, math.floor(j - reach[k])), min(cols, math.ceil(j + reach[k]) + 1)
+        centers, axes = hazards.centers[keep], hazards.semi_axes[keep]
+        cos, sin = np.cos(hazards.angles[keep]), np.sin(hazards.angles[keep])
+        # each hazard's box of pixels: its bounding circle (plus one pixel) around its centre
+        # in pixel coordinates, column j (right) and row i (row 0 ahead)
+        reach = axes.max(axis=1) / scale + 1.0           # [px]
+        dx, dy = centers[:, 0] - x, centers[:, 1] - y
+        j = (dx * ay - dy * ax) / scale + (cols / 2.0 - 0.5)
+        i = (rows / 2.0 - 0.5) - (dx * ax + dy * ay) / scale
+        boxes = np.empty((len(keep), 4), dtype=np.intc)
+        boxes[:, 0] = np.maximum(np.floor(i - reach), 0)
+        boxes[:, 1] = np.minimum(np.ceil(i + reach) + 1, rows)
+        boxes[:, 2] = np.maximum(np.floor(j - reach), 0)
+        boxes[:, 3] = np.minimum(np.ceil(j + reach) + 1, cols)
+        if self.native:
+            table = np.column_stack([centers, axes, cos, sin])
+            if native.hazard_mask(mask, (x, y), (ax, ay), scale, table, boxes):
+                return mask
+        pts = ground_points(self.size, self.fovy, position, heading)
+        for k, (i0, i1, j0, j1) in enumerate(boxes):
             if i0 >= i1 or j0 >= j1:
                 continue
-            dx = pts[i0:i1, j0:j1, 0] - near.centers[k, 0]
-            dy = pts[i0:i1, j0:j1, 1] - near.centers[k, 1]
+            dx = pts[i0:i1, j0:j1, 0] - centers[k, 0]
+            dy = pts[i0:i1, j0:j1, 1] - centers[k, 1]
             xl, yl = cos[k] * dx + sin[k] * dy, -sin[k] * dx + cos[k] * dy
-            mask[i0:i1, j0:j1] |= ((xl / near.semi_axes[k, 0]) ** 2
-                                   + (yl / near.semi_axes[k, 1]) ** 2 <= 1.0)
+            mask[i0:i1, j0:j1] |= (xl / axes[k, 0]) ** 2 + (yl / axes[k, 1]) ** 2 <= 1.0
         return mask
 
 

@@ -31,7 +31,7 @@ import numpy as np
 
 from .. import callbacks, names
 
-__all__ = ["available", "library", "build", "NativeDynamics", "SOURCE"]
+__all__ = ["available", "library", "build", "NativeDynamics", "SOURCE", "hazard_mask"]
 
 SOURCE = Path(__file__).with_name("flight_callback.c")
 FLAGS = ("-O2", "-fPIC", "-shared", "-ffp-contract=off", "-fno-fast-math", "-std=c11")
@@ -109,6 +109,25 @@ def _declare(lib) -> None:
     lib.alhat_take_divergence.argtypes = [p, ctypes.POINTER(ctypes.c_double)]
     lib.alhat_passive.argtypes = [p, p]
     lib.alhat_passive.restype = None
+    d, i = ctypes.c_double, ctypes.c_int
+    lib.alhat_hazard_mask.argtypes = [i, i, d, d, d, d, d, i, p, p, p]
+    lib.alhat_hazard_mask.restype = None
+
+
+def hazard_mask(mask: np.ndarray, position, heading, scale: float, hazards: np.ndarray,
+                boxes: np.ndarray) -> bool:
+    """The kernel of the task's analytic camera (``task.observation.AnalyticCamera``): OR into
+    the C-contiguous (V, U) bool ``mask`` the pixels whose ground point lies in hazard k, rows
+    of the float64 (n, 6) ``hazards`` = (cx, cy, a, b, cos, sin), tested on the pixel box of
+    the intc (n, 4) ``boxes`` = (i0, i1, j0, j1); the same arithmetic as the numpy path.
+    False (nothing done) when the library is not available."""
+    lib = library()
+    if lib is None:
+        return False
+    rows, cols = mask.shape
+    lib.alhat_hazard_mask(rows, cols, position[0], position[1], heading[0], heading[1], scale,
+                          len(boxes), hazards.ctypes.data, boxes.ctypes.data, mask.ctypes.data)
+    return True
 
 
 _D = ctypes.c_double

@@ -370,3 +370,33 @@ void alhat_passive(const mjModel* m, mjData* d) {
   qf[7] += b1;
   qf[8] += b2;
 }
+
+/* -- task/observation.py: AnalyticCamera.hazard_mask, the per-hazard pixel boxes ----------
+ * The same arithmetic as the numpy path, element by element: ground point of pixel (i, j)
+ * px = (x + ju_j rx) + iv_i ax, py = (y + ju_j ry) + iv_i ay with ju_j = ((j + 0.5) - U/2) s,
+ * iv_i = ((V/2 - i) - 0.5) s, rx = ay, ry = -ax; hazard k (cos, sin given, computed by numpy)
+ * contains it iff (x'/a)^2 + (y'/b)^2 <= 1, x' = c dx + s dy, y' = -s dx + c dy.
+ * hazards[6k .. 6k+5] = cx, cy, a, b, c, s; boxes[4k .. 4k+3] = i0, i1, j0, j1 (half-open),
+ * computed by the caller.  mask: V x U bytes, OR-ed into. */
+void alhat_hazard_mask(int rows, int cols, double x, double y, double ax, double ay,
+                       double scale, int n, const double* hazards, const int* boxes,
+                       unsigned char* mask) {
+  double rx = ay, ry = -ax;
+  for (int k = 0; k < n; k++) {
+    int i0 = boxes[4 * k], i1 = boxes[4 * k + 1], j0 = boxes[4 * k + 2], j1 = boxes[4 * k + 3];
+    const double* hz = hazards + 6 * k;
+    double cx = hz[0], cy = hz[1], a = hz[2], b = hz[3], c = hz[4], s = hz[5], ms = -s;
+    for (int i = i0; i < i1; i++) {
+      double iv = (((double)rows / 2.0 - (double)i) - 0.5) * scale;
+      double ivx = iv * ax, ivy = iv * ay;
+      for (int j = j0; j < j1; j++) {
+        double ju = (((double)j + 0.5) - (double)cols / 2.0) * scale;
+        double px = (x + ju * rx) + ivx, py = (y + ju * ry) + ivy;
+        double dx = px - cx, dy = py - cy;
+        double xl = c * dx + s * dy, yl = ms * dx + c * dy;
+        double u = xl / a, v = yl / b;
+        if (u * u + v * v <= 1.0) mask[i * cols + j] = 1;
+      }
+    }
+  }
+}
