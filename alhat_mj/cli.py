@@ -182,6 +182,8 @@ def cmd_compare(args) -> int:
         except (OSError, ValueError, KeyError, TypeError) as exc:
             raise ValueError(f"{path} is not an `alhat evaluate --json` file ({exc})") from None
     r = paired_comparison(*results)
+    if r["first"] == r["second"]:            # two runs of one policy name: name them by file
+        r["first"], r["second"] = Path(args.first).stem, Path(args.second).stem
     print(f"{r['episodes']} shared episodes: {r['first']} {r['first_safe']} safe, "
           f"{r['second']} {r['second_safe']} safe; only {r['first']}: {r['only_first_safe']}, "
           f"only {r['second']}: {r['only_second_safe']}; difference "

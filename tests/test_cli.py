@@ -95,3 +95,19 @@ def test_training_bench_with_demonstrations_and_bc(tmp_path):
     assert r["config"] == "tiny.toml" and r["demo_episodes_per_s"] > 0
     assert r["gradient_steps_per_s"] > 0 and r["env_steps_per_s_training"] == pytest.approx(
         2 * r["decisions_per_s_training"])
+
+
+def test_compare_pairs_two_evaluations_on_their_shared_seeds(tmp_path, capsys):
+    a, b = tmp_path / "calm.json", tmp_path / "windy.json"
+    for path, condition, seed in ((a, "calm", 3), (b, "windy", 4)):
+        assert main(["evaluate", "--policy", "straight", "--episodes", "3", "--seed", str(seed),
+                     "--backend", "analytic", "--condition", condition, "--json", str(path),
+                     "--no-progress"]) == 0
+    capsys.readouterr()
+    assert main(["compare", str(a), str(b)]) == 0
+    out = capsys.readouterr().out
+    # seeds 3-5 and 4-6 share 4 and 5; both runs are "straight", so the files name them
+    assert out.startswith("2 shared episodes: calm ") and "only windy:" in out
+    assert "exact McNemar p = " in out
+    assert main(["compare", str(a), str(tmp_path / "missing.json")]) == 2
+    assert "is not an `alhat evaluate --json` file" in capsys.readouterr().err
