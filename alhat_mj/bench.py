@@ -154,8 +154,8 @@ def _task_one(steps: int, repeats: int) -> dict:
     for _ in range(repeats):
         for b, env in envs.items():
             per_step[b].append(_time_per_call(lambda n, e=env: run_env(e, n), steps))
-    t_phys, t_frame, t_reward, t_analytic = _step_parts(envs, actions, max(50, steps // 4),
-                                                        repeats)
+    s_phys, s_frame, s_reward, t_frame, t_analytic = _step_parts(envs, actions,
+                                                                 max(50, steps // 4), repeats)
     cfg = envs["camera"].task.config
     cam = statistics.median(per_step["camera"])
     ana = statistics.median(per_step["analytic"])
@@ -167,47 +167,60 @@ def _task_one(steps: int, repeats: int) -> dict:
         "camera_over_analytic_step_cost": cam / ana,
         "render_ms_per_frame": t_frame * 1e3,
         "analytic_frame_ms": t_analytic * 1e3,
-        "share_physics": t_phys / cam,
-        "share_render": t_frame / cam,
-        "share_reward": t_reward / cam,
-        "share_other": max(0.0, 1.0 - (t_phys + t_frame + t_reward) / cam),
+        "share_physics": s_phys,
+        "share_render": s_frame,
+        "share_reward": s_reward,
+        "share_other": max(0.0, 1.0 - (s_phys + s_frame + s_reward)),
     }
 
 
 def _step_parts(envs: dict, actions, n: int, repeats: int) -> tuple[float, ...]:
-    """Median seconds of the parts of a camera-backend env step: physics (the control step's
-    substeps), render (one frame), reward (eqs. 18-21), and one analytic frame."""
+    """Where a camera-backend env step's time goes, measured inside real episodes (timers
+    around the physics and the frame of each step, so the frame is rendered for the changing
+    scene it really sees): the shares of physics (the control step's substeps), frame and
+    reward (eqs. 18-21, timed alone) in the step, then the seconds of one camera frame and of
+    one analytic frame."""
     from .task.reward import hazard_measure, logistic
-    env = envs["camera"]
-    env.reset()
-    physics, task = env.physics, env.task
-    cfg = task.config
-    steps = len(actions)
 
-    def physics_only(k):
-        for i in range(k):
-            physics.flight.set_brakes(*actions[i % steps])
-            physics.step(cfg.n_substeps)
+    def timed_run(env, k):
+        spent = {"physics": 0.0, "frame": 0.0}
+        physics, task = env.physics, env.task
+        step, frame = physics.step, task._frame
 
-    def frame_only(k):
-        for _ in range(k):
-            task._frame(physics)
+        def timed(fn, key):
+            def call(*args):
+                t0 = time.perf_counter()
+                out = fn(*args)
+                spent[key] += time.perf_counter() - t0
+                return out
+            return call
 
-    frame = task.stack.latest
+        physics.step, task._frame = timed(step, "physics"), timed(frame, "frame")
+        try:
+            env.reset()
+            t0 = time.perf_counter()
+            for i in range(k):
+                if env.step(actions[i % len(actions)]).last():
+                    env.reset()
+            total = time.perf_counter() - t0
+        finally:
+            del physics.step, task._frame
+        return spent["physics"] / k, spent["frame"] / k, total / k
+
+    cam = [timed_run(envs["camera"], n) for _ in range(repeats)]
+    ana = [timed_run(envs["analytic"], n) for _ in range(repeats)]
+    task = envs["camera"].task
+    cfg, frame = task.config, task.stack.latest
 
     def reward_only(k):
         for _ in range(k):
             logistic(hazard_measure(frame, task.weights), cfg.epsilon, cfg.logistic_scale,
                      cfg.logistic_slope)
 
-    t_phys = statistics.median(_time_per_call(physics_only, n) for _ in range(repeats))
-    t_frame = statistics.median(_time_per_call(frame_only, n) for _ in range(repeats))
     t_reward = statistics.median(_time_per_call(reward_only, n) for _ in range(repeats))
-    task_a = envs["analytic"].task
-    t_analytic = statistics.median(
-        _time_per_call(lambda k: [task_a._frame(envs["analytic"].physics) for _ in range(k)], n)
-        for _ in range(repeats))
-    return t_phys, t_frame, t_reward, t_analytic
+    best = min(cam, key=lambda c: c[2])          # the least disturbed of the timed runs
+    return best[0] / best[2], best[1] / best[2], t_reward / best[2], best[1], \
+        statistics.median(a[1] for a in ana)
 
 
 def training_bench(decisions: int = 400, gradient_steps: int = 60,
