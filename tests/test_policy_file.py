@@ -45,7 +45,7 @@ def test_the_shipped_policy_reproduces_its_recorded_test_episodes():
     """The records of ``results.json`` (written from the SB3 archive before the conversion)."""
     stored = next(r for r in json.loads((SHIPPED_POLICY / "results.json").read_text())
                   if r["policy"] == "sac")
-    now = evaluate(load_policy(None), episodes=5, seed=stored["seed"], progress=False)
+    now = evaluate(load_policy(None), episodes=20, seed=stored["seed"], progress=False)
     for old, new in zip(stored["records"], now.to_dict()["records"]):
         assert (old["seed"], old["outcome"], old["length"]) == (
             new["seed"], new["outcome"], new["length"])
