@@ -134,12 +134,18 @@ def cmd_evaluate(args) -> int:
     from .results import policy_named
 
     _positive("episodes", args.episodes)
+    _positive("workers", args.workers)
     if args.json:
         check_writable(args.json)
     env_kwargs = _task_kwargs(args)
-    policy = policy_named(args.policy, env_kwargs)
-    result = evaluate(policy, episodes=args.episodes, seed=args.seed, env_kwargs=env_kwargs,
-                      progress=not args.no_progress)
+    policy = policy_named(args.policy, env_kwargs)      # checked here, before any worker starts
+    if args.workers > 1:
+        from .parallel import evaluate_parallel
+        result = evaluate_parallel(args.policy, args.episodes, args.seed, env_kwargs,
+                                   workers=args.workers, progress=not args.no_progress)
+    else:
+        result = evaluate(policy, episodes=args.episodes, seed=args.seed, env_kwargs=env_kwargs,
+                          progress=not args.no_progress)
     print(format_table([result]))
     if args.json:
         print(f"written to {result.save_json(args.json)}")
@@ -333,6 +339,9 @@ def _add_policy_commands(sub) -> None:
     _add_task_options(ev)
     ev.add_argument("--json", metavar="FILE", default=None,
                     help="write summary + per-episode records")
+    ev.add_argument("--workers", type=int, default=1,
+                    help="local worker processes sharing the episodes (default 1; the records "
+                         "are those of the serial run)")
     ev.add_argument("--no-progress", action="store_true", help="no progress bar")
     ev.set_defaults(func=cmd_evaluate)
 
@@ -397,8 +406,8 @@ def _add_tool_commands(sub) -> None:
     b.add_argument(
         "--sections",
         nargs="+",
-        choices=("physics", "task", "training"),
-        default=["physics", "task", "training"],
+        choices=("physics", "task", "training", "evaluation"),
+        default=["physics", "task", "training", "evaluation"],
         help="which figures (default all)",
     )
     b.set_defaults(func=cmd_bench)

@@ -111,3 +111,59 @@ def test_compare_pairs_two_evaluations_on_their_shared_seeds(tmp_path, capsys):
     assert "exact McNemar p = " in out
     assert main(["compare", str(a), str(tmp_path / "missing.json")]) == 2
     assert "is not an `alhat evaluate --json` file" in capsys.readouterr().err
+
+
+def test_evaluate_with_workers_gives_the_serial_records(tmp_path):
+    serial, split = tmp_path / "serial.json", tmp_path / "split.json"
+    common = ["evaluate", "--policy", "image-heuristic", "--episodes", "6", "--seed", "21",
+              "--backend", "analytic", "--condition", "windy", "--no-progress"]
+    assert main([*common, "--json", str(serial)]) == 0
+    assert main([*common, "--workers", "2", "--json", str(split)]) == 0
+    a, b = json.loads(serial.read_text()), json.loads(split.read_text())
+    assert a["records"] == b["records"] and a["task"] == b["task"]
+    assert [r["seed"] for r in b["records"]] == list(range(21, 27))
+    assert main([*common, "--workers", "0"]) == 2
+
+
+def test_evaluation_chunks_cover_the_seeds_once():
+    from alhat_mj.parallel import chunks
+
+    for episodes, workers in ((1, 2), (7, 2), (200, 2), (5, 8)):
+        parts = chunks(episodes, 100, workers)
+        seeds = [s for start, count in parts for s in range(start, start + count)]
+        assert seeds == list(range(100, 100 + episodes)) and all(c >= 1 for _, c in parts)
+
+
+def test_a_worker_killed_mid_evaluation_fails_it_with_a_clear_error(tmp_path):
+    """No table with episodes missing: a worker killed by SIGKILL fails the evaluation."""
+    import subprocess
+    import sys
+
+    script = tmp_path / "kill.py"
+    script.write_text(
+        "import os, signal, subprocess, threading, time\n"
+        "from alhat_mj.parallel import evaluate_parallel\n"
+        "def killer():\n"
+        "    while True:\n"
+        "        time.sleep(0.5)\n"
+        "        rows = [r.split(None, 2) for r in subprocess.run(['ps', '-eo', 'pid,ppid,args'],\n"
+        "                capture_output=True, text=True).stdout.splitlines()[1:]]\n"
+        "        server = {int(p) for p, pp, a in rows if int(pp) == os.getpid()}\n"
+        "        workers = [int(p) for p, pp, a in rows if int(pp) in server]\n"
+        "        if workers:\n"
+        "            time.sleep(2.0)\n"
+        "            os.kill(workers[0], signal.SIGKILL)\n"
+        "            return\n"
+        "if __name__ == '__main__':\n"
+        "    threading.Thread(target=killer, daemon=True).start()\n"
+        "    try:\n"
+        "        r = evaluate_parallel('image-heuristic', 60, 0,\n"
+        "                              {'observation_backend': 'analytic'}, workers=2,\n"
+        "                              progress=False)\n"
+        "        print('finished', len(r.records))\n"
+        "    except RuntimeError as exc:\n"
+        "        print('error:', exc)\n")
+    proc = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                          timeout=600)
+    assert "error: evaluate: a worker process died;" in proc.stdout, proc.stdout + proc.stderr
+    assert "no partial result is reported" in proc.stdout
