@@ -403,13 +403,9 @@ def _add_tool_commands(sub) -> None:
     b = sub.add_parser("bench", help="benchmark figures as ratios measured in one run")
     b.add_argument("--json", action="store_true", help="print JSON")
     b.add_argument("--quick", action="store_true", help="fewer repetitions (noisier)")
-    b.add_argument(
-        "--sections",
-        nargs="+",
-        choices=("physics", "task", "training", "evaluation"),
-        default=["physics", "task", "training", "evaluation"],
-        help="which figures (default all)",
-    )
+    sections = ("physics", "task", "training", "evaluation")
+    b.add_argument("--sections", nargs="+", choices=sections, default=list(sections),
+                   help="which figures (default all)")
     b.set_defaults(func=cmd_bench)
 
     v = sub.add_parser(
@@ -428,23 +424,15 @@ def _add_tool_commands(sub) -> None:
     v.set_defaults(func=cmd_validate)
 
     tr = sub.add_parser("train", help="train SAC from the frame stacks (checkpoints, --resume)")
-    tr.add_argument(
-        "--config",
-        default=None,
-        help="TOML recipe: the fields that differ from the shipped recipe (default: "
-        "the shipped recipe, training/configs/default.toml)",
-    )
+    tr.add_argument("--config", default=None,
+                    help="TOML recipe (a path, or a shipped recipe's name, e.g. windy): the "
+                         "fields that differ from the shipped recipe (default: the shipped one)")
     tr.add_argument("--out", default="runs/default", help="run folder (default runs/default)")
-    tr.add_argument(
-        "--steps", type=int, default=None, help="total agent decisions (overrides the config)"
-    )
+    tr.add_argument("--steps", type=int, default=None,
+                    help="total agent decisions (overrides the config)")
     tr.add_argument("--seed", type=int, default=None, help="seed (overrides the config)")
-    tr.add_argument(
-        "--resume",
-        metavar="DIR",
-        default=None,
-        help="continue the run in DIR from its newest complete checkpoint",
-    )
+    tr.add_argument("--resume", metavar="DIR", default=None,
+                    help="continue the run in DIR from its newest complete checkpoint")
     tr.add_argument("--no-progress", action="store_true", help="no progress bar")
     tr.set_defaults(func=cmd_train)
 
