@@ -124,17 +124,17 @@ def cmd_glide_demo(args) -> int:
     return 0
 
 
-def _positive(name, value):
-    if value < 1:
-        raise ValueError(f"--{name} must be >= 1, got {value}")
+def _positive(**values):
+    for name, value in values.items():
+        if value < 1:
+            raise ValueError(f"--{name} must be >= 1, got {value}")
 
 
 def cmd_evaluate(args) -> int:
     from .evaluation import check_writable, evaluate, format_table
     from .results import policy_named
 
-    _positive("episodes", args.episodes)
-    _positive("workers", args.workers)
+    _positive(episodes=args.episodes, workers=args.workers)
     if args.json:
         check_writable(args.json)
     env_kwargs = _task_kwargs(args)
@@ -156,7 +156,7 @@ def cmd_results(args) -> int:
     from .learning.policies import SHIPPED_POLICY
     from .results import run_results
 
-    _positive("episodes", args.episodes)
+    _positive(episodes=args.episodes, workers=args.workers)
     policy = None if args.baselines_only else (Path(args.policy) if args.policy else SHIPPED_POLICY)
     if policy is None and not args.out:
         raise ValueError("--baselines-only needs --out")
@@ -164,7 +164,7 @@ def cmd_results(args) -> int:
     task = {k: v for k, v in _task_kwargs(args).items() if k != "condition" or v != "calm"}
     text, recipes = run_results(policy, args.episodes, args.seed, out,
                                 baselines_from=Path(args.baselines_from) if args.baselines_from
-                                else None, task=task)
+                                else None, task=task, workers=args.workers)
     print(text)
     if args.write_readme:
         from .validation import write_section
@@ -201,11 +201,12 @@ def cmd_robustness(args) -> int:
     from .learning.policies import SHIPPED_POLICY
     from .robustness import run_robustness
 
-    _positive("episodes", args.episodes)
+    _positive(episodes=args.episodes, workers=args.workers)
     policy = Path(args.policy) if args.policy else SHIPPED_POLICY
     text = run_robustness(policy, args.episodes, args.seed, Path(args.out) if args.out else None,
                           backend=args.backend,
-                          policies=args.policies or None, progress=not args.no_progress)
+                          policies=args.policies or None, progress=not args.no_progress,
+                          workers=args.workers)
     print(text)
     if args.write_readme:
         from .validation import write_section
@@ -230,7 +231,7 @@ def cmd_render(args) -> int:
 def cmd_demo(args) -> int:
     from .results import demo
 
-    _positive("episodes", args.episodes)
+    _positive(episodes=args.episodes)
     print(demo(args.episodes, args.seed, Path(args.out), args.videos))
     return 0
 
@@ -352,6 +353,8 @@ def _add_test_episodes(parser, per: str) -> None:
                         help=f"episodes per {per} (default {TEST.count})")
     parser.add_argument("--seed", type=int, default=TEST.start,
                         help=f"first test seed (default {TEST.start})")
+    parser.add_argument("--workers", type=int, default=1,
+                        help="local worker processes per evaluation (default 1)")
 
 
 def _add_results_commands(sub) -> None:

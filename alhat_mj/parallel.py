@@ -21,7 +21,7 @@ from concurrent.futures.process import BrokenProcessPool
 
 from .evaluation import EpisodeRecord, EvaluationResult
 
-__all__ = ["evaluate_parallel", "chunks"]
+__all__ = ["evaluate_parallel", "evaluate_named", "chunks"]
 
 
 def chunks(episodes: int, seed: int, workers: int) -> list[tuple[int, int]]:
@@ -80,3 +80,16 @@ def evaluate_parallel(name, episodes: int, seed: int, env_kwargs: dict | None = 
     records.sort(key=lambda r: r["seed"])
     return EvaluationResult(policy=policy, seed=seed, episodes=episodes,
                             records=[EpisodeRecord(**r) for r in records], task=task)
+
+
+def evaluate_named(name, episodes: int, seed: int, env_kwargs: dict | None = None,
+                   workers: int = 1, progress: bool = True) -> EvaluationResult:
+    """``evaluate`` of the policy called ``name`` (``results.policy_named``) in this process
+    (``workers`` 1) or split over ``workers`` local processes (``evaluate_parallel``)."""
+    if workers == 1:
+        from .evaluation import evaluate
+        from .results import policy_named
+        return evaluate(policy_named(name, env_kwargs), episodes=episodes, seed=seed,
+                        env_kwargs=env_kwargs, progress=progress)
+    return evaluate_parallel(name, episodes, seed, env_kwargs, workers=workers,
+                             progress=progress)

@@ -127,7 +127,8 @@ def compare_recipes(recipes: dict[str, tuple[Path, dict]]) -> str:
 
 def run_results(policy_dir: Path | None, episodes: int = TEST.count, seed: int = TEST.start,
                 out: Path | None = None, progress: bool = True,
-                baselines_from: Path | None = None, task: dict | None = None) -> tuple[str, str]:
+                baselines_from: Path | None = None, task: dict | None = None,
+                workers: int = 1) -> tuple[str, str]:
     """Evaluate the baselines and the policy on the same episodes; returns (the README's
     results section, the recipe comparison table of ``training/EXPERIMENTS.md``; "" without a
     training curve) and writes ``results.json``, ``results.md`` and ``curve.png`` into ``out``
@@ -146,7 +147,7 @@ def run_results(policy_dir: Path | None, episodes: int = TEST.count, seed: int =
     out.mkdir(parents=True, exist_ok=True)
     names = BASELINE_ORDER if policy_dir is None else (*BASELINE_ORDER, str(policy_dir))
     results = _evaluate_all(names, episodes, seed, out, progress, env_kwargs,
-                            _cached_baselines(baselines_from, episodes, seed, config))
+                            _cached_baselines(baselines_from, episodes, seed, config), workers)
     table = format_table(results)
     if policy_dir is None:
         return table + "\n", ""
@@ -205,20 +206,19 @@ def policy_named(name, env_kwargs: dict | None = None, seed: int = 0):
 
 
 def _evaluate_all(names, episodes: int, seed: int, out: Path, progress: bool, env_kwargs: dict,
-                  cached: dict):
-    """The ``EvaluationResult`` of every policy name in the env of ``env_kwargs``;
-    results.json is rewritten after each, so an interrupted run keeps what it finished."""
-    from .evaluation import EvaluationResult, evaluate
+                  cached: dict, workers: int = 1):
+    """The ``EvaluationResult`` of every policy name in the env of ``env_kwargs`` (on
+    ``workers`` local processes each); results.json is rewritten after each, so an interrupted
+    run keeps what it finished."""
+    from .evaluation import EvaluationResult
+    from .parallel import evaluate_named
 
     results = []
     for name in names:
         if name in cached:
             results.append(EvaluationResult.from_dict(cached[name]))
             continue
-        policy = policy_named(name, env_kwargs)
-        results.append(
-            evaluate(policy, episodes=episodes, seed=seed, env_kwargs=env_kwargs, progress=progress)
-        )
+        results.append(evaluate_named(name, episodes, seed, env_kwargs, workers, progress))
         (out / "results.json").write_text(json.dumps([r.to_dict() for r in results], indent=1))
     (out / "results.json").write_text(json.dumps([r.to_dict() for r in results], indent=1))
     return results

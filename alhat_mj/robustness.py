@@ -31,12 +31,13 @@ CONDITIONS = {
 
 def run_robustness(policy_dir: Path, episodes: int = TEST.count, seed: int = TEST.start,
                    out: Path | None = None, backend: str = "camera", policies=None,
-                   progress: bool = True) -> str:
+                   progress: bool = True, workers: int = 1) -> str:
     """Evaluate ``policies`` (default: every baseline of ``results.BASELINE_ORDER`` and the
     policy in ``policy_dir``) in every condition; returns the Markdown table and writes
     ``robustness.json`` and ``robustness.md`` into ``out`` (default: the policy folder)."""
-    from .evaluation import EvaluationResult, evaluate
-    from .results import BASELINE_ORDER, policy_named
+    from .evaluation import EvaluationResult
+    from .parallel import evaluate_named
+    from .results import BASELINE_ORDER
     out = Path(out) if out is not None else Path(policy_dir)
     out.mkdir(parents=True, exist_ok=True)
     names = list(policies) if policies is not None else [*BASELINE_ORDER, str(policy_dir)]
@@ -50,8 +51,7 @@ def run_robustness(policy_dir: Path, episodes: int = TEST.count, seed: int = TES
             key = _key(label, labels.get(name, name))
             if key in cells:
                 continue
-            result = evaluate(policy_named(name, env_kwargs), episodes=episodes, seed=seed,
-                              env_kwargs=env_kwargs, progress=progress)
+            result = evaluate_named(name, episodes, seed, env_kwargs, workers, progress)
             cells[key] = dict(result.to_dict(), condition=label)
             _write_atomically(store, dict(episodes=episodes, seed=seed, backend=backend,
                                           cells=cells))

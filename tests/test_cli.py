@@ -167,3 +167,16 @@ def test_a_worker_killed_mid_evaluation_fails_it_with_a_clear_error(tmp_path):
                           timeout=600)
     assert "error: evaluate: a worker process died;" in proc.stdout, proc.stdout + proc.stderr
     assert "no partial result is reported" in proc.stdout
+
+
+def test_robustness_with_workers_gives_the_serial_cells(tmp_path):
+    runs = {}
+    for workers in ("1", "2"):
+        out = tmp_path / f"w{workers}"
+        assert main(["robustness", "--policies", "straight", "--episodes", "3", "--seed", "40",
+                     "--backend", "analytic", "--out", str(out), "--workers", workers,
+                     "--no-progress"]) == 0
+        runs[workers] = json.loads((out / "robustness.json").read_text())["cells"]
+    assert runs["1"].keys() == runs["2"].keys() and len(runs["1"]) == 4
+    for key in runs["1"]:
+        assert runs["1"][key]["records"] == runs["2"][key]["records"]
