@@ -131,21 +131,18 @@ def _positive(**values):
 
 
 def cmd_evaluate(args) -> int:
-    from .evaluation import check_writable, evaluate, format_table
+    from .evaluation import check_writable, format_table
     from .results import policy_named
 
     _positive(episodes=args.episodes, workers=args.workers)
     if args.json:
         check_writable(args.json)
     env_kwargs = _task_kwargs(args)
-    policy = policy_named(args.policy, env_kwargs)      # checked here, before any worker starts
+    from .parallel import evaluate_named
     if args.workers > 1:
-        from .parallel import evaluate_parallel
-        result = evaluate_parallel(args.policy, args.episodes, args.seed, env_kwargs,
-                                   workers=args.workers, progress=not args.no_progress)
-    else:
-        result = evaluate(policy, episodes=args.episodes, seed=args.seed, env_kwargs=env_kwargs,
-                          progress=not args.no_progress)
+        policy_named(args.policy, env_kwargs)     # a bad name fails here, before workers start
+    result = evaluate_named(args.policy, args.episodes, args.seed, env_kwargs, args.workers,
+                            progress=not args.no_progress)
     print(format_table([result]))
     if args.json:
         print(f"written to {result.save_json(args.json)}")

@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .atomic import atomic_write_text
 from .task import ENV_ID, OUTCOMES
 
 __all__ = ["wilson_interval", "mcnemar_exact", "paired_comparison", "EpisodeRecord",
@@ -162,14 +163,8 @@ class EvaluationResult:
     def save_json(self, path) -> Path:
         """Write ``to_dict()`` to ``path`` (parents created) through a temporary file renamed
         over it, so a reader never sees half a file; returns the path."""
-        path = check_writable(path)
-        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-        try:
-            tmp.write_text(json.dumps(self.to_dict(), indent=2, allow_nan=False))
-            os.replace(tmp, path)
-        finally:
-            tmp.unlink(missing_ok=True)
-        return path
+        return atomic_write_text(check_writable(path),
+                                 json.dumps(self.to_dict(), indent=2, allow_nan=False))
 
 
 def check_writable(path) -> Path:

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .atomic import atomic_write
 from .task.hazards import HazardField
 
 __all__ = ["EpisodeRecording", "record_episode", "compose_frame", "video_frames",
@@ -272,10 +273,5 @@ def write_video(
     frames = video_frames(recording, hold_frame_count(fps, hold_seconds))
     path.parent.mkdir(parents=True, exist_ok=True)
     mediapy.set_ffmpeg(imageio_ffmpeg.get_ffmpeg_exe())
-    tmp = path.with_name(f".{path.stem}.partial{path.suffix}")
-    try:
-        mediapy.write_video(tmp, frames, fps=fps, codec=VIDEO_CODECS[path.suffix.lower()])
-        tmp.replace(path)
-    finally:
-        tmp.unlink(missing_ok=True)
-    return path
+    codec = VIDEO_CODECS[path.suffix.lower()]
+    return atomic_write(path, lambda tmp: mediapy.write_video(tmp, frames, fps=fps, codec=codec))

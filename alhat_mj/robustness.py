@@ -13,9 +13,9 @@ continues where it stopped; calm cells are taken from the policy folder's ``resu
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 
+from .atomic import atomic_write_text
 from .task.seeds import TEST
 
 __all__ = ["CONDITIONS", "run_robustness", "format_robustness"]
@@ -84,9 +84,7 @@ def _load_cells(store: Path, episodes: int, seed: int, backend: str, policy_dir)
 
 
 def _write_atomically(path: Path, data: dict) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(data))
-    tmp.replace(path)
+    atomic_write_text(path, json.dumps(data))
 
 
 def format_robustness(results: dict, names, episodes: int, seed: int, backend: str) -> str:

@@ -27,6 +27,7 @@ import os
 import shutil
 from pathlib import Path
 
+from ..atomic import atomic_write_text
 from .policy_file import sha256
 
 __all__ = ["save_checkpoint", "latest_checkpoint", "restore_env_random", "env_random", "RunLock",
@@ -44,14 +45,6 @@ def _fsync(path: Path) -> None:
         os.fsync(fd)
     finally:
         os.close(fd)
-
-
-def atomic_write_text(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` through a temporary file renamed over it."""
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(text)
-    _fsync(tmp)
-    os.replace(tmp, path)
 
 
 def save_checkpoint(model, out: Path, state: dict) -> Path:

@@ -22,6 +22,7 @@ from pathlib import Path
 
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 
+from ..atomic import atomic_write
 from .checkpoints import save_checkpoint
 
 __all__ = ["ProgressMonitor", "ValidationMonitor", "CheckpointMonitor", "training_monitors",
@@ -97,17 +98,15 @@ class ValidationMonitor(BaseCallback):
         state.setdefault("curve", []).append(row)
         # every validated model is kept, so that a run's models can be compared on further
         # validation seeds (a validation of tens of episodes ranks models only roughly)
-        tmp = out / f".model_{n}.tmp.zip"
-        self.model.save(tmp)
-        tmp.replace(out / f"model_{n}.zip")
+        atomic_write(out / f"model_{n}.zip", self.model.save)
         self.logger.record("eval/safe_landing", s["safe_landing"])
         self.logger.record("eval/mean_return", s["mean_return"])
         best = state.get("best")
         if best is None or ((s["safe_landing"], s["mean_return"])
                             > (best["safe_landing"], best["mean_return"])):
             state["best"] = row
-            shutil.copyfile(out / f"model_{n}.zip", out / ".best_model.zip.tmp")  # same bytes
-            (out / ".best_model.zip.tmp").replace(out / "best_model.zip")
+            atomic_write(out / "best_model.zip",                 # the same bytes
+                         lambda tmp: shutil.copyfile(out / f"model_{n}.zip", tmp))
         write_curve(state["curve"], out / "curve.csv")
         if self.report is not None:
             low, high = s["safe_landing_ci95"]
@@ -152,9 +151,10 @@ def write_curve(rows: list[dict], path: Path) -> None:
     if not rows:
         path.unlink(missing_ok=True)
         return
-    tmp = path.with_name(f".{path.name}.tmp")
-    with open(tmp, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
-    tmp.replace(path)
+    def write(tmp):
+        with open(tmp, "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=list(rows[0]))
+            w.writeheader()
+            w.writerows(rows)
+
+    atomic_write(path, write)

@@ -25,12 +25,12 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
 
+from ..atomic import atomic_write, atomic_write_text
 from .config import TrainConfig
 from .networks import policy_class, policy_kwargs
 from .view import agent_view
@@ -65,15 +65,6 @@ def observation_layout(config: TrainConfig, space: gym.spaces.Box) -> dict:
                 action_low=ACTION_SPACE.low.tolist(), action_high=ACTION_SPACE.high.tolist())
 
 
-def _atomic_write(path: Path, write) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
-
-
 def write_policy(policy, config: TrainConfig, space: gym.spaces.Box, dest: Path,
                  metadata: dict) -> dict:
     """Write ``policy`` (an SB3 ``SACPolicy`` trained with ``config`` on env frames ``space``)
@@ -85,10 +76,10 @@ def write_policy(policy, config: TrainConfig, space: gym.spaces.Box, dest: Path,
     tensors = {k: v.detach().cpu().contiguous() for k, v in policy.state_dict().items()}
     header = dict(format=FORMAT, config=json.dumps(config.to_dict(), sort_keys=True),
                   observation=json.dumps(layout, sort_keys=True))
-    _atomic_write(dest / WEIGHTS_FILE, lambda p: save_file(tensors, str(p), metadata=header))
+    atomic_write(dest / WEIGHTS_FILE, lambda p: save_file(tensors, str(p), metadata=header))
     meta = dict(metadata, config=config.to_dict(), format=FORMAT, observation=layout,
                 weights=dict(file=WEIGHTS_FILE, sha256=sha256(dest / WEIGHTS_FILE)))
-    _atomic_write(dest / "metadata.json", lambda p: p.write_text(json.dumps(meta, indent=1)))
+    atomic_write_text(dest / "metadata.json", json.dumps(meta, indent=1))
     return meta
 
 

@@ -25,11 +25,11 @@ from pathlib import Path
 
 import torch as th
 
+from ..atomic import atomic_write, atomic_write_text
 from .agent import build_model, load_model
 from .checkpoints import (
     CHECKPOINTS,
     RunLock,
-    atomic_write_text,
     latest_checkpoint,
     remove_stale_temporaries,
     restore_env_random,
@@ -135,9 +135,8 @@ def _follow_checkpoint(out: Path, state: dict) -> None:
     write_curve(state.get("curve") or [], out / "curve.csv")
     best = state.get("best")
     if best is not None and (out / f"model_{best['decisions']}.zip").is_file():
-        tmp = out / ".best_model.zip.tmp"
-        shutil.copyfile(out / f"model_{best['decisions']}.zip", tmp)
-        tmp.replace(out / "best_model.zip")
+        atomic_write(out / "best_model.zip",
+                     lambda tmp: shutil.copyfile(out / f"model_{best['decisions']}.zip", tmp))
     atomic_write_text(out / "state.json", json.dumps(state, indent=1, default=str))
 
 
@@ -165,6 +164,5 @@ def _train(config: TrainConfig, out: Path, resume: bool, progress: bool):
     state["peak_rss_mb"] = max(state.get("peak_rss_mb", 0.0),
                                resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0)
     save_checkpoint(model, out, state)
-    model.save(out / ".final_model.tmp.zip")
-    (out / ".final_model.tmp.zip").replace(out / "final_model.zip")
+    atomic_write(out / "final_model.zip", model.save)
     return model

@@ -29,6 +29,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from ...atomic import atomic_write
 from .. import callbacks, names
 
 __all__ = ["available", "library", "build", "NativeDynamics", "SOURCE", "hazard_mask"]
@@ -63,16 +64,14 @@ def build(force: bool = False) -> Path:
     if target.is_file() and not force:
         return target
     target.parent.mkdir(parents=True, exist_ok=True)
-    tmp = target.with_name(f".{target.name}.{os.getpid()}.tmp")
     cc = os.environ.get("CC", "cc")
-    cmd = [cc, *FLAGS, f"-I{include}", str(SOURCE), "-o", str(tmp), str(lib),
-           f"-Wl,-rpath,{lib.parent}", "-lm"]
-    try:
-        subprocess.run(cmd, check=True, capture_output=True, text=True, timeout=300)
-        os.replace(tmp, target)
-    finally:
-        tmp.unlink(missing_ok=True)
-    return target
+
+    def compile_to(tmp):
+        subprocess.run([cc, *FLAGS, f"-I{include}", str(SOURCE), "-o", str(tmp), str(lib),
+                        f"-Wl,-rpath,{lib.parent}", "-lm"],
+                       check=True, capture_output=True, text=True, timeout=300)
+
+    return atomic_write(target, compile_to)
 
 
 def library():
@@ -177,7 +176,7 @@ class NativeDynamics:
         py, p = self.spec, self.p
         am, params, cfg = py.am, py.params, py.config
         for name in ("h", "d_pl", "bh", "ah"):
-            setattr(p, name, float(getattr(py, {"d_pl": "d_pl"}.get(name, name))))
+            setattr(p, name, float(getattr(py, name)))
         for name in ("A", "B", "C", "P", "Q", "R"):
             setattr(p, name, float(getattr(am, name)))
         p.rot0, p.rot1, p.rot2 = (float(v) for v in py.rot_diag)
