@@ -1,5 +1,5 @@
-"""The ``alhat`` command: glide, glide-demo, demo, train, evaluate, results, render, bench,
-validate, trim."""
+"""The ``alhat`` command: glide, glide-demo, demo, evaluate, results, robustness, compare,
+render, bench, validate, trim, and (``cli_learning``) train and sweep."""
 
 from __future__ import annotations
 
@@ -139,10 +139,10 @@ def cmd_evaluate(args) -> int:
         check_writable(args.json)
     env_kwargs = _task_kwargs(args)
     from .parallel import evaluate_named
-    if args.workers > 1:
+    if args.workers > 1 or args.address:
         policy_named(args.policy, env_kwargs)     # a bad name fails here, before workers start
-    result = evaluate_named(args.policy, args.episodes, args.seed, env_kwargs, args.workers,
-                            progress=not args.no_progress)
+    result = evaluate_named(args.policy, args.episodes, args.seed, env_kwargs,
+                            progress=not args.no_progress, **_spread(args))
     print(format_table([result]))
     if args.json:
         print(f"written to {result.save_json(args.json)}")
@@ -161,7 +161,7 @@ def cmd_results(args) -> int:
     task = {k: v for k, v in _task_kwargs(args).items() if k != "condition" or v != "calm"}
     text, recipes = run_results(policy, args.episodes, args.seed, out,
                                 baselines_from=Path(args.baselines_from) if args.baselines_from
-                                else None, task=task, workers=args.workers)
+                                else None, task=task, **_spread(args))
     print(text)
     if args.write_readme:
         from .validation import write_section
@@ -203,7 +203,7 @@ def cmd_robustness(args) -> int:
     text = run_robustness(policy, args.episodes, args.seed, Path(args.out) if args.out else None,
                           backend=args.backend,
                           policies=args.policies or None, progress=not args.no_progress,
-                          workers=args.workers)
+                          **_spread(args))
     print(text)
     if args.write_readme:
         from .validation import write_section
@@ -249,25 +249,6 @@ def cmd_validate(args) -> int:
     if args.write:
         write_readme(text, Path(args.write))
         print(f"written to {args.write}")
-    return 0
-
-
-def cmd_train(args) -> int:
-    from .learning import TrainConfig, train
-
-    config = TrainConfig.from_file(args.config) if args.config else TrainConfig()
-    changes = {}
-    if args.steps is not None:
-        changes["total_steps"] = args.steps
-    if args.seed is not None:
-        changes["seed"] = args.seed
-    config = config.replace(**changes)
-    out = Path(args.resume or args.out)
-    model = train(config, out, resume=args.resume is not None, progress=not args.no_progress)
-    print(
-        f"trained {model.num_timesteps} decisions; run in {out} (best_model.zip, curve.csv, "
-        f"tensorboard/)"
-    )
     return 0
 
 
@@ -337,11 +318,27 @@ def _add_policy_commands(sub) -> None:
     _add_task_options(ev)
     ev.add_argument("--json", metavar="FILE", default=None,
                     help="write summary + per-episode records")
-    ev.add_argument("--workers", type=int, default=1,
-                    help="local worker processes sharing the episodes (default 1; the records "
-                         "are those of the serial run)")
+    add_parallel_options(ev)
     ev.add_argument("--no-progress", action="store_true", help="no progress bar")
     ev.set_defaults(func=cmd_evaluate)
+
+
+def add_parallel_options(parser) -> None:
+    """--workers, --address, --parallel: how an evaluation's episodes are spread."""
+    from .parallel import ENGINES
+    parser.add_argument("--workers", type=int, default=1,
+                        help="workers sharing the episodes: Ray tasks where Ray is installed, "
+                             "else local processes (default 1; the records are those of the "
+                             "serial run)")
+    parser.add_argument("--address", default=None, metavar="HOST:PORT",
+                        help="run on the Ray cluster there (default: RAY_ADDRESS, else a local "
+                             "instance of --workers CPUs)")
+    parser.add_argument("--parallel", choices=ENGINES, default="auto",
+                        help="what runs the workers (default auto: Ray if installed)")
+
+
+def _spread(args) -> dict:
+    return dict(workers=args.workers, address=args.address, engine=args.parallel)
 
 
 def _add_test_episodes(parser, per: str) -> None:
@@ -350,8 +347,7 @@ def _add_test_episodes(parser, per: str) -> None:
                         help=f"episodes per {per} (default {TEST.count})")
     parser.add_argument("--seed", type=int, default=TEST.start,
                         help=f"first test seed (default {TEST.start})")
-    parser.add_argument("--workers", type=int, default=1,
-                        help="local worker processes per evaluation (default 1)")
+    add_parallel_options(parser)
 
 
 def _add_results_commands(sub) -> None:
@@ -399,7 +395,7 @@ def _add_results_commands(sub) -> None:
 
 
 def _add_tool_commands(sub) -> None:
-    """bench, validate, train."""
+    """bench, validate."""
     b = sub.add_parser("bench", help="benchmark figures as ratios measured in one run")
     b.add_argument("--json", action="store_true", help="print JSON")
     b.add_argument("--quick", action="store_true", help="fewer repetitions (noisier)")
@@ -422,19 +418,6 @@ def _add_tool_commands(sub) -> None:
         help="replace the validation section of FILE (default docs/validation.md)",
     )
     v.set_defaults(func=cmd_validate)
-
-    tr = sub.add_parser("train", help="train SAC from the frame stacks (checkpoints, --resume)")
-    tr.add_argument("--config", default=None,
-                    help="TOML recipe (a path, or a shipped recipe's name, e.g. windy): the "
-                         "fields that differ from the shipped recipe (default: the shipped one)")
-    tr.add_argument("--out", default="runs/default", help="run folder (default runs/default)")
-    tr.add_argument("--steps", type=int, default=None,
-                    help="total agent decisions (overrides the config)")
-    tr.add_argument("--seed", type=int, default=None, help="seed (overrides the config)")
-    tr.add_argument("--resume", metavar="DIR", default=None,
-                    help="continue the run in DIR from its newest complete checkpoint")
-    tr.add_argument("--no-progress", action="store_true", help="no progress bar")
-    tr.set_defaults(func=cmd_train)
 
 
 def _add_robustness_command(sub) -> None:
@@ -469,6 +452,8 @@ def build_parser() -> argparse.ArgumentParser:
     cp.add_argument("second", help="another, on the same seeds")
     cp.set_defaults(func=cmd_compare)
     _add_tool_commands(sub)
+    from .cli_learning import add_learning_commands
+    add_learning_commands(sub)
     return parser
 
 

@@ -10,7 +10,8 @@ share nothing that breaks after a fork.  A worker that dies (killed, out of memo
 whole evaluation with an error saying how many episodes were not run: never a table with
 episodes missing.
 
-This is the local half of issue 17's scale-out; a Ray backend for clusters is not built yet.
+``evaluate_named`` chooses: serial, Ray tasks (``distributed.evaluate_ray``, local or on a
+cluster) where Ray is installed, else these local processes.
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ from concurrent.futures.process import BrokenProcessPool
 
 from .evaluation import EpisodeRecord, EvaluationResult
 
-__all__ = ["evaluate_parallel", "evaluate_named", "chunks"]
+__all__ = ["evaluate_parallel", "evaluate_named", "chunks", "ENGINES"]
 
 
 def chunks(episodes: int, seed: int, workers: int) -> list[tuple[int, int]]:
@@ -82,14 +83,51 @@ def evaluate_parallel(name, episodes: int, seed: int, env_kwargs: dict | None = 
                             records=[EpisodeRecord(**r) for r in records], task=task)
 
 
+#: how ``evaluate_named`` spreads the episodes when ``workers`` > 1
+ENGINES = ("auto", "ray", "processes")
+_NOTICE_SHOWN = False
+
+
+def _engine(engine: str, address: str | None) -> str:
+    """The engine an evaluation runs on: "ray" where Ray is installed (or an address names a
+    cluster), else "processes" (with a one-line notice, once per process)."""
+    global _NOTICE_SHOWN
+    from . import distributed
+    if engine not in ENGINES:
+        raise ValueError(f"engine must be one of {ENGINES}, got {engine!r}")
+    if address is not None and engine == "processes":
+        raise ValueError(f"--address {address!r} needs the Ray engine, not local processes")
+    if engine == "processes":
+        return engine
+    if distributed.available():
+        return "ray"
+    if address is not None or engine == "ray":
+        raise ValueError(f"--address / the Ray engine: {distributed.NOT_INSTALLED.split(':')[0]}"
+                         f" (pip install 'alhat_mj[distributed]')")
+    if not _NOTICE_SHOWN:
+        import sys
+        print(distributed.NOT_INSTALLED, file=sys.stderr)
+        _NOTICE_SHOWN = True
+    return "processes"
+
+
 def evaluate_named(name, episodes: int, seed: int, env_kwargs: dict | None = None,
-                   workers: int = 1, progress: bool = True) -> EvaluationResult:
-    """``evaluate`` of the policy called ``name`` (``results.policy_named``) in this process
-    (``workers`` 1) or split over ``workers`` local processes (``evaluate_parallel``)."""
-    if workers == 1:
+                   workers: int = 1, progress: bool = True, address: str | None = None,
+                   engine: str = "auto") -> EvaluationResult:
+    """``evaluate`` of the policy called ``name`` (``results.policy_named``): in this process
+    (``workers`` 1, no cluster address), else split over ``workers`` Ray tasks (on the cluster
+    at ``address`` or ``RAY_ADDRESS``, or a local Ray instance) or, without Ray or with
+    ``engine="processes"``, over local processes (``evaluate_parallel``).  Every way gives the
+    records of the serial run."""
+    from .distributed import address_from_env, evaluate_ray
+    address = address_from_env(address)
+    if workers == 1 and address is None:
         from .evaluation import evaluate
         from .results import policy_named
         return evaluate(policy_named(name, env_kwargs), episodes=episodes, seed=seed,
                         env_kwargs=env_kwargs, progress=progress)
+    if _engine(engine, address) == "ray":
+        return evaluate_ray(name, episodes, seed, env_kwargs, workers=workers, address=address,
+                            progress=progress)
     return evaluate_parallel(name, episodes, seed, env_kwargs, workers=workers,
                              progress=progress)

@@ -13,7 +13,7 @@ import numpy as np
 from .rendering import EpisodeRecording
 from .task.hazards import HazardField
 
-__all__ = ["plot_glide_tracks", "plot_episode", "plot_episodes"]
+__all__ = ["plot_glide_tracks", "plot_episode", "plot_episodes", "plot_sweep_curves"]
 
 
 def plot_glide_tracks(tracks: dict, schedule, out: Path) -> Path:
@@ -288,5 +288,40 @@ def plot_episodes(recordings, path, ncols: int = 3) -> Path:
     fig.legend(handles=handles, loc="lower center", ncol=len(handles), fontsize=8, frameon=False)
     fig.tight_layout(rect=(0.0, 0.3 / (4.8 * nrows), 1.0, 1.0))
     fig.savefig(path, dpi=90, bbox_inches="tight")
+    plt.close(fig)
+    return path
+
+
+def plot_sweep_curves(curves: dict, path) -> Path:
+    """Validation curves of a sweep (``alhat_mj.sweep``): per group, each seed's curve (thin)
+    and the mean over seeds with the band between the lowest and highest seed.  ``curves``
+    maps a group name to a list of curves, each a list of {decisions, safe_landing} rows."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    path = Path(path)
+    fig, ax = plt.subplots(figsize=(7.5, 4.5))
+    for k, (group, runs) in enumerate(curves.items()):
+        color = f"C{k}"
+        for run in runs:
+            ax.plot([r["decisions"] for r in run], [100 * r["safe_landing"] for r in run],
+                    color=color, lw=0.8, alpha=0.35)
+        steps = sorted(set.intersection(*({r["decisions"] for r in run} for run in runs)))
+        if not steps:
+            continue
+        table = np.array([[100 * {r["decisions"]: r["safe_landing"] for r in run}[n]
+                           for n in steps] for run in runs])
+        ax.plot(steps, table.mean(axis=0), color=color, lw=2.2,
+                label=f"{group} (mean of {len(runs)} seeds)")
+        ax.fill_between(steps, table.min(axis=0), table.max(axis=0), color=color, alpha=0.15)
+    ax.set_xlabel("agent decisions")
+    ax.set_ylabel("validation safe landings [%]")
+    ax.set_ylim(0, 100)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, loc="lower right")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
     plt.close(fig)
     return path

@@ -128,14 +128,16 @@ def compare_recipes(recipes: dict[str, tuple[Path, dict]]) -> str:
 def run_results(policy_dir: Path | None, episodes: int = TEST.count, seed: int = TEST.start,
                 out: Path | None = None, progress: bool = True,
                 baselines_from: Path | None = None, task: dict | None = None,
-                workers: int = 1) -> tuple[str, str]:
+                workers: int = 1, address: str | None = None,
+                engine: str = "auto") -> tuple[str, str]:
     """Evaluate the baselines and the policy on the same episodes; returns (the README's
     results section, the recipe comparison table of ``training/EXPERIMENTS.md``; "" without a
     training curve) and writes ``results.json``, ``results.md`` and ``curve.png`` into ``out``
     (default: the policy folder).  ``baselines_from`` may name a results.json of an earlier
     run of this function whose baseline entries (same seeds and episode count) are reused
     instead of re-run (the baselines do not change when a policy is retrained).  ``task``:
-    task parameters (e.g. ``condition``) of the episodes, camera backend."""
+    task parameters (e.g. ``condition``) of the episodes, camera backend.  ``workers``,
+    ``address``, ``engine``: how each evaluation is spread (``parallel.evaluate_named``)."""
     from .evaluation import format_table
     from .task import TaskConfig
     env_kwargs = dict(observation_backend="camera", **(task or {}))
@@ -147,7 +149,8 @@ def run_results(policy_dir: Path | None, episodes: int = TEST.count, seed: int =
     out.mkdir(parents=True, exist_ok=True)
     names = BASELINE_ORDER if policy_dir is None else (*BASELINE_ORDER, str(policy_dir))
     results = _evaluate_all(names, episodes, seed, out, progress, env_kwargs,
-                            _cached_baselines(baselines_from, episodes, seed, config), workers)
+                            _cached_baselines(baselines_from, episodes, seed, config),
+                            dict(workers=workers, address=address, engine=engine))
     table = format_table(results)
     if policy_dir is None:
         return table + "\n", ""
@@ -206,9 +209,9 @@ def policy_named(name, env_kwargs: dict | None = None, seed: int = 0):
 
 
 def _evaluate_all(names, episodes: int, seed: int, out: Path, progress: bool, env_kwargs: dict,
-                  cached: dict, workers: int = 1):
-    """The ``EvaluationResult`` of every policy name in the env of ``env_kwargs`` (on
-    ``workers`` local processes each); results.json is rewritten after each, so an interrupted
+                  cached: dict, spread: dict | None = None):
+    """The ``EvaluationResult`` of every policy name in the env of ``env_kwargs`` (each spread
+    as ``spread`` says: ``parallel.evaluate_named``'s workers, address, engine); results.json is rewritten after each, so an interrupted
     run keeps what it finished."""
     from .evaluation import EvaluationResult
     from .parallel import evaluate_named
@@ -218,7 +221,8 @@ def _evaluate_all(names, episodes: int, seed: int, out: Path, progress: bool, en
         if name in cached:
             results.append(EvaluationResult.from_dict(cached[name]))
             continue
-        results.append(evaluate_named(name, episodes, seed, env_kwargs, workers, progress))
+        results.append(evaluate_named(name, episodes, seed, env_kwargs, progress=progress,
+                                      **(spread or {})))
         (out / "results.json").write_text(json.dumps([r.to_dict() for r in results], indent=1))
     (out / "results.json").write_text(json.dumps([r.to_dict() for r in results], indent=1))
     return results

@@ -31,10 +31,12 @@ CONDITIONS = {
 
 def run_robustness(policy_dir: Path, episodes: int = TEST.count, seed: int = TEST.start,
                    out: Path | None = None, backend: str = "camera", policies=None,
-                   progress: bool = True, workers: int = 1) -> str:
+                   progress: bool = True, workers: int = 1, address: str | None = None,
+                   engine: str = "auto") -> str:
     """Evaluate ``policies`` (default: every baseline of ``results.BASELINE_ORDER`` and the
     policy in ``policy_dir``) in every condition; returns the Markdown table and writes
-    ``robustness.json`` and ``robustness.md`` into ``out`` (default: the policy folder)."""
+    ``robustness.json`` and ``robustness.md`` into ``out`` (default: the policy folder).
+    ``workers``, ``address``, ``engine``: how each cell is spread (``parallel.evaluate_named``)."""
     from .evaluation import EvaluationResult
     from .parallel import evaluate_named
     from .results import BASELINE_ORDER
@@ -51,7 +53,8 @@ def run_robustness(policy_dir: Path, episodes: int = TEST.count, seed: int = TES
             key = _key(label, labels.get(name, name))
             if key in cells:
                 continue
-            result = evaluate_named(name, episodes, seed, env_kwargs, workers, progress)
+            result = evaluate_named(name, episodes, seed, env_kwargs, workers, progress,
+                                    address=address, engine=engine)
             cells[key] = dict(result.to_dict(), condition=label)
             _write_atomically(store, dict(episodes=episodes, seed=seed, backend=backend,
                                           cells=cells))

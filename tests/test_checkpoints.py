@@ -123,7 +123,7 @@ def test_resume_continues_the_random_stream_and_ends_the_interrupted_episode(tmp
     env.reset(seed=cfg.seed)
     model, _ = _resume(cfg.replace(total_steps=100), out, env)
     task = model.get_env().envs[0].unwrapped.task
-    assert task.random.get_state()[1].tolist() == state["env_random_state"][1]
+    assert task.random.get_state()[1].tolist() == state["env_random_states"][0][1]
     model.get_env().reset()                 # what learn() does first: the next episode, drawn
     assert not np.array_equal(task.hazards.centers, first_hazards)
     buffer = model.replay_buffer

@@ -18,7 +18,8 @@ from .networks import policy_class, policy_kwargs
 from .replay import ShiftAugmentedReplayBuffer, buffer_kwargs
 from .view import AgentView, agent_view
 
-__all__ = ["SACAgent", "agent_for", "build_model", "load_model", "INFERENCE_THREADS"]
+__all__ = ["SACAgent", "agent_for", "build_model", "load_model", "resolve_device",
+           "INFERENCE_THREADS"]
 
 #: torch threads for acting: one 1 x 8 x 32 x 32 forward pass took ~29 ms with torch's default
 #: thread count while another process ran on this 2-core machine, ~1 ms with one thread
@@ -87,23 +88,36 @@ def agent_for(model, config, name: str = "sac", space: gym.spaces.Box | None = N
     return SACAgent(model, agent_view(config, space), name=name)
 
 
+def resolve_device(name: str) -> str:
+    """The torch device of ``TrainConfig.device``: "auto" is "cuda" where torch sees a GPU,
+    else "cpu"; "cuda"/"cuda:N" without one is a ValueError saying so."""
+    if name == "auto":
+        return "cuda" if th.cuda.is_available() else "cpu"
+    if name.startswith("cuda") and not th.cuda.is_available():
+        raise ValueError(f"training parameter device is {name!r}, but torch {th.__version__} "
+                         f"sees no CUDA GPU (use \"auto\" or \"cpu\")")
+    return name
+
+
 def build_model(config, env: gym.Env, tensorboard_log: str | None = None):
-    """A new stable-baselines3 SAC model for ``config`` on ``env``."""
+    """A new stable-baselines3 SAC model for ``config`` on ``env`` (a gymnasium env or an SB3
+    vector env of ``config.n_envs`` envs, ``view.make_train_env``)."""
     from stable_baselines3 import SAC
     th.set_num_threads(config.torch_threads)
     return SAC(
         policy_class(config), env,
         learning_rate=config.learning_rate, buffer_size=config.buffer_size,
         learning_starts=config.learning_starts, batch_size=config.batch_size, tau=config.tau,
-        gamma=config.gamma, train_freq=config.train_freq, gradient_steps=config.gradient_steps,
-        ent_coef=config.ent_coef,
+        gamma=config.gamma, train_freq=config.train_freq,
+        gradient_steps=config.gradient_steps * config.n_envs, ent_coef=config.ent_coef,
         replay_buffer_class=ShiftAugmentedReplayBuffer, replay_buffer_kwargs=buffer_kwargs(config),
         policy_kwargs=policy_kwargs(config), tensorboard_log=tensorboard_log, seed=config.seed,
-        device="cpu", verbose=0)
+        device=resolve_device(config.device), verbose=0)
 
 
-def load_model(path: str | Path, config, env: gym.Env | None = None):
-    """A saved SAC model (``model.save``) trained with ``config``.  The entries of the archive
+def load_model(path: str | Path, config, env: gym.Env | None = None, device: str | None = None):
+    """A saved SAC model (``model.save``) trained with ``config``, on ``device`` (default:
+    ``config.device``).  The entries of the archive
     that name this package's classes (policy and buffer settings) are rebuilt from ``config``
     instead of being unpickled, so a model saved under an earlier module layout still loads.
     The archive's other entries are cloudpickled: trusted input only (your own runs); shipped
@@ -111,5 +125,7 @@ def load_model(path: str | Path, config, env: gym.Env | None = None):
     from stable_baselines3 import SAC
     custom = dict(policy_class=policy_class(config), policy_kwargs=policy_kwargs(config),
                   replay_buffer_class=ShiftAugmentedReplayBuffer,
-                  replay_buffer_kwargs=buffer_kwargs(config))
-    return SAC.load(path, env=env, device="cpu", custom_objects=custom)
+                  replay_buffer_kwargs=buffer_kwargs(config),
+                  gradient_steps=config.gradient_steps * config.n_envs)
+    return SAC.load(path, env=env, device=resolve_device(device or config.device),
+                    custom_objects=custom)

@@ -52,10 +52,11 @@ def save_checkpoint(model, out: Path, state: dict) -> Path:
     ``num_timesteps``); returns its folder."""
     n = int(model.num_timesteps)
     state["num_timesteps"] = n
-    rng = env_random(model)
-    if rng is not None:
-        name, keys, pos, has_gauss, gauss = rng.get_state()
-        state["env_random_state"] = [name, keys.tolist(), pos, has_gauss, gauss]
+    states = env_random(model)
+    if states is not None:
+        state.pop("env_random_state", None)            # the single-env form of earlier runs
+        state["env_random_states"] = [[name, keys.tolist(), pos, has_gauss, gauss]
+                                      for name, keys, pos, has_gauss, gauss in states]
     root = Path(out) / CHECKPOINTS
     root.mkdir(parents=True, exist_ok=True)
     final, tmp = root / f"step_{n}", root / f".step_{n}.{os.getpid()}.tmp"
@@ -82,24 +83,31 @@ def save_checkpoint(model, out: Path, state: dict) -> Path:
 
 
 def env_random(model):
-    """The random state (``numpy.random.RandomState``) the training env's task draws its
-    episodes from, or None if the env is not this package's."""
+    """The random states (``numpy.random.RandomState.get_state()``, one per env of the vector
+    env, in order) the training envs' tasks draw their episodes from, or None if the envs are
+    not this package's (``view.AgentObservation.task_random``; works through subprocesses)."""
     try:
-        return model.get_env().envs[0].unwrapped.task.random
+        return model.get_env().env_method("task_random")
     except AttributeError:
         return None
 
 
 def restore_env_random(model, state: dict) -> bool:
-    """Put the training env's random state back to the checkpoint's, so that the next
-    episode continues the stream instead of replaying the first; False if none is saved."""
+    """Put the training envs' random states back to the checkpoint's, so that the next
+    episodes continue their streams instead of replaying the first; False if none is saved
+    (or the checkpoint has another number of envs)."""
     import numpy as np
 
-    rng, saved = env_random(model), state.get("env_random_state")
-    if rng is None or saved is None:
+    saved = state.get("env_random_states")
+    if saved is None and state.get("env_random_state") is not None:
+        saved = [state["env_random_state"]]          # a run of one env, before n_envs
+    env = model.get_env()
+    if saved is None or env_random(model) is None or len(saved) != env.num_envs:
         return False
-    name, keys, pos, has_gauss, gauss = saved
-    rng.set_state((name, np.asarray(keys, dtype=np.uint32), pos, has_gauss, gauss))
+    for i, (name, keys, pos, has_gauss, gauss) in enumerate(saved):
+        env.env_method("set_task_random",
+                       (name, np.asarray(keys, dtype=np.uint32), pos, has_gauss, gauss),
+                       indices=[i])
     return True
 
 

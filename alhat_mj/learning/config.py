@@ -62,6 +62,14 @@ class TrainConfig:
     drq               the critic owns the encoder and the actor sees detached features (DrQ);
                       false: actor and critics each train their own encoder
     torch_threads     torch threads of the training process
+    device            where the networks train: "auto" (a CUDA GPU if torch sees one, else
+                      the CPU), "cpu", "cuda" or "cuda:N" (refused if torch sees no GPU)
+    n_envs            training envs stepped side by side (stable-baselines3 ``SubprocVecEnv``,
+                      one process each; 1 = in the training process).  Every vector step
+                      stores n_envs transitions and counts n_envs decisions, so total_steps,
+                      eval_every, checkpoint_every and learning_starts keep their meaning;
+                      gradient_steps is multiplied by n_envs to keep the updates per stored
+                      transition, and train_freq counts vector steps
     eval_every        decisions between validations (each keeps its model, ``model_N.zip``)
     eval_episodes     validation episodes, seeds ``eval_seed`` ... (``task.seeds.VALIDATION``)
     eval_seed         first validation seed
@@ -99,6 +107,8 @@ class TrainConfig:
     shift: int = 2
     drq: bool = False
     torch_threads: int = 1
+    device: str = "auto"
+    n_envs: int = 1
     eval_every: int = 6_000
     eval_episodes: int = seeds.VALIDATION.count
     eval_seed: int = seeds.VALIDATION.start
@@ -216,6 +226,13 @@ def _demo_policy(name, value):
     return value
 
 
+def _device(name, value):
+    if not (isinstance(value, str) and (value in ("auto", "cpu", "cuda") or (
+            value.startswith("cuda:") and value[5:].isdigit()))):
+        _fail(name, value, '"auto", "cpu", "cuda" or "cuda:N"')
+    return value
+
+
 def _temperature(name, value):
     fixed = (isinstance(value, numbers.Real) and not isinstance(value, bool)
              and math.isfinite(value) and value > 0)
@@ -227,7 +244,7 @@ def _temperature(name, value):
 _FIELD_CHECKS: dict[str, Callable] = {
     **{name: _integer(1) for name in (
         "total_steps", "action_repeat", "pool", "buffer_size", "batch_size", "train_freq",
-        "gradient_steps", "n_steps", "features_dim", "torch_threads", "eval_every",
+        "gradient_steps", "n_steps", "features_dim", "torch_threads", "eval_every", "n_envs",
         "eval_episodes", "checkpoint_every")},
     **{name: _integer(0) for name in (
         "learning_starts", "shift", "seed", "eval_seed", "demo_episodes", "demo_seed")},
@@ -244,6 +261,7 @@ _FIELD_CHECKS: dict[str, Callable] = {
     "env": _table,
     "demo_policy": _demo_policy,
     "ent_coef": _temperature,
+    "device": _device,
 }
 
 
@@ -251,6 +269,11 @@ def _cross_checks(c: TrainConfig):
     """(holds, message) of every rule that ties fields together."""
     demos = c.demo_episodes
     return [
+        *((c_value % c.n_envs == 0,
+           f"{c_name} {c_value} must be a multiple of n_envs {c.n_envs} (the vector env counts "
+           f"n_envs decisions per step)")
+          for c_name, c_value in (("eval_every", c.eval_every),
+                                  ("checkpoint_every", c.checkpoint_every))),
         (not seeds.TEST.overlaps(c.eval_seed, c.eval_episodes),
          f"eval_seed {c.eval_seed} (with eval_episodes {c.eval_episodes}) overlaps the "
          f"{seeds.TEST}"),

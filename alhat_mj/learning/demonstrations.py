@@ -51,7 +51,7 @@ def collect_demonstrations(config, model, progress: bool = True):
         raise ValueError(f"demo_safe_only: none of the {config.demo_episodes} demonstration "
                          f"episodes of {config.demo_policy} landed safely")
     buffer = NStepReplayBuffer(len(rows), model.observation_space, model.action_space,
-                               device="cpu", n_steps=config.n_steps, gamma=config.gamma)
+                               device=model.device, n_steps=config.n_steps, gamma=config.gamma)
     for o, no, a, r, d, timeout in rows:
         buffer.add(o[None], no[None], a[None], np.array([r]), np.array([d]),
                    [{"TimeLimit.truncated": timeout}])

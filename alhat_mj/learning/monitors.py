@@ -70,11 +70,13 @@ class ProgressMonitor(BaseCallback):
 
 class ValidationMonitor(BaseCallback):
     """Validation of the deterministic agent every ``config.eval_every`` decisions; ``report``
-    (e.g. the progress bar's ``write``) gets one line per validation."""
+    (e.g. the progress bar's ``write``) gets one line per validation, ``listener`` the curve
+    row (a dict)."""
 
-    def __init__(self, config, out: Path, state: dict, report=None):
+    def __init__(self, config, out: Path, state: dict, report=None, listener=None):
         super().__init__()
         self.config, self.out, self.state, self.report = config, Path(out), state, report
+        self.listener = listener
 
     def _on_training_start(self) -> None:
         self.t0 = time.time()
@@ -112,6 +114,8 @@ class ValidationMonitor(BaseCallback):
             low, high = s["safe_landing_ci95"]
             self.report(f"validation at {n} decisions: safe {s['safe_landing']:.0%} "
                         f"[{low:.0%}, {high:.0%}], return {s['mean_return']:.0f}")
+        if self.listener is not None:
+            self.listener(dict(row))
         return row
 
 
@@ -136,12 +140,14 @@ class CheckpointMonitor(BaseCallback):
             self.due = False
 
 
-def training_monitors(config, out: Path, state: dict, progress: bool) -> CallbackList:
+def training_monitors(config, out: Path, state: dict, progress: bool,
+                      on_validation=None) -> CallbackList:
     """The three monitors of a run, in the order validation -> checkpoint (a checkpoint holds
-    the validation of the same step)."""
+    the validation of the same step); ``on_validation`` gets each validation's curve row."""
     bar = ProgressMonitor(config.total_steps, state, bar=progress)
     report = (lambda line: bar.bar.write(line) if bar.bar is not None else None)
-    return CallbackList([bar, ValidationMonitor(config, out, state, report=report),
+    return CallbackList([bar, ValidationMonitor(config, out, state, report=report,
+                                                     listener=on_validation),
                          CheckpointMonitor(config.checkpoint_every, out, state)])
 
 

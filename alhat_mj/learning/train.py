@@ -23,6 +23,7 @@ import shutil
 import time
 from pathlib import Path
 
+import numpy as np
 import torch as th
 
 from ..atomic import atomic_write, atomic_write_text
@@ -39,9 +40,12 @@ from .config import TrainConfig
 from .demonstrations import add_demonstrations
 from .monitors import training_monitors, write_curve
 from .replay import BehaviourCloning
-from .view import make_train_env
+from .view import make_train_vec_env
 
-__all__ = ["train", "provenance"]
+__all__ = ["train", "provenance", "RESUME_MAY_CHANGE"]
+
+#: the config fields a resumed run may change: its length (--steps) and where it computes
+RESUME_MAY_CHANGE = ("total_steps", "device")
 
 
 def provenance() -> dict:
@@ -93,15 +97,15 @@ def _resume(config: TrainConfig, out: Path, env):
     saved = TrainConfig.from_dict(json.loads((out / "config.json").read_text()),
                                   source=f"--resume: {out}/config.json").to_dict()
     wanted = config.to_dict()
-    changed = sorted(k for k in wanted if k != "total_steps" and saved[k] != wanted[k])
+    changed = sorted(k for k in wanted if k not in RESUME_MAY_CHANGE and saved[k] != wanted[k])
     if changed:
         raise ValueError(f"--resume: the run in {out} was started with other values of "
-                         f"{changed}; only total_steps (--steps) may change on resume")
+                         f"{changed}; only {', '.join(RESUME_MAY_CHANGE)} may change on resume")
     done = int(state.get("num_timesteps", 0))
     if config.total_steps < done:
         raise ValueError(f"--resume: total_steps {config.total_steps} is below the {done} "
                          f"decisions the run in {out} has trained")
-    if config.total_steps > saved["total_steps"]:
+    if any(saved[k] != wanted[k] for k in RESUME_MAY_CHANGE):
         atomic_write_text(out / "config.json", json.dumps(wanted, indent=1))
     th.set_num_threads(config.torch_threads)
     model = load_model(model_file, config, env=env)
@@ -116,12 +120,13 @@ def _resume(config: TrainConfig, out: Path, env):
 
 
 def _end_interrupted_episode(buffer) -> None:
-    """The last stored transition, if its episode did not end, becomes a truncation."""
+    """The last stored transition of each env, if its episode did not end, becomes a
+    truncation."""
     if buffer.size() == 0:
         return
     last = (buffer.pos - 1) % buffer.buffer_size
-    if not buffer.dones[last].any():
-        buffer.timeouts[last] = True
+    buffer.timeouts[last] = np.logical_or(buffer.timeouts[last],
+                                          np.logical_not(buffer.dones[last]))
 
 
 def _follow_checkpoint(out: Path, state: dict) -> None:
@@ -140,17 +145,24 @@ def _follow_checkpoint(out: Path, state: dict) -> None:
     atomic_write_text(out / "state.json", json.dumps(state, indent=1, default=str))
 
 
-def train(config: TrainConfig, out: str | Path, resume: bool = False, progress: bool = True):
+def train(config: TrainConfig, out: str | Path, resume: bool = False, progress: bool = True,
+          on_validation=None):
     """Train (or, with ``resume``, continue the run in ``out``); returns the model.  The run
-    holds the lock of ``out`` throughout (a second run on it is a ValueError)."""
+    holds the lock of ``out`` throughout (a second run on it is a ValueError).
+    ``on_validation``: called with each validation's curve row (a dict), e.g. to report it to
+    Ray Tune (``alhat_mj.sweep``)."""
     out = Path(out)
     with RunLock(out):
-        return _train(config, out, resume, progress)
+        return _train(config, out, resume, progress, on_validation)
 
 
-def _train(config: TrainConfig, out: Path, resume: bool, progress: bool):
-    env = make_train_env(config)
-    env.reset(seed=config.seed)
+def _train(config: TrainConfig, out: Path, resume: bool, progress: bool, on_validation=None):
+    env = make_train_vec_env(config)
+    if config.n_envs == 1:
+        env.reset(seed=config.seed)
+    else:
+        env.seed(config.seed)
+        env.reset()
     model, state = (_resume(config, out, env) if resume else
                     _start(config, out, env, progress))
     if config.bc_weight > 0:                 # a hook on the optimizer: not saved, so set each time
@@ -158,11 +170,14 @@ def _train(config: TrainConfig, out: Path, resume: bool, progress: bool):
     remaining = config.total_steps - model.num_timesteps
     if remaining > 0:
         t0 = time.time()
-        model.learn(remaining, callback=training_monitors(config, out, state, progress),
+        model.learn(remaining, callback=training_monitors(config, out, state, progress,
+                                                    on_validation),
                     reset_num_timesteps=False, tb_log_name="sac")
         state["wall_s"] = state.get("wall_s", 0.0) + time.time() - t0
     state["peak_rss_mb"] = max(state.get("peak_rss_mb", 0.0),
                                resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0)
     save_checkpoint(model, out, state)
     atomic_write(out / "final_model.zip", model.save)
+    if config.n_envs > 1:
+        env.close()
     return model

@@ -122,6 +122,15 @@ class AgentObservation(gym.Wrapper):
         self.view.reset(obs)
         return self.view.observation(obs), info
 
+    def task_random(self) -> tuple:
+        """The random state the task draws its episodes from (``RandomState.get_state()``);
+        a method, so that a vector env's ``env_method`` reaches it in a subprocess."""
+        return self.env.unwrapped.task.random.get_state()
+
+    def set_task_random(self, state: tuple) -> None:
+        """Put back a random state of ``task_random``."""
+        self.env.unwrapped.task.random.set_state(state)
+
     def step(self, action):
         total = 0.0
         for _ in range(self.repeat):
@@ -138,3 +147,25 @@ def make_train_env(config, **overrides) -> gym.Env:
     ``overrides``) seen through ``agent_view(config)``."""
     env = gym.make(ENV_ID, **{**config.env, **overrides})
     return AgentObservation(env, agent_view(config, env.observation_space))
+
+
+def make_train_vec_env(config):
+    """The training env of ``config`` as the vector env SAC steps: ``make_train_env`` itself
+    for ``n_envs`` 1 (SB3 wraps it in a ``DummyVecEnv``), else a stable-baselines3
+    ``SubprocVecEnv`` of ``n_envs`` of them, one process each (forkserver; each process
+    renders with its own EGL context and computes with one torch thread).  SAC seeds env i
+    with ``config.seed + i``."""
+    if config.n_envs == 1:
+        return make_train_env(config)
+    from functools import partial
+
+    from stable_baselines3.common.monitor import Monitor
+    from stable_baselines3.common.vec_env import SubprocVecEnv
+    return SubprocVecEnv([partial(_monitored, config, Monitor)] * config.n_envs,
+                         start_method="forkserver")
+
+
+def _monitored(config, monitor):
+    import torch as th
+    th.set_num_threads(1)
+    return monitor(make_train_env(config))

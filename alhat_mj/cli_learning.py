@@ -1,0 +1,107 @@
+"""The learning commands of ``alhat``: ``train`` (one run, checkpoints, ``--resume``) and
+``sweep`` (a recipe over seeds and field values as Ray Tune trials, ``alhat_mj.sweep``)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from .task.seeds import TEST
+
+__all__ = ["add_learning_commands", "cmd_train", "cmd_sweep"]
+
+
+def _recipe(name: str | None):
+    from .learning import TrainConfig
+    return TrainConfig.from_file(name) if name else TrainConfig()
+
+
+def cmd_train(args) -> int:
+    from .learning import train
+
+    config = _recipe(args.config)
+    changes = {k: v for k, v in (("total_steps", args.steps), ("seed", args.seed),
+                                 ("device", args.device), ("n_envs", args.n_envs))
+               if v is not None}
+    config = config.replace(**changes)
+    out = Path(args.resume or args.out)
+    model = train(config, out, resume=args.resume is not None, progress=not args.no_progress)
+    print(
+        f"trained {model.num_timesteps} decisions; run in {out} (best_model.zip, curve.csv, "
+        f"tensorboard/)"
+    )
+    return 0
+
+
+def cmd_sweep(args) -> int:
+    from .sweep import Sweep, format_summary, parse_grid, parse_seeds, run_sweep
+
+    config = _recipe(args.config)
+    if args.steps is not None:
+        config = config.replace(total_steps=args.steps)
+    if args.test_episodes < 0:
+        raise ValueError(f"--test-episodes must be >= 0, got {args.test_episodes}")
+    if args.max_concurrent is not None and args.max_concurrent < 1:
+        raise ValueError(f"--max-concurrent must be >= 1, got {args.max_concurrent}")
+    sweep = Sweep(config=config.to_dict(), recipe=args.config or "default",
+                  seeds=parse_seeds(args.seeds), grid=parse_grid(args.set),
+                  test_episodes=args.test_episodes, test_seed=args.test_seed,
+                  test_backend=args.test_backend)
+    summary = run_sweep(sweep, args.out, address=args.address,
+                        max_concurrent=args.max_concurrent, progress=not args.no_progress)
+    print(format_summary(summary))
+    print(f"written to {Path(args.out) / 'summary.md'} (and summary.json, curves.png)")
+    return 1 if summary["missing"] else 0
+
+
+def _add_train(sub) -> None:
+    tr = sub.add_parser("train", help="train SAC from the frame stacks (checkpoints, --resume)")
+    tr.add_argument("--config", default=None,
+                    help="TOML recipe (a path, or a shipped recipe's name, e.g. windy): the "
+                         "fields that differ from the shipped recipe (default: the shipped one)")
+    tr.add_argument("--out", default="runs/default", help="run folder (default runs/default)")
+    tr.add_argument("--steps", type=int, default=None,
+                    help="total agent decisions (overrides the config)")
+    tr.add_argument("--seed", type=int, default=None, help="seed (overrides the config)")
+    tr.add_argument("--device", default=None, help="auto, cpu, cuda or cuda:N (overrides the "
+                    "config; default auto: a GPU where torch sees one)")
+    tr.add_argument("--n-envs", type=int, default=None,
+                    help="training envs stepped in parallel processes (overrides the config)")
+    tr.add_argument("--resume", metavar="DIR", default=None,
+                    help="continue the run in DIR from its newest complete checkpoint")
+    tr.add_argument("--no-progress", action="store_true", help="no progress bar")
+    tr.set_defaults(func=cmd_train)
+
+
+def _add_sweep(sub) -> None:
+    sw = sub.add_parser("sweep", help="a recipe over several seeds (and field values) as Ray "
+                        "Tune trials, aggregated across seeds (resumable)")
+    sw.add_argument("--config", default=None, help="TOML recipe (path or shipped name; default "
+                    "the shipped recipe)")
+    sw.add_argument("--seeds", default="0-2", help="training seeds, e.g. 0-4 or 0,3,7 "
+                    "(default 0-2)")
+    sw.add_argument("--set", action="append", default=[], metavar="KEY=V1,V2",
+                    help="a TrainConfig field and the values to try (JSON where it parses: "
+                         "history=[],[10,30] demo_fraction=0.25,0.5); repeatable: the grid")
+    sw.add_argument("--steps", type=int, default=None,
+                    help="total agent decisions of each trial (overrides the config)")
+    sw.add_argument("--test-episodes", type=int, default=100,
+                    help="test episodes of each trial's best model (default 100; 0 = none)")
+    sw.add_argument("--test-seed", type=int, default=TEST.start,
+                    help=f"first test seed (default {TEST.start}; use fresh seeds when the "
+                         f"sweep chooses a recipe)")
+    sw.add_argument("--test-backend", choices=("analytic", "camera"), default="analytic",
+                    help="observation backend of the test episodes (default analytic)")
+    sw.add_argument("--out", default="runs/sweep", help="sweep folder (default runs/sweep); "
+                    "the same sweep into it again resumes it")
+    sw.add_argument("--address", default=None, metavar="HOST:PORT",
+                    help="the Ray cluster (default: RAY_ADDRESS, else a local instance)")
+    sw.add_argument("--max-concurrent", type=int, default=None,
+                    help="trials at once (default: as many as the CPUs allow)")
+    sw.add_argument("--no-progress", action="store_true", help="no per-trial lines")
+    sw.set_defaults(func=cmd_sweep)
+
+
+def add_learning_commands(sub) -> None:
+    """train, sweep."""
+    _add_train(sub)
+    _add_sweep(sub)
