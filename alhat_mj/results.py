@@ -211,8 +211,8 @@ def policy_named(name, env_kwargs: dict | None = None, seed: int = 0):
 def _evaluate_all(names, episodes: int, seed: int, out: Path, progress: bool, env_kwargs: dict,
                   cached: dict, spread: dict | None = None):
     """The ``EvaluationResult`` of every policy name in the env of ``env_kwargs`` (each spread
-    as ``spread`` says: ``parallel.evaluate_named``'s workers, address, engine); results.json is rewritten after each, so an interrupted
-    run keeps what it finished."""
+    as ``spread`` says: ``parallel.evaluate_named``'s workers, address, engine); results.json
+    is rewritten after each, so an interrupted run keeps what it finished."""
     from .evaluation import EvaluationResult
     from .parallel import evaluate_named
 

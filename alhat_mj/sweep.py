@@ -312,7 +312,7 @@ def summarise(sweep: Sweep, out: str | Path, failed: dict | None = None) -> dict
             entry["trials"][config["seed"]] = _trial_figures(folder)
         else:
             failed.setdefault(name, "not finished")
-    for group, entry in groups.items():
+    for entry in groups.values():
         complete = len(entry["trials"]) == len(entry["seeds"])
         for key in ("best_validation", "last_validation", "test_safe"):
             values = [t[key] for t in entry["trials"].values()] if complete else []
