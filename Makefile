@@ -11,7 +11,7 @@ $(BIN)/alhat: pyproject.toml constraints.txt
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
 	$(BIN)/pip install --quiet -c constraints.txt torch==2.13.0
-	$(BIN)/pip install --quiet -c constraints.txt -e '.[train,test]'
+	$(BIN)/pip install --quiet -c constraints.txt -e '.[train,test,distributed]'
 	# compile the flight model's C callback now (else on first use; without a compiler the
 	# Python callback runs, and this line says why)
 	$(BIN)/python -c "from alhat_mj.physics import native; ok, why = native.available(); print('compiled flight callback:', native.build() if ok else 'unavailable (' + why + ')')"

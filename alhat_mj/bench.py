@@ -18,7 +18,7 @@ import mujoco
 
 from .physics import FlightConfig, FlightModel, ReferenceModel
 
-__all__ = ["physics_bench", "task_bench", "training_bench", "run"]
+__all__ = ["physics_bench", "task_bench", "training_bench", "run", "SECTIONS"]
 
 
 def _time_per_call(fn, n: int) -> float:
@@ -264,29 +264,13 @@ def training_bench(decisions: int = 400, gradient_steps: int = 60,
     }
 
 
-def evaluation_bench(episodes: int = 24, workers: int = 2) -> dict:
-    """Wall time of an evaluation (``episodes`` windy episodes of the image heuristic, analytic
-    backend) serially and split over ``workers`` local processes (``parallel``; worker start-up
-    included), and whether the records agree."""
-    from .baselines import make_baseline
-    from .evaluation import evaluate
-    from .parallel import evaluate_parallel
-
-    kwargs = dict(observation_backend="analytic", condition="windy")
-    t0 = time.perf_counter()
-    serial = evaluate(make_baseline("image-heuristic"), episodes=episodes, seed=0,
-                      env_kwargs=kwargs)
-    t1 = time.perf_counter()
-    split = evaluate_parallel("image-heuristic", episodes, 0, kwargs, workers=workers,
-                              progress=False)
-    t2 = time.perf_counter()
-    return {"episodes": episodes, "workers": workers, "serial_s": t1 - t0,
-            "parallel_s": t2 - t1, "parallel_over_serial": (t2 - t1) / (t1 - t0),
-            "records_identical": serial.to_dict()["records"] == split.to_dict()["records"]}
+#: the sections of ``alhat bench``, in the order they run
+SECTIONS = ("physics", "task", "training", "evaluation", "collection", "sweep")
 
 
-def run(quick: bool = False, sections=("physics", "task", "training", "evaluation")) -> dict:
-    """All benchmark sections."""
+def run(quick: bool = False, sections=SECTIONS) -> dict:
+    """All benchmark sections (the last three: ``bench_scale``)."""
+    from .bench_scale import collection_bench, evaluation_bench, sweep_bench
     steps, repeats = (500, 3) if quick else (3000, 7)
     out = {
         "machine": {
@@ -300,7 +284,11 @@ def run(quick: bool = False, sections=("physics", "task", "training", "evaluatio
     if "task" in sections:
         out["task"] = task_bench(steps=200 if quick else 800, repeats=repeats if quick else 5)
     if "evaluation" in sections:
-        out["evaluation"] = evaluation_bench(episodes=8 if quick else 24)
+        out["evaluation"] = evaluation_bench(episodes=12 if quick else 48)
+    if "collection" in sections:
+        out["collection"] = collection_bench(steps=100 if quick else 400)
+    if "sweep" in sections:
+        out["sweep"] = sweep_bench(decisions=100 if quick else 300)
     if "training" in sections:
         out["training"] = training_bench(
             decisions=100 if quick else 400, gradient_steps=20 if quick else 60
@@ -341,13 +329,6 @@ def format_text(result: dict) -> str:
                   f"  camera step shares       physics {t['share_physics']:.0%}, "
                   f"render {t['share_render']:.0%}, reward {t['share_reward']:.0%}, "
                   f"other {t['share_other']:.0%}"]
-    if "evaluation" in result:
-        e = result["evaluation"]
-        lines += [f"evaluation ({e['episodes']} windy episodes, image heuristic, analytic)",
-                  f"  serial                   {e['serial_s']:8.1f} s",
-                  f"  {e['workers']} workers                {e['parallel_s']:8.1f} s "
-                  f"(x{e['parallel_over_serial']:.2f}; records identical: "
-                  f"{e['records_identical']})"]
     if "training" in result:
         r = result["training"]
         lines += [f"training ({r['config']}, {r['torch_threads']} torch thread(s))",
@@ -356,4 +337,6 @@ def format_text(result: dict) -> str:
                   f"({r['decisions_per_s_training']:.1f} decisions/s)"]
         if r.get("demo_episodes_per_s"):
             lines.append(f"  demonstration episodes/s {r['demo_episodes_per_s']:8.2f}")
+    from .bench_scale import format_scale
+    lines += format_scale(result)
     return "\n".join(lines)

@@ -399,8 +399,8 @@ def _add_tool_commands(sub) -> None:
     b = sub.add_parser("bench", help="benchmark figures as ratios measured in one run")
     b.add_argument("--json", action="store_true", help="print JSON")
     b.add_argument("--quick", action="store_true", help="fewer repetitions (noisier)")
-    sections = ("physics", "task", "training", "evaluation")
-    b.add_argument("--sections", nargs="+", choices=sections, default=list(sections),
+    from .bench import SECTIONS
+    b.add_argument("--sections", nargs="+", choices=SECTIONS, default=list(SECTIONS),
                    help="which figures (default all)")
     b.set_defaults(func=cmd_bench)
 

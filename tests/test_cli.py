@@ -113,12 +113,13 @@ def test_compare_pairs_two_evaluations_on_their_shared_seeds(tmp_path, capsys):
     assert "is not an `alhat evaluate --json` file" in capsys.readouterr().err
 
 
-def test_evaluate_with_workers_gives_the_serial_records(tmp_path):
+@pytest.mark.parametrize("engine", ["processes", "ray"])
+def test_evaluate_with_workers_gives_the_serial_records(tmp_path, engine):
     serial, split = tmp_path / "serial.json", tmp_path / "split.json"
     common = ["evaluate", "--policy", "image-heuristic", "--episodes", "6", "--seed", "21",
               "--backend", "analytic", "--condition", "windy", "--no-progress"]
     assert main([*common, "--json", str(serial)]) == 0
-    assert main([*common, "--workers", "2", "--json", str(split)]) == 0
+    assert main([*common, "--workers", "2", "--parallel", engine, "--json", str(split)]) == 0
     a, b = json.loads(serial.read_text()), json.loads(split.read_text())
     assert a["records"] == b["records"] and a["task"] == b["task"]
     assert [r["seed"] for r in b["records"]] == list(range(21, 27))

@@ -420,3 +420,57 @@ def test_the_shipped_policy_loads_through_the_agent_view():
     want = agent_view(TrainConfig()).observation_space
     assert agent.view.observation_space == want == agent.model.observation_space
     assert want.shape == (8, 32, 32)
+
+
+def test_n_envs_collects_from_parallel_env_processes_and_resumes(tmp_path):
+    """n_envs = 2: a SubprocVecEnv of two training envs; every vector step stores both envs'
+    transitions and counts two decisions; the checkpoint holds both envs' random streams; a
+    resume (here also moving the run to another device value) continues."""
+    cfg = _tiny(n_envs=2, **PLAIN)
+    out = tmp_path / "run"
+    model = train(cfg, out, progress=False)
+    assert model.num_timesteps == 40 and model.get_env().num_envs == 2
+    assert model.replay_buffer.n_envs == 2 and model.replay_buffer.size() * 2 == 40
+    assert model.gradient_steps == 2 * cfg.gradient_steps
+    states = json.loads((out / "state.json").read_text())["env_random_states"]
+    assert len(states) == 2 and states[0][1] != states[1][1]
+    model = train(cfg.replace(total_steps=80, device="cpu"), out, resume=True, progress=False)
+    assert model.num_timesteps == 80
+    assert [r["decisions"] for r in json.loads((out / "state.json").read_text())["curve"]] == [
+        40, 80]
+
+
+def test_vector_env_i_flies_the_episodes_of_seed_plus_i():
+    """Equal in distribution to n_envs = 1: env i of the vector env seeded s starts the episode
+    that a single training env starts with seed s + i."""
+    from alhat_mj.learning.view import make_train_env, make_train_vec_env
+
+    cfg = _tiny(n_envs=2, **PLAIN)
+    vec = make_train_vec_env(cfg)
+    try:
+        vec.seed(7)
+        first = vec.reset()
+    finally:
+        vec.close()
+    for i in range(2):
+        obs, _ = make_train_env(cfg).reset(seed=7 + i)
+        assert np.array_equal(first[i], obs)
+    assert not np.array_equal(first[0], first[1])
+
+
+def test_device_and_n_envs_are_validated():
+    import torch as th
+
+    from alhat_mj.learning.agent import resolve_device
+    with pytest.raises(ValueError, match='device must be "auto", "cpu", "cuda" or "cuda:N", '
+                                         "got 'gpu'"):
+        TrainConfig(device="gpu")
+    with pytest.raises(ValueError, match="eval_every 3 must be a multiple of n_envs 2"):
+        TrainConfig(n_envs=2, eval_every=3)
+    with pytest.raises(ValueError, match="n_envs must be an integer >= 1, got 0"):
+        TrainConfig(n_envs=0)
+    assert resolve_device("auto") == ("cuda" if th.cuda.is_available() else "cpu")
+    assert resolve_device("cpu") == "cpu"
+    if not th.cuda.is_available():
+        with pytest.raises(ValueError, match="sees no CUDA GPU"):
+            resolve_device("cuda")
