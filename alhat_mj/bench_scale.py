@@ -69,10 +69,10 @@ def collection_bench(steps: int = 300, n_envs=(1, 2)) -> dict:
     """Transitions per second of the shipped recipe's training env for each ``n_envs``
     (``steps`` vector steps of random brakes after a reset; process start-up excluded)."""
     import numpy as np
+    from stable_baselines3.common.vec_env import DummyVecEnv
 
     from .learning import TrainConfig
     from .learning.view import make_train_vec_env
-    from stable_baselines3.common.vec_env import DummyVecEnv
 
     rates = {}
     for n in n_envs:
@@ -84,7 +84,10 @@ def collection_bench(steps: int = 300, n_envs=(1, 2)) -> dict:
             vec.seed(0)
             vec.reset()
             actions = rng.uniform(0, 1, (steps, n, 2)).astype(np.float32)
-            _, t = _timed(lambda: [vec.step(a) for a in actions])
+            t0 = time.perf_counter()
+            for a in actions:
+                vec.step(a)
+            t = time.perf_counter() - t0
         finally:
             vec.close()
         rates[n] = steps * n / t
