@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .task.seeds import TEST
+from .task.seeds import COMPARISON
 
 __all__ = ["add_learning_commands", "cmd_train", "cmd_sweep"]
 
@@ -86,9 +86,9 @@ def _add_sweep(sub) -> None:
                     help="total agent decisions of each trial (overrides the config)")
     sw.add_argument("--test-episodes", type=int, default=100,
                     help="test episodes of each trial's best model (default 100; 0 = none)")
-    sw.add_argument("--test-seed", type=int, default=TEST.start,
-                    help=f"first test seed (default {TEST.start}; use fresh seeds when the "
-                         f"sweep chooses a recipe)")
+    sw.add_argument("--test-seed", type=int, default=COMPARISON.start,
+                    help=f"first test seed (default {COMPARISON.start}, the {COMPARISON.name} "
+                         f"seeds: not the published test seeds)")
     sw.add_argument("--test-backend", choices=("analytic", "camera"), default="analytic",
                     help="observation backend of the test episodes (default analytic)")
     sw.add_argument("--out", default="runs/sweep", help="sweep folder (default runs/sweep); "

@@ -83,7 +83,7 @@ class Sweep:
     seeds: tuple[int, ...]
     grid: dict = field(default_factory=dict)
     test_episodes: int = 100
-    test_seed: int = 1000
+    test_seed: int = 10_000          # task.seeds.COMPARISON
     test_backend: str = "analytic"
 
     def __post_init__(self):
@@ -264,9 +264,11 @@ def _trial_lines_class():
         def on_trial_complete(self, iteration, trials, trial, **info):
             self.done += 1
             r = trial.last_result or {}
-            print(f"sweep: {self.done}/{self.total} {trial.config['trial'][0]}: best "
-                  f"validation {r.get('best_validation', math.nan):.0%}, test "
-                  f"{r.get('test_safe', math.nan):.0%}", flush=True)
+            rates = ", ".join(f"{label} {r[key]:.0%}" for key, label in (
+                ("best_validation", "best validation"), ("test_safe", "test"))
+                if isinstance(r.get(key), float) and not math.isnan(r[key]))
+            print(f"sweep: {self.done}/{self.total} {trial.config['trial'][0]}: {rates}",
+                  flush=True)
 
         def on_trial_error(self, iteration, trials, trial, **info):
             self.done += 1

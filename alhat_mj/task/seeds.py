@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-__all__ = ["SeedRange", "TEST", "VALIDATION", "DEMONSTRATIONS"]
+__all__ = ["SeedRange", "TEST", "VALIDATION", "DEMONSTRATIONS", "COMPARISON"]
 
 
 @dataclass(frozen=True)
@@ -42,3 +42,6 @@ TEST = SeedRange("test", 1000, 200)
 VALIDATION = SeedRange("validation", 5000, 50)
 #: demonstration episodes (``TrainConfig.demo_seed``, ``demo_episodes``)
 DEMONSTRATIONS = SeedRange("demonstration", 100_000, 200)
+#: the test episodes of ``alhat sweep`` (recipe comparisons): a choice between recipes is not
+#: made on the published test seeds
+COMPARISON = SeedRange("comparison", 10_000, 1000)
