@@ -161,7 +161,35 @@ def _speed_tables(b: dict) -> list[str]:
         f"| gradient steps per second | {r['gradient_steps_per_s']:.1f} |",
         f"| env steps per second while training | {r['env_steps_per_s_training']:.1f} |",
     ]
-    return lines
+    return lines + _scale_table(b)
+
+
+def _scale_table(b: dict) -> list[str]:
+    """The scale-out figures (``bench_scale``) as a Markdown table."""
+    e, c, s = b.get("evaluation"), b.get("collection"), b.get("sweep")
+    rows = []
+    if e:
+        rows += [f"| evaluation, {e['episodes']} windy episodes: {e['workers']} local processes / "
+                 f"serial | {e['processes_over_serial']:.2f} ({e['processes_s']:.1f} s / "
+                 f"{e['serial_s']:.1f} s; records identical: {e['processes_records_identical']}) |"]
+        if "ray_warm_s" in e:
+            rows += [f"| the same, {e['workers']} Ray tasks / serial: cold workers, warm workers | "
+                     f"{e['ray_cold_over_serial']:.2f}, {e['ray_warm_over_serial']:.2f} (records "
+                     f"identical: {e['ray_records_identical']}; Ray's start "
+                     f"{e['ray_start_s']:.1f} s apart) |"]
+    if c:
+        rows += [f"| training-env transitions per second, n_envs {n} | {rate:.0f} "
+                 f"(x{c['speedup'][n]:.2f}) |" for n, rate in c["transitions_per_s"].items()]
+    if s and "skipped" not in s:
+        rows += [f"| sweep of {s['seeds']} seeds ({s['decisions']}-decision config, "
+                 f"{s['cpus']} CPUs) / {s['seeds']} sequential runs | "
+                 f"{s['sweep_over_sequential']:.2f} ({s['sweep_s']:.1f} s / "
+                 f"{s['sequential_s']:.1f} s; with Ray's start "
+                 f"{s['sweep_with_start_over_sequential']:.2f}) |"]
+    if not rows:
+        return []
+    return ["", "Scale-out (`alhat bench`, ratios of wall times in one run on the same cores):",
+            "", "| figure | value |", "|---|---|", *rows]
 
 
 def write_section(text: str, path: Path = Path("README.md"), name: str = "validation") -> None:

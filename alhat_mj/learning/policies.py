@@ -23,7 +23,7 @@ from pathlib import Path
 
 from ..baselines import BASELINES, make_baseline
 from ..resources import POLICIES
-from .agent import agent_for, load_model
+from .agent import agent_for, load_model, resolve_device
 from .config import TrainConfig
 from .policy_file import WEIGHTS_FILE, read_policy, write_policy
 from .view import agent_view, frame_space
@@ -42,7 +42,7 @@ class PolicyLoadError(ValueError):
 
 
 def load_policy(name_or_path: str | Path | None = None, env_kwargs: dict | None = None,
-                seed: int = 0):
+                seed: int = 0, device: str = "cpu"):
     """A policy object (``name``, ``reset(env)``, ``act(obs, env)``).
 
     ``name_or_path``: a baseline name (``alhat_mj.baselines.BASELINES``), a shipped policy
@@ -50,7 +50,8 @@ def load_policy(name_or_path: str | Path | None = None, env_kwargs: dict | None 
     input), a training run's folder (its ``best_model.zip``) or one of its
     models (``model_N.zip``, ``final_model.zip``, ...; metadata from the run's config and
     state, as ``ship_policy`` would write them), or None for the shipped policy.
-    ``env_kwargs`` are the task parameters of the env it will act in.
+    ``env_kwargs`` are the task parameters of the env it will act in.  ``device``: where the
+    network acts ("cpu", the fastest for one frame stack at a time; "cuda", "auto").
     """
     if name_or_path is not None and str(name_or_path) in BASELINES:
         return make_baseline(str(name_or_path), seed=seed)
@@ -68,7 +69,7 @@ def load_policy(name_or_path: str | Path | None = None, env_kwargs: dict | None 
     if space.shape != expected:
         raise PolicyLoadError(f"policy {folder} was trained for observations of shape "
                               f"{expected}, the env gives {space.shape}")
-    model = _read_network(model_file, folder, meta, config, space)
+    model = _read_network(model_file, folder, meta, config, space, resolve_device(device))
     want = agent_view(config, space).observation_space.shape
     if tuple(model.observation_space.shape) != want:
         raise PolicyLoadError(f"policy {model_file}: the model expects "
@@ -77,17 +78,19 @@ def load_policy(name_or_path: str | Path | None = None, env_kwargs: dict | None 
     return agent_for(model, config, name=meta.get("name", folder.name), space=space)
 
 
-def _read_network(model_file: Path, folder: Path, meta: dict, config: TrainConfig, space):
-    """The SB3 policy network in ``model_file`` (safetensors, or a trusted SB3 archive)."""
+def _read_network(model_file: Path, folder: Path, meta: dict, config: TrainConfig, space,
+                  device: str = "cpu"):
+    """The SB3 policy network in ``model_file`` (safetensors, or a trusted SB3 archive), on
+    ``device``."""
     if model_file.name == WEIGHTS_FILE:
         try:
-            return read_policy(folder, meta, config, space)
+            return read_policy(folder, meta, config, space).to(device)
         except ValueError as exc:
             raise PolicyLoadError(f"policy {folder}: {exc}") from None
     if not zipfile.is_zipfile(model_file):
         raise PolicyLoadError(f"policy {model_file} is not a valid zip file (corrupt or truncated)")
     try:
-        return load_model(model_file, config).policy
+        return load_model(model_file, config, device=device).policy
     except Exception as exc:      # noqa: BLE001 - any failure of the SB3 loader is one message
         raise PolicyLoadError(f"policy {model_file} could not be loaded: "
                               f"{type(exc).__name__}: {exc}") from None
@@ -157,7 +160,7 @@ def ship_policy(run: str | Path, dest: str | Path = SHIPPED_POLICY,
     run, dest = Path(run), Path(dest)
     meta = run_metadata(run, which, recipe)
     config = TrainConfig.from_dict(meta["config"], source=f"run {run}")
-    model = load_model(run / which, config)              # the run's own archive: trusted
+    model = load_model(run / which, config, device="cpu")  # the run's own archive: trusted
     write_policy(model.policy, config, frame_space(config.env), dest, meta)
     if (run / "curve.csv").is_file():
         shutil.copyfile(run / "curve.csv", dest / "curve.csv")
@@ -172,6 +175,6 @@ def convert_policy(folder: str | Path) -> Path:
     folder = Path(folder)
     model_file, _, meta = _locate(folder / "model.zip")
     config = TrainConfig.from_dict(meta.get("config") or {}, source=f"policy {folder}")
-    model = load_model(model_file, config)
+    model = load_model(model_file, config, device="cpu")
     write_policy(model.policy, config, frame_space(config.env), folder, meta)
     return folder
