@@ -13,7 +13,9 @@ definition is refused).
 
 Each trial is a Ray Tune trial (function trainable, ``max(torch_threads, n_envs)`` CPUs) that
 reports every validation (``tune.report``), on a local Ray instance or the cluster at
-``address`` (``distributed.connect``).  Without Ray the trials run one after another in this
+``address`` (``distributed.connect``; on a cluster of several machines ``OUT`` must be on a
+file system every node shares, since each trial writes its run folder where it runs).  Without
+Ray the trials run one after another in this
 process (said once).  The summary (``OUT/summary.json``, ``OUT/summary.md``,
 ``OUT/curves.png``): per group, the mean over seeds of the best and the last validation
 safe-landing rate and of the test rate, each with a 95 % Student-t interval across seeds (the
