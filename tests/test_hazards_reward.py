@@ -102,3 +102,28 @@ def test_the_analytic_camera_is_exact_membership_of_every_pixel():
             np.testing.assert_array_equal(camera.hazard_mask(field, pos, heading), want)
         hazardous += int(want.any())
     assert hazardous > 100                     # most frames show some hazard
+
+
+@pytest.mark.parametrize("size, axes", [((32, 48), (0.3, 3.0)), ((17, 64), (50.0, 200.0)),
+                                        ((64, 64), (1.0, 80.0))])
+def test_the_compiled_row_runs_are_exact_membership_for_any_frame_and_hazard_size(size, axes):
+    """The C kernel finds each row's run of hazard pixels from the ellipse's quadratic and
+    settles its ends with the exact test: the same mask as ``HazardField.contains`` for
+    non-square frames, hazards far below a pixel and far above the frame."""
+    from alhat_mj.physics import native
+    from alhat_mj.task.observation import AnalyticCamera, footprint_candidates, ground_points
+
+    if not native.available()[0]:
+        pytest.skip(f"no compiled kernel here: {native.available()[1]}")
+    rng = np.random.default_rng(11)
+    camera = AnalyticCamera(size, 60.0, native=True)
+    for _ in range(200):
+        field = HazardField.sample(rng, 120, 150.0, axes)
+        pos = (rng.uniform(-100, 100), rng.uniform(-100, 100), rng.uniform(0.3, 150.0))
+        yaw = rng.uniform(-math.pi, math.pi)
+        heading = (math.cos(yaw), math.sin(yaw))
+        pts = ground_points(size, 60.0, pos, heading).reshape(-1, 2)
+        keep = footprint_candidates(field, size, 60.0, pos)
+        want = (field.subset(keep).contains(pts).reshape(size) if keep.any()
+                else np.zeros(size, bool))
+        np.testing.assert_array_equal(camera.hazard_mask(field, pos, heading), want)

@@ -106,22 +106,45 @@ class AnalyticCamera:
         self.fovy = fovy_deg
         #: use the compiled kernel (``physics.native.hazard_mask``) where it is available
         self.native = native
+        self._reach = footprint_reach(size, fovy_deg)
+        self._table = (None, None)           # (hazard field, its (n, 7) table for the kernel)
+        self._buffer = np.zeros(size, dtype=bool)          # the kernel's output, then copied
+        self._buffer_address = self._buffer.ctypes.data
+
+    def _native_table(self, hazards: HazardField) -> np.ndarray:
+        """(n, 7) float64 rows (cx, cy, a, b, cos, sin, max(a, b)) of ``hazards``, computed once
+        per hazard field (a field is fixed for its episode)."""
+        field, table = self._table
+        if field is not hazards:
+            table = np.ascontiguousarray(np.column_stack([
+                hazards.centers, hazards.semi_axes, np.cos(hazards.angles),
+                np.sin(hazards.angles), hazards.semi_axes.max(axis=1)]), dtype=np.float64)
+            self._table = (hazards, table)
+            self._table_address = table.ctypes.data
+        return table
 
     def hazard_mask(self, hazards: HazardField, position, heading) -> np.ndarray:
         """(V, U) bool: pixels whose ground point lies in a hazard.  Each hazard that can reach
         the footprint is tested only on the pixels of its bounding circle's box (plus one
         pixel), with the same arithmetic as ``HazardField.contains`` on every pixel: the same
-        mask, several times faster; in C (``physics.native``) where it is compiled."""
+        mask, several times faster; in C, culling and boxes included (``physics.native``),
+        where it is compiled."""
         rows, cols = self.size
         if len(hazards) == 0:
             return np.zeros(self.size, dtype=bool)
-        keep = np.flatnonzero(footprint_candidates(hazards, self.size, self.fovy, position))
-        mask = np.zeros(self.size, dtype=bool)
-        if len(keep) == 0:
-            return mask
         x, y, h = (float(v) for v in position)
         ax, ay = float(heading[0]), float(heading[1])
         scale = h / focal_length(rows, self.fovy)
+        if self.native:
+            table, out = self._native_table(hazards), self._buffer
+            out.fill(False)
+            if native.hazard_mask(out, (x, y, h), (ax, ay), scale, self._reach, table,
+                                  (self._table_address, self._buffer_address)):
+                return out.copy()
+        mask = np.zeros(self.size, dtype=bool)
+        keep = np.flatnonzero(footprint_candidates(hazards, self.size, self.fovy, position))
+        if len(keep) == 0:
+            return mask
         centers, axes = hazards.centers[keep], hazards.semi_axes[keep]
         cos, sin = np.cos(hazards.angles[keep]), np.sin(hazards.angles[keep])
         # each hazard's box of pixels: its bounding circle (plus one pixel) around its centre
@@ -135,10 +158,6 @@ class AnalyticCamera:
         boxes[:, 1] = np.minimum(np.ceil(i + reach) + 1, rows)
         boxes[:, 2] = np.maximum(np.floor(j - reach), 0)
         boxes[:, 3] = np.minimum(np.ceil(j + reach) + 1, cols)
-        if self.native:
-            table = np.column_stack([centers, axes, cos, sin])
-            if native.hazard_mask(mask, (x, y), (ax, ay), scale, table, boxes):
-                return mask
         pts = ground_points(self.size, self.fovy, position, heading)
         for k, (i0, i1, j0, j1) in enumerate(boxes):
             if i0 >= i1 or j0 >= j1:

@@ -109,23 +109,28 @@ def _declare(lib) -> None:
     lib.alhat_passive.argtypes = [p, p]
     lib.alhat_passive.restype = None
     d, i = ctypes.c_double, ctypes.c_int
-    lib.alhat_hazard_mask.argtypes = [i, i, d, d, d, d, d, i, p, p, p]
+    lib.alhat_hazard_mask.argtypes = [i, i, d, d, d, d, d, d, d, i, p, p]
     lib.alhat_hazard_mask.restype = None
 
 
-def hazard_mask(mask: np.ndarray, position, heading, scale: float, hazards: np.ndarray,
-                boxes: np.ndarray) -> bool:
-    """The kernel of the task's analytic camera (``task.observation.AnalyticCamera``): OR into
-    the C-contiguous (V, U) bool ``mask`` the pixels whose ground point lies in hazard k, rows
-    of the float64 (n, 6) ``hazards`` = (cx, cy, a, b, cos, sin), tested on the pixel box of
-    the intc (n, 4) ``boxes`` = (i0, i1, j0, j1); the same arithmetic as the numpy path.
-    False (nothing done) when the library is not available."""
+def hazard_mask(mask: np.ndarray, position, heading, scale: float, reach: float,
+                hazards: np.ndarray, addresses: tuple[int, int] | None = None) -> bool:
+    """The task's analytic camera (``task.observation.AnalyticCamera.hazard_mask``) in one
+    call: OR into the C-contiguous (V, U) bool ``mask`` the pixels whose ground point lies in a
+    hazard, rows of the C-contiguous float64 (n, 7) ``hazards`` = (cx, cy, a, b, cos, sin,
+    max(a, b)); each hazard culled by the footprint (``reach`` [m per m of height] = the
+    footprint's half-diagonal) and tested on its pixel box, with the same arithmetic as the
+    numpy path.  ``position`` (x, y, h) [m], ``heading`` (ax, ay), ``scale`` [m per px].
+    ``addresses``: the data addresses of (``hazards``, ``mask``) if the caller keeps them
+    (numpy's ``.ctypes`` costs microseconds a call).  False (nothing done) when the library is
+    not available."""
     lib = library()
     if lib is None:
         return False
     rows, cols = mask.shape
-    lib.alhat_hazard_mask(rows, cols, position[0], position[1], heading[0], heading[1], scale,
-                          len(boxes), hazards.ctypes.data, boxes.ctypes.data, mask.ctypes.data)
+    table, out = addresses or (hazards.ctypes.data, mask.ctypes.data)
+    lib.alhat_hazard_mask(rows, cols, position[0], position[1], position[2], heading[0],
+                          heading[1], scale, reach, len(hazards), table, out)
     return True
 
 

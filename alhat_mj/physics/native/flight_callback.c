@@ -371,32 +371,86 @@ void alhat_passive(const mjModel* m, mjData* d) {
   qf[8] += b2;
 }
 
-/* -- task/observation.py: AnalyticCamera.hazard_mask, the per-hazard pixel boxes ----------
- * The same arithmetic as the numpy path, element by element: ground point of pixel (i, j)
- * px = (x + ju_j rx) + iv_i ax, py = (y + ju_j ry) + iv_i ay with ju_j = ((j + 0.5) - U/2) s,
- * iv_i = ((V/2 - i) - 0.5) s, rx = ay, ry = -ax; hazard k (cos, sin given, computed by numpy)
- * contains it iff (x'/a)^2 + (y'/b)^2 <= 1, x' = c dx + s dy, y' = -s dx + c dy.
- * hazards[6k .. 6k+5] = cx, cy, a, b, c, s; boxes[4k .. 4k+3] = i0, i1, j0, j1 (half-open),
- * computed by the caller.  mask: V x U bytes, OR-ed into. */
-void alhat_hazard_mask(int rows, int cols, double x, double y, double ax, double ay,
-                       double scale, int n, const double* hazards, const int* boxes,
+/* -- task/observation.py: AnalyticCamera.hazard_mask, culling, pixel boxes and pixels ------
+ * The same arithmetic as the numpy path, element by element.  Culling (footprint_candidates):
+ * hazard k can reach the frame iff sqrt(dx^2 + dy^2) <= h reach + amax_k, dx = cx - x,
+ * dy = cy - y.  Its pixel box: its bounding circle (plus one pixel) around its centre,
+ * r = amax / s + 1 [px], column jc = (dx ay - dy ax) / s + (U/2 - 0.5), row
+ * ic = (V/2 - 0.5) - (dx ax + dy ay) / s, rows [max(floor(ic - r), 0), min(ceil(ic + r) + 1, V)),
+ * columns likewise.  Ground point of pixel (i, j): px = (x + ju_j rx) + iv_i ax,
+ * py = (y + ju_j ry) + iv_i ay with ju_j = ((j + 0.5) - U/2) s, iv_i = ((V/2 - i) - 0.5) s,
+ * rx = ay, ry = -ax; hazard k (cos, sin computed by numpy) contains it iff
+ * (x'/a)^2 + (y'/b)^2 <= 1, x' = c dx + s dy, y' = -s dx + c dy (``pixel_inside``).
+ *
+ * Rows, not pixels: along a row that test is a convex quadratic in j, q(j) <= 0, so the pixels
+ * inside form one run.  The run is found from q's vertex and roots (computed in other
+ * arithmetic, only as a first guess), and its two ends are then settled with the exact test
+ * of the numpy path, pixel by pixel; the pixels between them are inside by convexity (they are
+ * at least a pixel from the ellipse's edge).  A row costs a few exact tests instead of one per
+ * pixel of the box.
+ * hazards[7k .. 7k+6] = cx, cy, a, b, c, s, amax.  mask: V x U bytes, OR-ed into. */
+typedef struct {
+  double x, y, rx, ry, scale, half_cols, cx, cy, a, b, c, s, ivx, ivy;
+} alhat_row;
+
+static int pixel_inside(const alhat_row* r, int j) {
+  double ju = (((double)j + 0.5) - r->half_cols) * r->scale;
+  double px = (r->x + ju * r->rx) + r->ivx, py = (r->y + ju * r->ry) + r->ivy;
+  double dx = px - r->cx, dy = py - r->cy;
+  double xl = r->c * dx + r->s * dy, yl = -r->s * dx + r->c * dy;
+  double u = xl / r->a, v = yl / r->b;
+  return u * u + v * v <= 1.0;
+}
+
+static double clampd(double v, double lo, double hi) { return v < lo ? lo : (v > hi ? hi : v); }
+
+/* The run of pixels j0 <= j < j1 of one row inside the ellipse, OR-ed into ``out`` (the row). */
+static void row_run(const alhat_row* r, int j0, int j1, unsigned char* out) {
+  /* u(j) = u0 + j u1, v(j) = v0 + j v1 (continuous j), q = u^2 + v^2 - 1 = A j^2 + B j + C */
+  double k0 = (0.5 - r->half_cols) * r->scale, st = r->scale;
+  double ex = (r->x - r->cx + r->ivx) + k0 * r->rx, ey = (r->y - r->cy + r->ivy) + k0 * r->ry;
+  double u0 = (r->c * ex + r->s * ey) / r->a, u1 = st * (r->c * r->rx + r->s * r->ry) / r->a;
+  double v0 = (-r->s * ex + r->c * ey) / r->b, v1 = st * (-r->s * r->rx + r->c * r->ry) / r->b;
+  double A = u1 * u1 + v1 * v1, B = 2.0 * (u0 * u1 + v0 * v1), C = u0 * u0 + v0 * v0 - 1.0;
+  double lo = (double)j0, hi = (double)(j1 - 1);
+  double jv = clampd(-B / (2.0 * A), lo, hi);
+  int jm = (int)floor(jv), jin = -1;
+  for (int j = jm; j <= jm + 1 && jin < 0; j++)
+    if (j >= j0 && j < j1 && pixel_inside(r, j)) jin = j;
+  if (jin < 0) return;                         /* the row's least q is outside: no pixel */
+  double disc = B * B - 4.0 * A * C, half = disc > 0.0 ? sqrt(disc) / (2.0 * A) : 0.0;
+  double centre = -B / (2.0 * A);
+  int jl = (int)clampd(ceil(centre - half), lo, (double)jin);
+  while (jl > j0 && pixel_inside(r, jl - 1)) jl--;
+  while (!pixel_inside(r, jl)) jl++;           /* stops at jin at the latest */
+  int jr = (int)clampd(floor(centre + half), (double)jin, hi);
+  while (jr < j1 - 1 && pixel_inside(r, jr + 1)) jr++;
+  while (!pixel_inside(r, jr)) jr--;
+  memset(out + jl, 1, (size_t)(jr - jl + 1));
+}
+
+void alhat_hazard_mask(int rows, int cols, double x, double y, double h, double ax, double ay,
+                       double scale, double reach, int n, const double* hazards,
                        unsigned char* mask) {
-  double rx = ay, ry = -ax;
+  double limit = h * reach;
+  alhat_row r = {x, y, ay, -ax, scale, (double)cols / 2.0, 0, 0, 0, 0, 0, 0, 0, 0};
   for (int k = 0; k < n; k++) {
-    int i0 = boxes[4 * k], i1 = boxes[4 * k + 1], j0 = boxes[4 * k + 2], j1 = boxes[4 * k + 3];
-    const double* hz = hazards + 6 * k;
-    double cx = hz[0], cy = hz[1], a = hz[2], b = hz[3], c = hz[4], s = hz[5], ms = -s;
+    const double* hz = hazards + 7 * k;
+    double ex = hz[0] - x, ey = hz[1] - y;
+    if (!(sqrt(ex * ex + ey * ey) <= limit + hz[6])) continue;
+    double rad = hz[6] / scale + 1.0;
+    double jc = (ex * ay - ey * ax) / scale + ((double)cols / 2.0 - 0.5);
+    double ic = ((double)rows / 2.0 - 0.5) - (ex * ax + ey * ay) / scale;
+    double fi0 = floor(ic - rad), fi1 = ceil(ic + rad) + 1.0;
+    double fj0 = floor(jc - rad), fj1 = ceil(jc + rad) + 1.0;
+    int i0 = fi0 > 0.0 ? (int)fi0 : 0, i1 = fi1 < (double)rows ? (int)fi1 : rows;
+    int j0 = fj0 > 0.0 ? (int)fj0 : 0, j1 = fj1 < (double)cols ? (int)fj1 : cols;
+    if (i0 >= i1 || j0 >= j1) continue;
+    r.cx = hz[0]; r.cy = hz[1]; r.a = hz[2]; r.b = hz[3]; r.c = hz[4]; r.s = hz[5];
     for (int i = i0; i < i1; i++) {
       double iv = (((double)rows / 2.0 - (double)i) - 0.5) * scale;
-      double ivx = iv * ax, ivy = iv * ay;
-      for (int j = j0; j < j1; j++) {
-        double ju = (((double)j + 0.5) - (double)cols / 2.0) * scale;
-        double px = (x + ju * rx) + ivx, py = (y + ju * ry) + ivy;
-        double dx = px - cx, dy = py - cy;
-        double xl = c * dx + s * dy, yl = ms * dx + c * dy;
-        double u = xl / a, v = yl / b;
-        if (u * u + v * v <= 1.0) mask[i * cols + j] = 1;
-      }
+      r.ivx = iv * ax; r.ivy = iv * ay;
+      row_run(&r, j0, j1, mask + (size_t)i * cols);
     }
   }
 }
