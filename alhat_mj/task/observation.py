@@ -183,25 +183,31 @@ class _SegmentRenderer(mujoco.Renderer):
         self._scene.flags[mujoco.mjtRndFlag.mjRND_IDCOLOR] = True
         self._rgb = np.empty((height, width, 3), dtype=np.uint8)
 
-    def mask_of_geoms(self, first: int, last: int) -> np.ndarray:
+    def mask_of_geoms(self, first: int, last: int, drawn: int | None = None) -> np.ndarray:
         """(height, width) bool: pixels showing a geom with id in [first, last), for the scene
-        last built by ``update_scene``; row 0 is the image's top."""
+        last built by ``update_scene``; row 0 is the image's top.  ``drawn``: how many geoms of
+        that range the caller let into the scene; when the scene holds exactly that many, every
+        drawn pixel is one of them and the per-geom table (a Python loop over the scene) is
+        skipped: the mask is then every pixel not background (segmentation id 0)."""
         if self._gl_context:
             self._gl_context.make_current()
         mujoco.mjr_render(self._rect, self._scene, self._mjr_context)
         mujoco.mjr_readPixels(self._rgb, None, self._rect, self._mjr_context)
         n = self._scene.ngeom
-        table = np.zeros(n + 1, dtype=bool)        # segmentation id (geom index + 1) -> hazard
-        for g in self._scene.geoms[:n]:
-            if g.segid != -1 and g.objtype == _GEOM and first <= g.objid < last:
-                table[g.segid + 1] = True
         rgb = self._rgb
         if n < 255:                                 # ids fit the red channel
             seg = rgb[:, :, 0]
         else:
             seg = (rgb[:, :, 0].astype(np.int64) + (rgb[:, :, 1].astype(np.int64) << 8)
                    + (rgb[:, :, 2].astype(np.int64) << 16))
-        mask = table[np.minimum(seg, n)]
+        if drawn is not None and n == drawn:
+            mask = seg != 0
+        else:
+            table = np.zeros(n + 1, dtype=bool)    # segmentation id (geom index + 1) -> hazard
+            for g in self._scene.geoms[:n]:
+                if g.segid != -1 and g.objtype == _GEOM and first <= g.objid < last:
+                    table[g.segid + 1] = True
+            mask = table[np.minimum(seg, n)]
         return np.flipud(mask) if self._gl_context else mask
 
 
@@ -251,18 +257,20 @@ class MujocoCamera:
         m = self.model
         first, last = self.first, self.last
         groups = self._groups
+        drawn = 0
         if last > first:
             centers = m.geom_pos[first:last, 0:2]
             dist = np.hypot(centers[:, 0] - x, centers[:, 1] - y)
             near = dist <= h * self._reach + m.geom_rbound[first:last]
             groups[first:last] = np.where(near, self.AGENT_GROUP, self.CULLED_GROUP)
+            drawn = int(np.count_nonzero(near))
         saved = m.geom_group.copy()
         m.geom_group[:] = groups
         try:
             self.renderer.update_scene(data, camera=self.camera_id, scene_option=self.option)
         finally:
             m.geom_group[:] = saved
-        return self.renderer.mask_of_geoms(self.first, self.last)
+        return self.renderer.mask_of_geoms(self.first, self.last, drawn)
 
     def close(self) -> None:
         self.renderer.close()
