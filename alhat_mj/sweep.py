@@ -199,6 +199,8 @@ def run_sweep(sweep: Sweep, out: str | Path, address: str | None = None,
     as many as the CPUs allow); without Ray, one after another in this process."""
     from . import distributed
     out = Path(out).resolve()
+    if address is not None and not distributed.available():
+        raise ValueError(f"--address: {distributed.NOT_INSTALLED.split(':')[0]}")
     _check_definition(out, sweep)
     test = dict(episodes=sweep.test_episodes, seed=sweep.test_seed, backend=sweep.test_backend)
     trials = sweep.trials()
@@ -208,8 +210,6 @@ def run_sweep(sweep: Sweep, out: str | Path, address: str | None = None,
     if distributed.available():
         failed = _run_on_tune(trials, out, test, address, max_concurrent, progress)
     else:
-        if address is not None:
-            raise ValueError(f"--address: {distributed.NOT_INSTALLED.split(':')[0]}")
         print("Ray is not installed (pip install 'alhat_mj[distributed]'): the trials run one "
               "after another in this process")
         for name, _, config in _bar(trials, progress):

@@ -178,3 +178,15 @@ def test_the_scale_out_bench_reports_each_section():
     assert set(c["transitions_per_s"]) == {"1", "2"} and c["speedup"]["1"] == 1.0
     assert all(rate > 0 for rate in c["transitions_per_s"].values())
     assert format_scale({"collection": c})[1].startswith("  n_envs 1")
+
+
+def test_without_ray_a_sweep_runs_its_trials_one_after_another(monkeypatch, tmp_path, capsys):
+    monkeypatch.setattr(distributed, "available", lambda: False)
+    sweep = Sweep(config=TINY, recipe="tiny", seeds=(3,), test_episodes=1, test_seed=9000)
+    summary = run_sweep(sweep, tmp_path, progress=False)
+    assert "the trials run one after another" in capsys.readouterr().out
+    assert list(summary["groups"]) == ["tiny"] and not summary["missing"]
+    assert summary["groups"]["tiny"]["best_validation"]["per_seed"][0] in (0.0, 1.0)
+    with pytest.raises(ValueError, match="--address"):
+        run_sweep(Sweep(config=TINY, recipe="tiny", seeds=(4,)), tmp_path / "b",
+                  address="127.0.0.1:9", progress=False)
