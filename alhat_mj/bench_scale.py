@@ -7,7 +7,7 @@ in one run on the same cores:
   evaluation pays the workers' imports, the second finds them warm), and whether the records
   are identical;
 * ``collection_bench``: transitions per second the training env delivers with ``n_envs`` 1
-  and 2 (``view.make_train_vec_env``, random brakes, no learning);
+  and 2, per observation backend (``view.make_train_vec_env``, random brakes, no learning);
 * ``sweep_bench``: a 5-seed sweep of a tiny config (``sweep.run_sweep``, Ray Tune, as many
   trials at once as there are CPUs) against five sequential ``train`` runs of it in this
   process.
@@ -65,35 +65,37 @@ def evaluation_bench(episodes: int = 48, workers: int = 2) -> dict:
     return out
 
 
-def collection_bench(steps: int = 300, n_envs=(1, 2)) -> dict:
-    """Transitions per second of the shipped recipe's training env for each ``n_envs``
-    (``steps`` vector steps of random brakes after a reset; process start-up excluded)."""
+def collection_bench(steps: int = 300, n_envs=(1, 2),
+                     backends=("analytic", "camera")) -> dict:
+    """Transitions per second of the shipped recipe's training env for each ``n_envs`` and
+    observation backend (``steps`` vector steps of random brakes after a reset; process
+    start-up excluded)."""
     import numpy as np
     from stable_baselines3.common.vec_env import DummyVecEnv
 
     from .learning import TrainConfig
     from .learning.view import make_train_vec_env
 
-    rates = {}
-    for n in n_envs:
-        cfg = TrainConfig(n_envs=n)
-        env = make_train_vec_env(cfg)
-        vec = DummyVecEnv([lambda env=env: env]) if n == 1 else env
-        rng = np.random.default_rng(0)
-        try:
-            vec.seed(0)
-            vec.reset()
-            actions = rng.uniform(0, 1, (steps, n, 2)).astype(np.float32)
-            t0 = time.perf_counter()
-            for a in actions:
-                vec.step(a)
-            t = time.perf_counter() - t0
-        finally:
-            vec.close()
-        rates[n] = steps * n / t
-    out = {"steps": steps, "transitions_per_s": {str(n): r for n, r in rates.items()}}
-    base = rates[min(rates)]
-    out["speedup"] = {str(n): r / base for n, r in rates.items()}
+    out = {"steps": steps, "transitions_per_s": {}, "speedup": {}}
+    for backend in backends:
+        rates = {}
+        for n in n_envs:
+            cfg = TrainConfig(n_envs=n, env={"observation_backend": backend})
+            env = make_train_vec_env(cfg)
+            vec = DummyVecEnv([lambda env=env: env]) if n == 1 else env
+            actions = np.random.default_rng(0).uniform(0, 1, (steps, n, 2)).astype(np.float32)
+            try:
+                vec.seed(0)
+                vec.reset()
+                t0 = time.perf_counter()
+                for a in actions:
+                    vec.step(a)
+                rates[n] = steps * n / (time.perf_counter() - t0)
+            finally:
+                vec.close()
+        base = rates[min(rates)]
+        out["transitions_per_s"][backend] = {str(n): r for n, r in rates.items()}
+        out["speedup"][backend] = {str(n): r / base for n, r in rates.items()}
     return out
 
 
@@ -142,9 +144,10 @@ def format_scale(result: dict) -> list[str]:
     if "collection" in result:
         c = result["collection"]
         lines.append("training-env collection (shipped recipe's env, random brakes)")
-        for n, rate in c["transitions_per_s"].items():
-            lines.append(f"  n_envs {n}                 {rate:8.0f} transitions/s "
-                         f"(x{c['speedup'][n]:.2f})")
+        for backend, rates in c["transitions_per_s"].items():
+            for n, rate in rates.items():
+                lines.append(f"  {backend:8s} n_envs {n}        {rate:8.0f} transitions/s "
+                             f"(x{c['speedup'][backend][n]:.2f})")
     if "sweep" in result:
         s = result["sweep"]
         if "skipped" in s:

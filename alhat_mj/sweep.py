@@ -239,7 +239,7 @@ def _run_on_tune(trials, out: Path, test: dict, address, max_concurrent, progres
     tuner = tune.Tuner(
         trainable,
         param_space={"trial": tune.grid_search([[name, config] for name, _, config in trials])},
-        tune_config=tune.TuneConfig(max_concurrent_trials=max_concurrent),
+        tune_config=tune.TuneConfig(max_concurrent_trials=max_concurrent, reuse_actors=True),
         run_config=tune.RunConfig(name="tune", storage_path=str(out), verbose=0,
                                   callbacks=[_TrialLines(len(trials))] if progress else None,
                                   failure_config=tune.FailureConfig(max_failures=1)))

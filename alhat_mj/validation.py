@@ -178,8 +178,10 @@ def _scale_table(b: dict) -> list[str]:
                      f"identical: {e['ray_records_identical']}; Ray's start "
                      f"{e['ray_start_s']:.1f} s apart) |"]
     if c:
-        rows += [f"| training-env transitions per second, n_envs {n} | {rate:.0f} "
-                 f"(x{c['speedup'][n]:.2f}) |" for n, rate in c["transitions_per_s"].items()]
+        rows += [f"| training-env transitions per second, {backend} backend, n_envs {n} | "
+                 f"{rate:.0f} (x{c['speedup'][backend][n]:.2f}) |"
+                 for backend, rates in c["transitions_per_s"].items()
+                 for n, rate in rates.items()]
     if s and "skipped" not in s:
         rows += [f"| sweep of {s['seeds']} seeds ({s['decisions']}-decision config, "
                  f"{s['cpus']} CPUs) / {s['seeds']} sequential runs | "

@@ -174,10 +174,11 @@ def test_without_ray_the_evaluation_runs_on_local_processes_and_says_so_once(mon
 
 def test_the_scale_out_bench_reports_each_section():
     from alhat_mj.bench_scale import collection_bench, format_scale
-    c = collection_bench(steps=5)
-    assert set(c["transitions_per_s"]) == {"1", "2"} and c["speedup"]["1"] == 1.0
-    assert all(rate > 0 for rate in c["transitions_per_s"].values())
-    assert format_scale({"collection": c})[1].startswith("  n_envs 1")
+    c = collection_bench(steps=5, backends=("analytic",))
+    rates = c["transitions_per_s"]["analytic"]
+    assert set(rates) == {"1", "2"} and c["speedup"]["analytic"]["1"] == 1.0
+    assert all(rate > 0 for rate in rates.values())
+    assert format_scale({"collection": c})[1].startswith("  analytic n_envs 1")
 
 
 def test_without_ray_a_sweep_runs_its_trials_one_after_another(monkeypatch, tmp_path, capsys):
