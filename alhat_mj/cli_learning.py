@@ -47,7 +47,8 @@ def cmd_sweep(args) -> int:
                   test_episodes=args.test_episodes, test_seed=args.test_seed,
                   test_backend=args.test_backend)
     summary = run_sweep(sweep, args.out, address=args.address,
-                        max_concurrent=args.max_concurrent, progress=not args.no_progress)
+                        max_concurrent=args.max_concurrent, progress=not args.no_progress,
+                        keep_checkpoints=args.keep_checkpoints)
     print(format_summary(summary))
     print(f"written to {Path(args.out) / 'summary.md'} (and summary.json, curves.png)")
     return 1 if summary["missing"] else 0
@@ -97,6 +98,9 @@ def _add_sweep(sub) -> None:
                     help="the Ray cluster (default: RAY_ADDRESS, else a local instance)")
     sw.add_argument("--max-concurrent", type=int, default=None,
                     help="trials at once (default: as many as the CPUs allow)")
+    sw.add_argument("--keep-checkpoints", action="store_true",
+                    help="keep finished trials' checkpoints (model + replay buffer, ~3 GB each "
+                         "for the shipped recipe; default: deleted once a trial is tested)")
     sw.add_argument("--no-progress", action="store_true", help="no per-trial lines")
     sw.set_defaults(func=cmd_sweep)
 

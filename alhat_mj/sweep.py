@@ -121,29 +121,43 @@ class Sweep:
             test_seed=self.test_seed, test_backend=self.test_backend)))
 
 
-def _trial_done(folder: Path, total_steps: int) -> bool:
+def _trained(folder: Path, total_steps: int) -> bool:
+    """Whether the run in ``folder`` has trained ``total_steps`` decisions and ended."""
     state = folder / "state.json"
-    return ((folder / "test.json").is_file() and state.is_file()
+    return ((folder / "final_model.zip").is_file() and state.is_file()
             and json.loads(state.read_text()).get("num_timesteps", 0) >= total_steps)
 
 
-def run_trial(config: dict, folder: Path, test: dict, report=None) -> dict:
+def _trial_done(folder: Path, total_steps: int) -> bool:
+    return (folder / "test.json").is_file() and _trained(folder, total_steps)
+
+
+def run_trial(config: dict, folder: Path, test: dict, report=None,
+              keep_checkpoints: bool = False) -> dict:
     """Train (or resume, or skip if finished) the run of ``config`` in ``folder``, then test its
     best model (``test``: episodes, seed, backend); returns the trial's figures.  ``report``
-    gets every validation row."""
+    gets every validation row.  A finished trial's checkpoints (model + replay buffer: ~3 GB
+    for the shipped recipe) are deleted unless ``keep_checkpoints``; its validated models,
+    curve and state stay."""
     from .learning import TrainConfig, train
     from .parallel import evaluate_named
     folder = Path(folder)
     cfg = TrainConfig.from_dict(config)
     if not _trial_done(folder, cfg.total_steps):
-        resume = (folder / "config.json").is_file()
-        train(cfg, folder, resume=resume, progress=False, on_validation=report)
+        if not _trained(folder, cfg.total_steps):
+            resume = (folder / "config.json").is_file()
+            train(cfg, folder, resume=resume, progress=False, on_validation=report)
         if test["episodes"]:
             env = {**cfg.env, "observation_backend": test["backend"]}
             evaluate_named(str(folder), test["episodes"], test["seed"], env,
                            progress=False).save_json(folder / "test.json")
         else:
             (folder / "test.json").write_text("{}")
+        if not keep_checkpoints:
+            import shutil
+
+            from .learning.checkpoints import CHECKPOINTS
+            shutil.rmtree(folder / CHECKPOINTS, ignore_errors=True)
     return _trial_figures(folder)
 
 
@@ -161,12 +175,13 @@ def _trial_figures(folder: Path) -> dict:
                 wall_s=state.get("wall_s", math.nan), peak_rss_mb=state.get("peak_rss_mb"))
 
 
-def _tune_trial(params: dict, root: str, test: dict):
+def _tune_trial(params: dict, root: str, test: dict, keep_checkpoints: bool):
     """The Ray Tune function trainable: one trial (``params["trial"]`` = [name, config])."""
     from ray import tune
     name, config = params["trial"]
     figures = run_trial(config, Path(root) / "trials" / name, test,
-                        report=lambda row: tune.report(dict(row, done=False)))
+                        report=lambda row: tune.report(dict(row, done=False)),
+                        keep_checkpoints=keep_checkpoints)
     tune.report(dict(test_safe=figures["test_safe"], best_validation=figures["best_validation"],
                      done=True))
 
@@ -192,11 +207,13 @@ def _cpus(config: dict) -> int:
 
 
 def run_sweep(sweep: Sweep, out: str | Path, address: str | None = None,
-              max_concurrent: int | None = None, progress: bool = True) -> dict:
+              max_concurrent: int | None = None, progress: bool = True,
+              keep_checkpoints: bool = False) -> dict:
     """Run (or resume) every trial of ``sweep`` into ``out`` and summarise them
     (``summarise``); returns the summary.  Trials run as Ray Tune trials (local instance, or
     the cluster at ``address`` / ``RAY_ADDRESS``), at most ``max_concurrent`` at once (default:
-    as many as the CPUs allow); without Ray, one after another in this process."""
+    as many as the CPUs allow); without Ray, one after another in this process.  Finished
+    trials drop their checkpoints unless ``keep_checkpoints`` (``run_trial``)."""
     from . import distributed
     out = Path(out).resolve()
     if address is not None and not distributed.available():
@@ -208,12 +225,13 @@ def run_sweep(sweep: Sweep, out: str | Path, address: str | None = None,
     if all(_trial_done(out / "trials" / name, _total_steps(config)) for name, _, config in trials):
         return summarise(sweep, out, failed)                 # nothing left to run
     if distributed.available():
-        failed = _run_on_tune(trials, out, test, address, max_concurrent, progress)
+        failed = _run_on_tune(trials, out, dict(test=test, keep_checkpoints=keep_checkpoints),
+                              address, max_concurrent, progress)
     else:
         print("Ray is not installed (pip install 'alhat_mj[distributed]'): the trials run one "
               "after another in this process")
         for name, _, config in _bar(trials, progress):
-            run_trial(config, out / "trials" / name, test)
+            run_trial(config, out / "trials" / name, test, keep_checkpoints=keep_checkpoints)
     return summarise(sweep, out, failed)
 
 
@@ -224,8 +242,9 @@ def _bar(items, progress: bool):
     return tqdm(items, desc="sweep", unit="trial")
 
 
-def _run_on_tune(trials, out: Path, test: dict, address, max_concurrent, progress) -> dict:
-    """The trials as Ray Tune trials; returns {trial name: error} of those that failed."""
+def _run_on_tune(trials, out: Path, options: dict, address, max_concurrent, progress) -> dict:
+    """The trials as Ray Tune trials (``options``: ``_tune_trial``'s test and
+    keep_checkpoints); returns {trial name: error} of those that failed."""
     from ray import tune
 
     from .distributed import connect
@@ -234,7 +253,7 @@ def _run_on_tune(trials, out: Path, test: dict, address, max_concurrent, progres
     if resources.get("CPU", 0) < cpus:
         raise ValueError(f"a trial needs {cpus} CPUs (max of torch_threads and n_envs), the Ray "
                          f"cluster has {resources.get('CPU', 0):g}")
-    trainable = tune.with_resources(tune.with_parameters(_tune_trial, root=str(out), test=test),
+    trainable = tune.with_resources(tune.with_parameters(_tune_trial, root=str(out), **options),
                                     {"cpu": cpus})
     tuner = tune.Tuner(
         trainable,

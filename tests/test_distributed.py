@@ -136,6 +136,7 @@ def test_sweep_trains_its_trials_on_tune_aggregates_and_resumes(local_ray, tmp_p
         config = json.loads((folder / "config.json").read_text())
         assert (config["shift"], config["seed"]) == (int(name[6]), int(name[-1]))
         assert json.loads((folder / "test.json").read_text())["episodes"] == 2
+        assert not (folder / "checkpoints").exists()          # dropped once tested
     group = summary["groups"]["shift=2"]
     tests = [json.loads((tmp_path / "trials" / f"shift=2,seed={s}" / "test.json").read_text())
              ["safe_landing"] for s in (0, 1)]
