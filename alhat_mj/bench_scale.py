@@ -157,6 +157,7 @@ def format_scale(result: dict) -> list[str]:
                       f"{s['cpus']} CPUs)",
                       f"  sequential runs          {s['sequential_s']:8.1f} s",
                       f"  Ray Tune sweep           {s['sweep_s']:8.1f} s "
-                      f"(x{s['sweep_over_sequential']:.2f}; with Ray's start "
+                      f"(x{s['sweep_over_sequential']:.2f}; with the {s['ray_start_s']:.1f} s "
+                      f"of Ray's start, if this run paid it, "
                       f"x{s['sweep_with_start_over_sequential']:.2f})"]
     return lines

@@ -186,8 +186,8 @@ def _scale_table(b: dict) -> list[str]:
         rows += [f"| sweep of {s['seeds']} seeds ({s['decisions']}-decision config, "
                  f"{s['cpus']} CPUs) / {s['seeds']} sequential runs | "
                  f"{s['sweep_over_sequential']:.2f} ({s['sweep_s']:.1f} s / "
-                 f"{s['sequential_s']:.1f} s; with Ray's start "
-                 f"{s['sweep_with_start_over_sequential']:.2f}) |"]
+                 f"{s['sequential_s']:.1f} s; with the {s['ray_start_s']:.1f} s of Ray's start, "
+                 f"if this run paid it, {s['sweep_with_start_over_sequential']:.2f}) |"]
     if not rows:
         return []
     return ["", "Scale-out (`alhat bench`, ratios of wall times in one run on the same cores):",
