@@ -14,7 +14,7 @@ import os
 from collections.abc import Callable
 from pathlib import Path
 
-__all__ = ["atomic_write", "atomic_write_text", "temporary_name"]
+__all__ = ["atomic_write", "atomic_write_text", "temporary_name", "fsync_file"]
 
 
 def temporary_name(path: Path) -> Path:
@@ -23,7 +23,8 @@ def temporary_name(path: Path) -> Path:
     return path.with_name(f".{path.stem}.{os.getpid()}.tmp{path.suffix}")
 
 
-def _fsync(path: Path) -> None:
+def fsync_file(path: Path) -> None:
+    """Flush ``path``'s data to the disk."""
     fd = os.open(path, os.O_RDONLY)
     try:
         os.fsync(fd)
@@ -37,7 +38,7 @@ def atomic_write(path, write: Callable[[Path], object]) -> Path:
     tmp = temporary_name(path)
     try:
         write(tmp)
-        _fsync(tmp)
+        fsync_file(tmp)
         os.replace(tmp, path)
     finally:
         tmp.unlink(missing_ok=True)

@@ -27,7 +27,7 @@ import os
 import shutil
 from pathlib import Path
 
-from ..atomic import atomic_write_text
+from ..atomic import atomic_write_text, fsync_file
 from .policy_file import sha256
 
 __all__ = ["save_checkpoint", "latest_checkpoint", "restore_env_random", "env_random", "RunLock",
@@ -37,14 +37,6 @@ __all__ = ["save_checkpoint", "latest_checkpoint", "restore_env_random", "env_ra
 CHECKPOINTS, POINTER = "checkpoints", "checkpoint.json"
 _FILES = ("model.zip", "replay_buffer.pkl")
 _KEEP = 2
-
-
-def _fsync(path: Path) -> None:
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
 
 
 def save_checkpoint(model, out: Path, state: dict) -> Path:
@@ -67,7 +59,7 @@ def save_checkpoint(model, out: Path, state: dict) -> Path:
     files = {name: sha256(tmp / name) for name in _FILES}
     (tmp / "state.json").write_text(json.dumps(dict(state, files=files), indent=1, default=str))
     for name in (*_FILES, "state.json"):
-        _fsync(tmp / name)
+        fsync_file(tmp / name)
     if final.exists():                     # saved again at the same step (the end of a run)
         old = root / f".old_step_{n}.{os.getpid()}"
         os.replace(final, old)
