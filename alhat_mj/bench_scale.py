@@ -107,7 +107,7 @@ def sweep_bench(decisions: int = 200, seeds: int = 5) -> dict:
     from .sweep import Sweep, run_sweep
 
     if not distributed.available():
-        return {"skipped": distributed.NOT_INSTALLED.split(":")[0]}
+        return {"skipped": distributed.MISSING}
     config = TrainConfig(**TINY, total_steps=decisions, eval_every=decisions,
                          checkpoint_every=decisions)
     with tempfile.TemporaryDirectory() as tmp:

@@ -25,11 +25,13 @@ import socket
 
 from .evaluation import EpisodeRecord, EvaluationResult
 
-__all__ = ["available", "connect", "evaluate_ray", "address_from_env", "NOT_INSTALLED"]
+__all__ = ["available", "connect", "evaluate_ray", "address_from_env", "MISSING",
+           "NOT_INSTALLED"]
 
-#: the one-line notice of the commands that would use Ray
-NOT_INSTALLED = ("Ray is not installed (pip install 'alhat_mj[distributed]'): running on local "
-                 "processes")
+#: what is missing, for errors and notices of the commands that would use Ray
+MISSING = "Ray is not installed (pip install 'alhat_mj[distributed]')"
+#: the one-line notice of an evaluation that falls back to local processes
+NOT_INSTALLED = f"{MISSING}: running on local processes"
 
 
 def available() -> bool:

@@ -102,8 +102,7 @@ def _engine(engine: str, address: str | None) -> str:
     if distributed.available():
         return "ray"
     if address is not None or engine == "ray":
-        raise ValueError(f"--address / the Ray engine: {distributed.NOT_INSTALLED.split(':')[0]}"
-                         f" (pip install 'alhat_mj[distributed]')")
+        raise ValueError(f"--address / the Ray engine: {distributed.MISSING}")
     if not _NOTICE_SHOWN:
         import sys
         print(distributed.NOT_INSTALLED, file=sys.stderr)

@@ -217,7 +217,7 @@ def run_sweep(sweep: Sweep, out: str | Path, address: str | None = None,
     from . import distributed
     out = Path(out).resolve()
     if address is not None and not distributed.available():
-        raise ValueError(f"--address: {distributed.NOT_INSTALLED.split(':')[0]}")
+        raise ValueError(f"--address: {distributed.MISSING}")
     _check_definition(out, sweep)
     test = dict(episodes=sweep.test_episodes, seed=sweep.test_seed, backend=sweep.test_backend)
     trials = sweep.trials()
@@ -228,8 +228,7 @@ def run_sweep(sweep: Sweep, out: str | Path, address: str | None = None,
         failed = _run_on_tune(trials, out, dict(test=test, keep_checkpoints=keep_checkpoints),
                               address, max_concurrent, progress)
     else:
-        print("Ray is not installed (pip install 'alhat_mj[distributed]'): the trials run one "
-              "after another in this process")
+        print(f"{distributed.MISSING}: the trials run one after another in this process")
         for name, _, config in _bar(trials, progress):
             run_trial(config, out / "trials" / name, test, keep_checkpoints=keep_checkpoints)
     return summarise(sweep, out, failed)
