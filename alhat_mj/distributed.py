@@ -23,7 +23,7 @@ from __future__ import annotations
 import os
 import socket
 
-from .evaluation import EpisodeRecord, EvaluationResult
+from .evaluation import EvaluationResult
 
 __all__ = ["available", "connect", "evaluate_ray", "address_from_env", "MISSING",
            "NOT_INSTALLED"]
@@ -102,7 +102,7 @@ def evaluate_ray(name, episodes: int, seed: int, env_kwargs: dict | None = None,
     from ray.exceptions import RayError
 
     from . import __version__
-    from .parallel import chunks
+    from .parallel import chunks, gathered, progress_bar
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
     connect(address, cpus=workers)
@@ -111,10 +111,7 @@ def evaluate_ray(name, episodes: int, seed: int, env_kwargs: dict | None = None,
                                            name="alhat_evaluate_chunk")
     pending = {task.remote(name, start, count, env_kwargs, __version__): count
                for start, count in chunks(episodes, seed, workers)}
-    bar = None
-    if progress:
-        from tqdm.auto import tqdm
-        bar = tqdm(total=episodes, desc=f"{name or 'sac'} (Ray, {workers} workers)", unit="ep")
+    bar = progress_bar(name, episodes, f"Ray, {workers} workers") if progress else None
     records, policy, task_params, done = [], None, None, 0
     try:
         while pending:
@@ -137,6 +134,4 @@ def evaluate_ray(name, episodes: int, seed: int, env_kwargs: dict | None = None,
     finally:
         if bar is not None:
             bar.close()
-    records.sort(key=lambda r: r["seed"])
-    return EvaluationResult(policy=policy, seed=seed, episodes=episodes,
-                            records=[EpisodeRecord(**r) for r in records], task=task_params)
+    return gathered(records, policy, seed, episodes, task_params)

@@ -22,7 +22,8 @@ from concurrent.futures.process import BrokenProcessPool
 
 from .evaluation import EpisodeRecord, EvaluationResult
 
-__all__ = ["evaluate_parallel", "evaluate_named", "chunks", "ENGINES"]
+__all__ = ["evaluate_parallel", "evaluate_named", "chunks", "progress_bar", "gathered",
+           "ENGINES"]
 
 
 def chunks(episodes: int, seed: int, workers: int) -> list[tuple[int, int]]:
@@ -36,6 +37,20 @@ def chunks(episodes: int, seed: int, workers: int) -> list[tuple[int, int]]:
         out.append((start, count))
         start += count
     return out
+
+
+def progress_bar(name, episodes: int, label: str):
+    """The progress bar over all ``episodes`` of a split evaluation (``label``: what runs
+    them): a ``tqdm``."""
+    from tqdm.auto import tqdm
+    return tqdm(total=episodes, desc=f"{name or 'sac'} ({label})", unit="ep")
+
+
+def gathered(rows: list[dict], policy, seed: int, episodes: int, task) -> EvaluationResult:
+    """The ``EvaluationResult`` of the chunks' record dicts ``rows``, in seed order."""
+    rows = sorted(rows, key=lambda r: r["seed"])
+    return EvaluationResult(policy=policy, seed=seed, episodes=episodes,
+                            records=[EpisodeRecord(**r) for r in rows], task=task)
 
 
 def _run_chunk(name, start: int, count: int, env_kwargs: dict):
@@ -57,10 +72,7 @@ def evaluate_parallel(name, episodes: int, seed: int, env_kwargs: dict | None = 
     parts = chunks(episodes, seed, workers)
     context = multiprocessing.get_context("forkserver")
     context.set_forkserver_preload(["alhat_mj", "alhat_mj.evaluation"])
-    bar = None
-    if progress:
-        from tqdm.auto import tqdm
-        bar = tqdm(total=episodes, desc=f"{name or 'sac'} ({workers} workers)", unit="ep")
+    bar = progress_bar(name, episodes, f"{workers} workers") if progress else None
     records, policy, task, done = [], None, None, 0
     try:
         with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
@@ -78,9 +90,7 @@ def evaluate_parallel(name, episodes: int, seed: int, env_kwargs: dict | None = 
     finally:
         if bar is not None:
             bar.close()
-    records.sort(key=lambda r: r["seed"])
-    return EvaluationResult(policy=policy, seed=seed, episodes=episodes,
-                            records=[EpisodeRecord(**r) for r in records], task=task)
+    return gathered(records, policy, seed, episodes, task)
 
 
 #: how ``evaluate_named`` spreads the episodes when ``workers`` > 1
