@@ -259,7 +259,7 @@ def _run_on_tune(trials, out: Path, options: dict, address, max_concurrent, prog
         param_space={"trial": tune.grid_search([[name, config] for name, _, config in trials])},
         tune_config=tune.TuneConfig(max_concurrent_trials=max_concurrent, reuse_actors=True),
         run_config=tune.RunConfig(name="tune", storage_path=str(out), verbose=0,
-                                  callbacks=[_TrialLines(len(trials))] if progress else None,
+                                  callbacks=[_trial_lines(len(trials))] if progress else None,
                                   failure_config=tune.FailureConfig(max_failures=1)))
     import os
     os.environ.setdefault("RAY_AIR_NEW_OUTPUT", "0")   # Tune's tables off: one line per trial
@@ -272,14 +272,13 @@ def _run_on_tune(trials, out: Path, options: dict, address, max_concurrent, prog
     return failed
 
 
-def _trial_lines_class():
+def _trial_lines(total: int):
+    """A Tune callback printing one line per finished trial (Tune's own reporter is off)."""
     from ray import tune
 
     class TrialLines(tune.Callback):
-        """One line per finished trial (Tune's own reporter is off)."""
-
-        def __init__(self, total: int):
-            self.total, self.done = total, 0
+        def __init__(self):
+            self.done = 0
 
         def on_trial_complete(self, iteration, trials, trial, **info):
             self.done += 1
@@ -287,19 +286,14 @@ def _trial_lines_class():
             rates = ", ".join(f"{label} {r[key]:.0%}" for key, label in (
                 ("best_validation", "best validation"), ("test_safe", "test"))
                 if isinstance(r.get(key), float) and not math.isnan(r[key]))
-            print(f"sweep: {self.done}/{self.total} {trial.config['trial'][0]}: {rates}",
+            print(f"sweep: {self.done}/{total} {trial.config['trial'][0]}: {rates}",
                   flush=True)
 
         def on_trial_error(self, iteration, trials, trial, **info):
             self.done += 1
-            print(f"sweep: {self.done}/{self.total} {trial.config['trial'][0]}: FAILED",
-                  flush=True)
+            print(f"sweep: {self.done}/{total} {trial.config['trial'][0]}: FAILED", flush=True)
 
-    return TrialLines
-
-
-def _TrialLines(total: int):
-    return _trial_lines_class()(total)
+    return TrialLines()
 
 
 def _mean_interval(values: list[float]) -> tuple[float, float, float]:
