@@ -14,12 +14,15 @@ Policies (module)
 * ``CircleHeuristicPolicy`` ("circle-heuristic"): sees only the frames, remembers a little:
   flies the image heuristic until the latest frame shows, clear and whole, the disc that a
   full-brake circle started now would sweep, then circles there until touchdown.
+* ``DriftHeuristicPolicy`` ("drift-heuristic"): sees only the frames: estimates the wind from
+  the ground's motion between its frames and, in a wind, holds into it on symmetric brakes
+  (avoiding as the image heuristic does) instead of circling downwind.
 * ``SeenMapVectorFieldPolicy`` ("vector-field-seen") and ``SeenGroundVectorFieldPolicy``
   ("vector-field-seen-ground"): diagnostics, not contenders: the vector-field law knowing only
   what the episode's frames have shown, placed with the true pose.
 
 ``simple`` holds straight and random, ``vector_field`` the vector-field law and its
-diagnostics, ``heuristics`` the image and circle heuristics.
+diagnostics, ``heuristics`` the image and circle heuristics, ``drift`` the drift heuristic.
 
 ``BASELINES`` maps each name to a factory ``f(seed=0)``; ``make_baseline(name, seed)`` builds
 one.
@@ -30,13 +33,15 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from .base import Policy, differential_brakes
+from .drift import DriftHeuristicPolicy
 from .heuristics import CircleHeuristicPolicy, ImageHeuristicPolicy
 from .simple import RandomPolicy, StraightPolicy
 from .vector_field import SeenGroundVectorFieldPolicy, SeenMapVectorFieldPolicy, VectorFieldPolicy
 
 __all__ = ["Policy", "StraightPolicy", "RandomPolicy", "VectorFieldPolicy",
            "SeenMapVectorFieldPolicy", "SeenGroundVectorFieldPolicy", "ImageHeuristicPolicy",
-           "CircleHeuristicPolicy", "BASELINES", "make_baseline", "differential_brakes"]
+           "CircleHeuristicPolicy", "DriftHeuristicPolicy", "BASELINES", "make_baseline",
+           "differential_brakes"]
 
 
 BASELINES: dict[str, Callable[..., Policy]] = {
@@ -47,6 +52,7 @@ BASELINES: dict[str, Callable[..., Policy]] = {
     SeenGroundVectorFieldPolicy.name: SeenGroundVectorFieldPolicy,
     ImageHeuristicPolicy.name: ImageHeuristicPolicy,
     CircleHeuristicPolicy.name: CircleHeuristicPolicy,
+    DriftHeuristicPolicy.name: DriftHeuristicPolicy,
 }
 
 

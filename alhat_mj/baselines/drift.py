@@ -1,0 +1,301 @@
+"""The frames-only drift-aware heuristic: ``drift-heuristic`` estimates the wind from the motion
+of the ground between its own frames and, in a wind, holds into it instead of circling.
+
+Why: in calm air the image heuristic's loiter circle stays over ground the camera has seen
+clear; in a wind the circle drifts downwind at the wind speed w and lands on ground no frame
+showed.  Flying into the wind on full symmetric brakes the canopy moves over the ground at
+V_a - w upwind (V_a = 6.09 m/s, sink 3.18 m/s, ``alhat glide --brakes 1 1``): less than a
+circle's drift once w > V_a / 2, and towards the frame's leading edge, the ground the camera
+looks at.  Conventions: ``alhat_mj.baselines.base``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..task.config import TaskConfig
+from ..task.observation import focal_length
+from .base import unwrapped
+from .heuristics import ImageHeuristicPolicy
+
+__all__ = ["ImageMotion", "DriftHeuristicPolicy"]
+
+
+class ImageMotion:
+    """Displacement of the camera over the ground between two hazard masks of one V x U frame
+    geometry, after undoing a known heading change.
+
+    Image coordinates of pixel (i, j): x = j + 1/2 - U/2 to the right, y = V/2 - i - 1/2 ahead
+    [px].  A heading change of ``angle`` [rad] (> 0: turned left, counter-clockwise seen from
+    above) turns the earlier view by -angle about the centre; ``rotated`` resamples the earlier
+    mask so (nearest pixel, quantised to ``step`` [rad]).  ``displacement`` then finds the
+    translation d maximising the cross-correlation of the two zero-mean masks over their
+    overlap (FFT on a 2V x 2U zero-padded grid, each lag divided by its overlap area, at least
+    35 % of the frame; parabolic sub-pixel peak).  The ground moved by d in the image, so the
+    camera moved by (ahead, right) = (d_rows, -d_cols) [px]: times h / f (f the focal length
+    [px], h the height [m]) that is metres over the ground.  ``quality`` is the peak's
+    correlation coefficient (1: the masks agree exactly)."""
+
+    def __init__(self, shape: tuple[int, int], step: float = math.radians(1.0)):
+        self.shape = (int(shape[0]), int(shape[1]))
+        self.step = float(step)
+        rows, cols = self.shape
+        self.pad = (2 * rows, 2 * cols)
+        window = np.zeros(self.pad)
+        window[:rows, :cols] = 1.0
+        spectrum = np.fft.rfft2(window)
+        overlap = np.fft.irfft2(spectrum * np.conj(spectrum), s=self.pad)
+        self._overlap = np.maximum(overlap, 0.35 * rows * cols)
+        self._maps: dict[int, tuple] = {}
+
+    def rotated(self, mask: np.ndarray, angle: float) -> tuple[np.ndarray, np.ndarray]:
+        """(the mask seen after a heading change ``angle`` [rad], float; where it is known)."""
+        key = int(round(angle / self.step))
+        if key == 0:
+            return mask.astype(float), np.ones(self.shape, bool)
+        if key not in self._maps:
+            rows, cols = self.shape
+            i, j = np.meshgrid(np.arange(rows), np.arange(cols), indexing="ij")
+            x, y = j + 0.5 - cols / 2.0, rows / 2.0 - i - 0.5
+            c, s = math.cos(key * self.step), math.sin(key * self.step)
+            src_j = np.rint(c * x - s * y + cols / 2.0 - 0.5).astype(int)
+            src_i = np.rint(rows / 2.0 - 0.5 - (s * x + c * y)).astype(int)
+            valid = (src_i >= 0) & (src_i < rows) & (src_j >= 0) & (src_j < cols)
+            self._maps[key] = (np.clip(src_i, 0, rows - 1), np.clip(src_j, 0, cols - 1), valid)
+        src_i, src_j, valid = self._maps[key]
+        return mask[src_i, src_j].astype(float), valid
+
+    def displacement(self, earlier: np.ndarray, later: np.ndarray,
+                     angle: float = 0.0) -> tuple[float, float, float]:
+        """(ahead [px], right [px], quality) the camera moved from ``earlier`` to ``later``
+        (bool masks of ``shape``), the heading having changed by ``angle`` [rad]."""
+        if earlier.shape != self.shape or later.shape != self.shape:
+            raise ValueError(f"masks of shape {earlier.shape} and {later.shape}, "
+                             f"expected {self.shape}")
+        rows, cols = self.shape
+        a, valid = self.rotated(earlier, angle)
+        a = np.where(valid, a - a[valid].mean(), 0.0)
+        b = later.astype(float) - later.mean()
+        spread = float(np.std(a[valid]) * np.std(b))
+        if spread == 0.0:                  # a uniform mask shows no motion
+            return 0.0, 0.0, 0.0
+        padded_a = np.zeros(self.pad)
+        padded_b = np.zeros(self.pad)
+        padded_a[:rows, :cols] = a
+        padded_b[:rows, :cols] = b
+        corr = np.fft.irfft2(np.fft.rfft2(padded_b) * np.conj(np.fft.rfft2(padded_a)),
+                             s=self.pad) / self._overlap
+        di, dj = np.unravel_index(int(np.argmax(corr)), corr.shape)
+        height, width = self.pad
+        peak = corr[di, dj]
+
+        def vertex(before, after):
+            curvature = before - 2.0 * peak + after
+            return 0.0 if curvature >= 0.0 else 0.5 * (before - after) / curvature
+
+        fi = vertex(corr[(di - 1) % height, dj], corr[(di + 1) % height, dj])
+        fj = vertex(corr[di, (dj - 1) % width], corr[di, (dj + 1) % width])
+        shift_rows = (di + height // 2) % height - height // 2 + fi
+        shift_cols = (dj + width // 2) % width - width // 2 + fj
+        return float(shift_rows), float(-shift_cols), float(peak / spread)
+
+
+class DriftHeuristicPolicy(ImageHeuristicPolicy):
+    """The image heuristic, holding into the wind instead of circling once it sees a wind.
+
+    Sees only the latest frame of ``obs``, its own earlier frames and its own commands.
+
+    Height h [m] (eq. 16, as ``CircleHeuristicPolicy``): the brightest hazard value of the
+    latest frame gives b = h / h_0; the height lost since release is the sum of the sink rates
+    of the commands flown (the model below), so h_0 = lost / (1 - b), clipped to the spawn
+    heights (their mean until 1 - b > 0.04), and h = b h_0.  Frames without a hazard carry h on
+    with the modelled sink.
+
+    Wind, in the heading frame (ahead, right) [m/s].  Every decision the estimate turns with the
+    heading change the last command predicts (``turn_rate`` times the turn command u = left -
+    right brake, times the decision period).  Above ``min_height``, the latest mask is compared
+    with the one ``baseline`` seconds earlier (``ImageMotion``, the heading change taken as the
+    commanded one plus k ``rotation_step``, k in -2..2, keeping the best-correlated); a match of
+    quality >= ``min_quality`` gives the ground velocity v_g = displacement h / (f dt), and the
+    wind sample is v_g minus the air velocity of the commands of the last second (mean u_m and
+    mean symmetric brake s_m):
+
+        v_air = (airspeed - sym_slowdown s_m - turn_slowdown |u_m|,  slip u_m),
+
+    (``docs/validation.md`` glide table; ``slip``, the confluence point's velocity to the right
+    per unit turn command, measured along full-brake turns).  Samples above ``max_wind`` are
+    dropped, the others blended in with weight period / ``tau``.
+
+    Steering.  While the estimated wind is below ``hover_wind`` (hysteresis of +-
+    ``hover_band``), and always below ``min_height`` in whichever mode it was, it is
+    ``ImageHeuristicPolicy`` (avoidance, loiter circle, search turn).  Otherwise it *hovers*:
+    symmetric brake ``hover_brake`` with the turn
+
+        u = clip(vane_gain e, -vane_max, vane_max) + gain (m_R - m_L)   (deadband as the image
+            heuristic's),   e = atan2(w_right, -w_ahead) [rad] (> 0: the wind comes from the left)
+
+    flown by easing one brake off the symmetric setting (u > 0: the right, turning left).
+
+    Arguments (defaults chosen on 100 windy and 100 calm episodes of the analytic backend,
+    seeds 20000-20099; ``training/EXPERIMENTS.md``), besides ``ImageHeuristicPolicy``'s:
+        baseline        time between the two frames compared [s]
+        tau             time constant of the wind estimate's blending [s]
+        min_quality     correlation a match needs [-]
+        rotation_step   spacing of the heading changes tried around the commanded one [deg]
+        min_height      no wind samples and no mode change below this height [m]
+        max_wind        wind samples above this speed are dropped [m/s]
+        hover_wind      estimated wind speed from which it hovers [m/s]
+        hover_band      half-width of the hysteresis around ``hover_wind`` [m/s]
+        hover_brake     symmetric brake while hovering [-]
+        vane_gain       turn per radian of heading error from upwind [1/rad]
+        vane_max        largest turn of that term [-]
+        airspeed, sym_slowdown, turn_slowdown, slip, turn_rate, sink, sym_sink, turn_sink
+            the flight model above [m/s, m/s per unit brake, deg/s]; sink rate
+            = sink - sym_sink s + turn_sink |u|^1.6 [m/s] (3.83, 3.17, 4.47 m/s at the
+            straight, full symmetric and full one-sided glides)
+    """
+
+    name = "drift-heuristic"
+
+    def __init__(self, seed: int = 0, *, baseline: float = 0.4, tau: float = 3.0,
+                 min_quality: float = 0.5, rotation_step: float = 1.5, min_height: float = 30.0,
+                 max_wind: float = 8.0, hover_wind: float = 2.0, hover_band: float = 0.5,
+                 hover_brake: float = 1.0, vane_gain: float = 1.0, vane_max: float = 0.6,
+                 airspeed: float = 7.14, sym_slowdown: float = 1.05, turn_slowdown: float = 0.15,
+                 slip: float = 1.75, turn_rate: float = 31.72, sink: float = 3.83,
+                 sym_sink: float = 0.66, turn_sink: float = 0.64, **image_heuristic):
+        super().__init__(seed, **image_heuristic)
+        positive = dict(baseline=baseline, tau=tau, airspeed=airspeed, turn_rate=turn_rate,
+                        sink=sink, max_wind=max_wind)
+        others = dict(min_quality=min_quality, rotation_step=rotation_step,
+                      min_height=min_height, hover_wind=hover_wind, hover_band=hover_band,
+                      hover_brake=hover_brake, vane_gain=vane_gain, vane_max=vane_max,
+                      sym_slowdown=sym_slowdown, turn_slowdown=turn_slowdown, slip=slip,
+                      sym_sink=sym_sink, turn_sink=turn_sink)
+        for key, value in {**positive, **others}.items():
+            value = float(value)
+            if not math.isfinite(value) or value < 0 or (key in positive and value == 0):
+                bound = "> 0" if key in positive else ">= 0"
+                raise ValueError(f"{key} must be finite and {bound}, got {value!r}")
+            setattr(self, key, value)
+        if self.hover_brake > 1.0 or self.vane_max > 1.0:
+            raise ValueError(f"hover_brake and vane_max must lie in [0, 1], got "
+                             f"{self.hover_brake!r} and {self.vane_max!r}")
+        self.reset(None)
+
+    def reset(self, env, repeat: int | None = None) -> None:
+        """Read the camera and task constants of ``env`` (without one: the default
+        ``TaskConfig``'s) and the decision period (``Policy.reset``); forget the episode."""
+        cfg = TaskConfig() if env is None else unwrapped(env).task.config
+        self.fovy, self.eta = float(cfg.fovy), float(cfg.eta)
+        self.spawn_heights = tuple(float(v) for v in cfg.spawn_height)
+        if repeat is None:
+            repeat, e = 1, env
+            while e is not None:
+                repeat *= int(getattr(e, "repeat", 1))
+                e = getattr(e, "env", None)
+        elif int(repeat) != repeat or repeat < 1:
+            raise ValueError(
+                f"repeat must be a positive whole number of control steps, got {repeat!r}"
+            )
+        self.period = float(cfg.control_timestep) * int(repeat)
+        self.lag = max(1, int(round(self.baseline / self.period)))
+        self.memory = max(self.lag, int(round(1.0 / self.period)))
+        self._motion: ImageMotion | None = None
+        self._masks: list[np.ndarray] = []
+        self._turns: list[float] = []
+        self._symmetric: list[float] = []
+        self._lost = 0.0
+        self.height: float | None = None
+        self.wind: np.ndarray | None = None
+        self.hovering = False
+
+    def sink_rate(self, action: np.ndarray) -> float:
+        """Modelled sink rate [m/s] of the brakes ``action`` (class docstring)."""
+        u = abs(float(action[0]) - float(action[1]))
+        return self.sink - self.sym_sink * float(min(action)) + self.turn_sink * u ** 1.6
+
+    def _update_height(self, frame: np.ndarray) -> float:
+        top = int(frame.max())
+        if top > 1 and np.count_nonzero(frame == top) >= self.min_pixels and self.eta > 0:
+            b = min(1.0, max(0.0, 1.0 - top / 255.0) / self.eta)
+            low, high = self.spawn_heights
+            h0 = (0.5 * (low + high) if 1.0 - b < 0.04
+                  else min(high, max(low, self._lost / (1.0 - b))))
+            self.height = b * h0
+        elif self.height is None:
+            self.height = 0.5 * sum(self.spawn_heights)
+        return self.height
+
+    min_pixels = 4   # pixels that must hold the brightest value to read the height from it
+
+    def _turn_estimate(self) -> None:
+        if self.wind is None or not self._turns:
+            return
+        a = math.radians(self.turn_rate) * self._turns[-1] * self.period
+        c, s = math.cos(a), math.sin(a)
+        ahead, right = self.wind
+        self.wind = np.array([c * ahead - s * right, s * ahead + c * right])
+
+    def _sample_wind(self, hazard: np.ndarray, h: float) -> None:
+        self._masks = [*self._masks[-self.lag:], hazard]
+        if len(self._masks) <= self.lag or h < self.min_height:
+            return
+        earlier = self._masks[0]
+        if not (0.01 <= earlier.mean() <= 0.99 and 0.01 <= hazard.mean() <= 0.99):
+            return
+        if self._motion is None or self._motion.shape != hazard.shape:
+            self._motion = ImageMotion(hazard.shape)
+        commanded = (math.radians(self.turn_rate) * self.period
+                     * sum(self._turns[-self.lag:]))
+        best = max((self._motion.displacement(earlier, hazard,
+                                              commanded + math.radians(self.rotation_step) * k)
+                    for k in (-2, -1, 0, 1, 2)), key=lambda m: m[2])
+        ahead, right, quality = best
+        if quality < self.min_quality:
+            return
+        scale = h / (focal_length(hazard.shape[0], self.fovy) * self.lag * self.period)
+        u = float(np.mean(self._turns[-self.memory:]))
+        s = float(np.mean(self._symmetric[-self.memory:]))
+        air = np.array([self.airspeed - self.sym_slowdown * s - self.turn_slowdown * abs(u),
+                        self.slip * u])
+        sample = np.array([ahead, right]) * scale - air
+        if math.hypot(*sample) > self.max_wind:
+            return
+        weight = min(1.0, self.period / self.tau)
+        self.wind = sample if self.wind is None else (1 - weight) * self.wind + weight * sample
+
+    def act(self, obs, env=None) -> np.ndarray:
+        frame = np.asarray(obs)[-1]
+        hazard = frame > 1
+        h = self._update_height(frame)
+        self._turn_estimate()
+        self._sample_wind(hazard, h)
+        speed = 0.0 if self.wind is None else math.hypot(*self.wind)
+        if h >= self.min_height:
+            if speed >= self.hover_wind + self.hover_band:
+                self.hovering = True
+            elif speed < self.hover_wind - self.hover_band:
+                self.hovering = False
+        if self.hovering:
+            ahead, right = self.wind
+            u = float(np.clip(self.vane_gain * math.atan2(right, -ahead),
+                              -self.vane_max, self.vane_max))
+            left_mass, right_mass, _ = self._weights(frame.shape)
+            diff = float(np.sum(right_mass * hazard) - np.sum(left_mass * hazard))
+            if abs(diff) >= self.deadband:
+                u += self.gain * diff
+            u = float(np.clip(u, -1.0, 1.0))
+            s = self.hover_brake
+            action = np.array([s - s * max(-u, 0.0) + (1.0 - s) * max(u, 0.0),
+                               s - s * max(u, 0.0) + (1.0 - s) * max(-u, 0.0)], dtype=np.float32)
+        else:
+            action = super().act(obs, env)
+        self._turns.append(float(action[0] - action[1]))
+        self._symmetric.append(float(min(action)))
+        self._lost += self.sink_rate(action) * self.period
+        if self.height is not None and not (frame.max() > 1):
+            self.height = max(0.0, self.height - self.sink_rate(action) * self.period)
+        return action
