@@ -19,7 +19,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-__all__ = ["Policy", "differential_brakes", "wrap_angle", "unwrapped"]
+__all__ = ["Policy", "differential_brakes", "wrap_angle", "unwrapped", "task_and_period"]
 
 
 @runtime_checkable
@@ -42,6 +42,24 @@ class Policy(Protocol):
 def unwrapped(env):
     """The unwrapped env of a (possibly wrapped) Gymnasium env."""
     return getattr(env, "unwrapped", env)
+
+
+def task_and_period(env, repeat: int | None = None):
+    """(the ``TaskConfig`` of ``env`` — the default one without an env —, the decision period
+    [s]): the control timestep times ``repeat`` (``Policy.reset``), or, with ``repeat`` None,
+    times the ``repeat`` of every ``ActionRepeat`` wrapper around ``env``."""
+    from ..task.config import TaskConfig
+    cfg = TaskConfig() if env is None else unwrapped(env).task.config
+    if repeat is None:
+        repeat, e = 1, env
+        while e is not None:
+            repeat *= int(getattr(e, "repeat", 1))
+            e = getattr(e, "env", None)
+    elif int(repeat) != repeat or repeat < 1:
+        raise ValueError(
+            f"repeat must be a positive whole number of control steps, got {repeat!r}"
+        )
+    return cfg, float(cfg.control_timestep) * int(repeat)
 
 
 def differential_brakes(turn: float) -> np.ndarray:

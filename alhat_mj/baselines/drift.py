@@ -15,9 +15,8 @@ import math
 
 import numpy as np
 
-from ..task.config import TaskConfig
 from ..task.observation import focal_length
-from .base import unwrapped
+from .base import task_and_period
 from .heuristics import ImageHeuristicPolicy
 
 __all__ = ["ImageMotion", "DriftHeuristicPolicy"]
@@ -188,19 +187,9 @@ class DriftHeuristicPolicy(ImageHeuristicPolicy):
     def reset(self, env, repeat: int | None = None) -> None:
         """Read the camera and task constants of ``env`` (without one: the default
         ``TaskConfig``'s) and the decision period (``Policy.reset``); forget the episode."""
-        cfg = TaskConfig() if env is None else unwrapped(env).task.config
+        cfg, self.period = task_and_period(env, repeat)
         self.fovy, self.eta = float(cfg.fovy), float(cfg.eta)
         self.spawn_heights = tuple(float(v) for v in cfg.spawn_height)
-        if repeat is None:
-            repeat, e = 1, env
-            while e is not None:
-                repeat *= int(getattr(e, "repeat", 1))
-                e = getattr(e, "env", None)
-        elif int(repeat) != repeat or repeat < 1:
-            raise ValueError(
-                f"repeat must be a positive whole number of control steps, got {repeat!r}"
-            )
-        self.period = float(cfg.control_timestep) * int(repeat)
         self.lag = max(1, int(round(self.baseline / self.period)))
         self.memory = max(self.lag, int(round(1.0 / self.period)))
         self._motion: ImageMotion | None = None

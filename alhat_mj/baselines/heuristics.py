@@ -10,9 +10,8 @@ import math
 
 import numpy as np
 
-from ..task.config import TaskConfig
 from ..task.observation import focal_length, ground_points
-from .base import differential_brakes, unwrapped
+from .base import differential_brakes, task_and_period
 
 __all__ = ["ImageHeuristicPolicy", "CircleHeuristicPolicy"]
 
@@ -167,19 +166,9 @@ class CircleHeuristicPolicy(ImageHeuristicPolicy):
     def reset(self, env, repeat: int | None = None) -> None:
         """Read the camera and task constants of ``env`` (without one: the default
         ``TaskConfig``'s) and the decision period (``Policy.reset``); forget the commitment."""
-        cfg = TaskConfig() if env is None else unwrapped(env).task.config
+        cfg, self.period = task_and_period(env, repeat)
         self.fovy, self.eta = float(cfg.fovy), float(cfg.eta)
         self.h0_min = float(cfg.spawn_height[0])
-        if repeat is None:
-            repeat, e = 1, env
-            while e is not None:
-                repeat *= int(getattr(e, "repeat", 1))
-                e = getattr(e, "env", None)
-        elif int(repeat) != repeat or repeat < 1:
-            raise ValueError(
-                f"repeat must be a positive whole number of control steps, got {repeat!r}"
-            )
-        self.period = float(cfg.control_timestep) * int(repeat)
         self.committed = 0
         self._h_lo = None
         self._calls = 0
