@@ -319,3 +319,20 @@ def test_timestep_convergence():
 def test_the_physics_tests_run_with_the_implementation_they_name(flight_callback):
     """tests/conftest.py runs this module once per callback implementation."""
     assert FlightModel().callback == flight_callback
+
+
+def test_euler_frd_is_the_3_2_1_angles_of_flip_r_flip():
+    """``euler_frd`` reads T = FLIP R FLIP element-wise; against the matrix product, on random
+    rotations, to the last bit."""
+    from alhat_mj.physics.flight import euler_frd
+    rng = np.random.default_rng(8)
+    for _ in range(50):
+        q = rng.normal(size=4)
+        q /= np.linalg.norm(q)
+        rot = np.zeros(9)
+        mujoco.mju_quat2Mat(rot, q)
+        rot = rot.reshape(3, 3)
+        t = FLIP @ rot @ FLIP
+        expected = [math.atan2(t[2, 1], t[2, 2]), -math.asin(max(-1.0, min(1.0, t[2, 0]))),
+                    math.atan2(t[1, 0], t[0, 0])]
+        assert euler_frd(rot).tolist() == expected

@@ -7,7 +7,7 @@ import pytest
 
 from alhat_mj.task.hazards import HazardField
 from alhat_mj.task.observation import frame_from_mask
-from alhat_mj.task.reward import gate, hazard_measure, logistic, mask
+from alhat_mj.task.reward import HazardMeasure, gate, hazard_measure, logistic, mask
 
 
 def one(cx=0.0, cy=0.0, a=20.0, b=10.0, th=0.0):
@@ -70,6 +70,38 @@ def test_gate_and_measure_by_hand():
     assert hazard_measure(frame, w) == pytest.approx((200 * 2 + 128 * 3) / (255 * 10))
     assert hazard_measure(np.ones((3, 3), np.uint8), np.ones((3, 3))) == 0.0
     assert hazard_measure(np.full((3, 3), 255, np.uint8), np.ones((3, 3))) == pytest.approx(1.0)
+
+
+@pytest.mark.parametrize("kind", ["pyramid", "forward"])
+def test_hazard_measure_of_the_env_equals_eq_18(kind):
+    """The env's per-step ``HazardMeasure`` against ``hazard_measure`` on random frames (camera-
+    like values: free ground 1, hazard 2-255, a few 0s), and its shape check."""
+    rng = np.random.default_rng(4)
+    w = mask((48, 64), kind)
+    measure = HazardMeasure(w)
+    for _ in range(20):
+        frame = rng.integers(0, 256, size=(48, 64)).astype(np.uint8)
+        frame[rng.random((48, 64)) < 0.5] = 1
+        assert measure(frame) == pytest.approx(hazard_measure(frame, w), rel=1e-12, abs=1e-15)
+    assert measure(np.ones((48, 64), np.uint8)) == 0.0
+    with pytest.raises(ValueError, match="shape"):
+        measure(np.ones((64, 48), np.uint8))
+
+
+def test_frame_stack_shifts_and_does_not_alias():
+    from alhat_mj.task.observation import FrameStack, frame_from_mask
+    stack = FrameStack(3)
+    frames = [frame_from_mask(np.eye(4, dtype=bool) if k % 2 else np.zeros((4, 4), bool),
+                              0.1 * k, 0.5) for k in range(5)]
+    stack.reset(frames[0])
+    first = stack.observation()
+    assert first.shape == (3, 4, 4) and all((f == frames[0]).all() for f in first)
+    for k in range(1, 5):
+        stack.push(frames[k])
+    np.testing.assert_array_equal(stack.observation(), np.stack(frames[2:]))
+    np.testing.assert_array_equal(stack.latest, frames[4])
+    assert (first == frames[0]).all()                  # an earlier observation is not changed
+    assert frames[1][0, 0] == int(np.ceil(255 * (1 - 0.5 * 0.1))) and frames[1][0, 1] == 1
 
 
 def test_logistic_by_hand():

@@ -385,8 +385,10 @@ def euler_frd(rot_flu_to_world: np.ndarray) -> np.ndarray:
     ``rot_flu_to_world`` maps body FLU axes to the MuJoCo world W.  The aircraft rotation is
     T = FLIP R FLIP (FRD body to NED), and paper eq. 5's T_I^P is its transpose.
     """
-    t = FLIP @ rot_flu_to_world @ FLIP  # body FRD -> NED
-    roll = math.atan2(t[2, 1], t[2, 2])
-    pitch = -math.asin(max(-1.0, min(1.0, t[2, 0])))
-    yaw = math.atan2(t[1, 0], t[0, 0])
+    # T = FLIP R FLIP with FLIP = diag(1, -1, -1): T_ij = F_i R_ij F_j, read element-wise (the
+    # same numbers as the matrix products, which only flip signs, without their cost per step)
+    r = rot_flu_to_world
+    roll = math.atan2(float(r[2, 1]), float(r[2, 2]))          # T_21 = R_21, T_22 = R_22
+    pitch = -math.asin(max(-1.0, min(1.0, -float(r[2, 0]))))   # T_20 = -R_20
+    yaw = math.atan2(-float(r[1, 0]), float(r[0, 0]))          # T_10 = -R_10, T_00 = R_00
     return np.array([roll, pitch, yaw])

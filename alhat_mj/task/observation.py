@@ -21,7 +21,6 @@ Backends:
 
 from __future__ import annotations
 
-import collections
 import math
 
 import mujoco
@@ -93,8 +92,9 @@ def frame_from_mask(mask: np.ndarray, h_bar: float, eta: float) -> np.ndarray:
     h_bar = min(1.0, max(0.0, h_bar))
     value = int(math.ceil(255.0 * (1.0 - eta * h_bar) - 1e-9))
     value = max(2, min(255, value))      # hazard stays distinguishable from the 1 of free ground
-    frame = np.ones(mask.shape, dtype=np.uint8)
-    frame[mask] = value
+    frame = mask.astype(np.uint8)        # 1 on hazard, 0 elsewhere (a bool mask is 0 / 1)
+    frame *= value - 1
+    frame += 1
     return frame
 
 
@@ -278,23 +278,25 @@ class MujocoCamera:
 
 class FrameStack:
     """The last ``n`` frames on the channel axis, uint8 (n, V, U) (eq. 17); filled with the
-    first frame at reset.  ``observation()`` returns a new array each call (no aliasing)."""
+    first frame at reset.  ``observation()`` returns a new array each call (no aliasing).
+    The frames live in one (n, V, U) array, oldest first, shifted by one at each push (a copy
+    of n - 1 small frames costs less than stacking n of them anew for every observation)."""
 
     def __init__(self, n: int):
         self.n = n
-        self.frames: collections.deque = collections.deque(maxlen=n)
+        self._frames: np.ndarray | None = None
 
     def reset(self, frame: np.ndarray) -> None:
-        self.frames.clear()
-        for _ in range(self.n):
-            self.frames.append(frame)
+        self._frames = np.repeat(np.asarray(frame)[None], self.n, axis=0)
 
     def push(self, frame: np.ndarray) -> None:
-        self.frames.append(frame)
+        self._frames[:-1] = self._frames[1:]
+        self._frames[-1] = frame
 
     def observation(self) -> np.ndarray:
-        return np.stack(self.frames, axis=0)
+        return self._frames.copy()
 
     @property
     def latest(self) -> np.ndarray:
-        return self.frames[-1]
+        """The latest frame (a view, valid until the next push)."""
+        return self._frames[-1]

@@ -5,6 +5,8 @@
   that weights the upper quadrant y > |x| — ahead of the canopy — twice as much).
 * ``hazard_measure`` — r_bar of eq. 18: sum of g(G, kappa) / 255 * W over sum of W, with the gate
   g of eq. 19 (kappa = 1: free-ground pixels, of value 1, count 0); r_bar is in [0, 1].
+* ``HazardMeasure`` — the same r_bar for one weight W, its normalisation computed once (the
+  env's per-step form; equal to ``hazard_measure`` to rounding, tested).
 * ``logistic`` — f of eq. 21: -L (1 / (1 + exp(-k (z - eps))) - 0.5).
 """
 
@@ -14,7 +16,7 @@ import math
 
 import numpy as np
 
-__all__ = ["MASKS", "mask", "gate", "hazard_measure", "logistic"]
+__all__ = ["MASKS", "mask", "gate", "hazard_measure", "HazardMeasure", "logistic"]
 
 MASKS = ("pyramid", "forward")
 
@@ -42,6 +44,26 @@ def gate(frame: np.ndarray, kappa: float = 1.0) -> np.ndarray:
 def hazard_measure(frame: np.ndarray, weights: np.ndarray, kappa: float = 1.0) -> float:
     """Eq. 18 on the latest frame, normalised by 255 to [0, 1]."""
     return float(np.sum(gate(frame, kappa) * weights) / (255.0 * np.sum(weights)))
+
+
+class HazardMeasure:
+    """``hazard_measure(frame, weights, kappa)`` as a callable of the frame: W flattened and
+    1 / (255 sum W) kept, the gated frame x [x > kappa] dotted with W (for integer frames the
+    test is x > floor(kappa), the same for integers and cheaper than a float comparison)."""
+
+    def __init__(self, weights: np.ndarray, kappa: float = 1.0):
+        self.shape = weights.shape
+        self.kappa = kappa
+        self._floor = int(math.floor(kappa))
+        self._weights = np.ascontiguousarray(weights, dtype=np.float64).ravel()
+        self._scale = 1.0 / (255.0 * float(np.sum(weights)))
+
+    def __call__(self, frame: np.ndarray) -> float:
+        if frame.shape != self.shape:
+            raise ValueError(f"frame of shape {frame.shape}, weights of shape {self.shape}")
+        x = frame.ravel()
+        above = x > (self._floor if x.dtype.kind in "ui" else self.kappa)
+        return float(np.dot(x * above, self._weights)) * self._scale
 
 
 def logistic(z: float, eps: float, scale: float, slope: float) -> float:

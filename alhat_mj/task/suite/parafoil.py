@@ -37,7 +37,7 @@ from ...physics.params import ParafoilParams
 from ..config import OBSERVATION_KEY, TaskConfig
 from ..hazards import HazardField
 from ..observation import AnalyticCamera, FrameStack, MujocoCamera, frame_from_mask, heading_vector
-from ..reward import hazard_measure, logistic, mask
+from ..reward import HazardMeasure, logistic, mask
 from ..scene import (
     build_task_model,
     hazard_geom_range,
@@ -128,9 +128,11 @@ class Physics(dm_mujoco.Physics):
         """Height of the payload's lowest point above the ground [m] (box corners)."""
         g = self._ids()[3]
         d = self.data.ptr
-        rot = d.geom_xmat[g].reshape(3, 3)
-        half = self.model.ptr.geom_size[g]
-        return float(d.geom_xpos[g][2] - np.abs(rot[2]) @ half)
+        # the lowest corner lies sum_k |R_zk| s_k below the centre (R = geom_xmat, s the half
+        # sizes), written out on floats: numpy's per-call cost dominates a 3-vector product
+        m = d.geom_xmat[g].tolist()
+        sx, sy, sz = self.model.ptr.geom_size[g].tolist()
+        return float(d.geom_xpos[g][2]) - (abs(m[6]) * sx + abs(m[7]) * sy + abs(m[8]) * sz)
 
     def canopy_rotation(self) -> np.ndarray:
         """Canopy axes (FLU) in the world, 3 x 3."""
@@ -156,6 +158,7 @@ class HazardLanding(base.Task):
         super().__init__(random=random)
         self.config = config
         self.weights = mask(config.image_size, config.mask_shape)
+        self.measure = HazardMeasure(self.weights)
         self.stack = FrameStack(config.frame_stack)
         self.hazards = HazardField(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0))
         self.info: dict = {}
@@ -195,7 +198,7 @@ class HazardLanding(base.Task):
         self._prev_bottom = physics.payload_bottom()
         self.done = False
         self.stack.reset(self._frame(physics))
-        r_bar = hazard_measure(self.stack.latest, self.weights)
+        r_bar = self.measure(self.stack.latest)
         self.info = dict(outcome=None, r_bar=r_bar, shaping=0.0, penalty=0.0,
                          hazard_coverage=self.hazards.coverage(cfg.world_half_extent),
                          touchdown_position=None, touchdown_clearance=None,
@@ -213,15 +216,15 @@ class HazardLanding(base.Task):
         clipped = np.clip(a, 0.0, 1.0)
         if np.any(clipped != a):
             self.clipped_actions += 1
-        self._prev_payload = physics.payload_position()
-        self._prev_bottom = physics.payload_bottom()
+        # the payload's position and lowest point at the start of the step were measured at
+        # the end of the last one (after_step / initialize_episode): the state is unchanged
         physics.flight.set_brakes(*clipped)
 
     def after_step(self, physics: Physics) -> None:
         cfg = self.config
         self.steps += 1
         self.stack.push(self._frame(physics))
-        r_bar = hazard_measure(self.stack.latest, self.weights)
+        r_bar = self.measure(self.stack.latest)
         shaping = logistic(r_bar, cfg.epsilon, cfg.logistic_scale, cfg.logistic_slope)
         penalty = 0.0
         outcome = None
@@ -247,6 +250,7 @@ class HazardLanding(base.Task):
         elif physics.data.time >= cfg.time_limit - 1e-9:
             outcome = "time_limit"
         self.done = outcome is not None and outcome != "time_limit"
+        self._prev_payload, self._prev_bottom = physics.payload_position(), bottom
         self.info.update(outcome=outcome, r_bar=r_bar, shaping=shaping, penalty=penalty,
                          touchdown_position=touchdown, touchdown_clearance=clearance,
                          clipped_actions=self.clipped_actions, steps=self.steps,
