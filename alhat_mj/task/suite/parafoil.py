@@ -211,10 +211,12 @@ class HazardLanding(base.Task):
         a = np.asarray(action, dtype=np.float64).reshape(-1)
         if a.shape != (2,):
             raise ValueError(f"action must be (left, right) brakes, got shape {np.shape(action)}")
-        if not np.all(np.isfinite(a)):
-            raise ValueError(f"action must be finite, got {a.tolist()}")
-        clipped = np.clip(a, 0.0, 1.0)
-        if np.any(clipped != a):
+        # two floats: Python arithmetic, not numpy reductions (a few us each, every step)
+        left, right = a.tolist()
+        if not (math.isfinite(left) and math.isfinite(right)):
+            raise ValueError(f"action must be finite, got {[left, right]}")
+        clipped = (min(max(left, 0.0), 1.0), min(max(right, 0.0), 1.0))
+        if clipped != (left, right):
             self.clipped_actions += 1
         # the payload's position and lowest point at the start of the step were measured at
         # the end of the last one (after_step / initialize_episode): the state is unchanged
@@ -223,15 +225,16 @@ class HazardLanding(base.Task):
     def after_step(self, physics: Physics) -> None:
         cfg = self.config
         self.steps += 1
-        self.stack.push(self._frame(physics))
+        c = physics.confluence_position()
+        rotation = physics.canopy_rotation()
+        self.stack.push(self._frame(physics, c, heading_vector(rotation)))
         r_bar = self.measure(self.stack.latest)
         shaping = logistic(r_bar, cfg.epsilon, cfg.logistic_scale, cfg.logistic_slope)
         penalty = 0.0
         outcome = None
         touchdown = clearance = None
         bottom = physics.payload_bottom()
-        roll, pitch, _ = physics.canopy_euler()
-        c = physics.confluence_position()
+        roll, pitch, _ = euler_frd(rotation)
         if bottom <= 0.0:
             # interpolate the crossing of the ground between the two control steps
             before = self._prev_bottom
@@ -256,9 +259,11 @@ class HazardLanding(base.Task):
                          clipped_actions=self.clipped_actions, steps=self.steps,
                          time=float(physics.data.time))
 
-    def _frame(self, physics: Physics) -> np.ndarray:
-        c = physics.confluence_position()
-        heading = physics.heading()
+    def _frame(self, physics: Physics, c=None, heading=None) -> np.ndarray:
+        """Eq. 16's frame from C at ``c`` [m] looking down with ``heading`` (by default the
+        physics' own; after_step passes what it has read already)."""
+        c = physics.confluence_position() if c is None else c
+        heading = physics.heading() if heading is None else heading
         if self.config.observation_backend == "camera":
             if self._camera is None or self._camera.model is not physics.model.ptr:
                 if self._camera is not None:
