@@ -135,7 +135,8 @@ class DriftHeuristicPolicy(ImageHeuristicPolicy):
         u = clip(vane_gain e, -vane_max, vane_max) + gain (m_R - m_L)   (deadband as the image
             heuristic's),   e = atan2(w_right, -w_ahead) [rad] (> 0: the wind comes from the left)
 
-    flown by easing one brake off the symmetric setting (u > 0: the right, turning left).
+    flown as the brakes (left, right) = (s + (1 - s) u, s (1 - u)) for u >= 0 and mirrored for
+    u < 0, s = ``hover_brake`` (at s = 1: the right brake eased off turns it left).
 
     Arguments (defaults chosen on 100 windy and 100 calm episodes of the analytic backend,
     seeds 20000-20099; ``training/EXPERIMENTS.md``), besides ``ImageHeuristicPolicy``'s:
