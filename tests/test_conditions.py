@@ -119,11 +119,12 @@ def test_robustness_table_resumes_from_its_json(tmp_path):
 
 
 def test_results_record_the_task_and_reuse_only_matching_baselines(tmp_path):
-    from alhat_mj.results import _cached_baselines, run_results
+    from alhat_mj.results import BASELINE_ORDER, _cached_baselines, run_results
     task = dict(condition="breezy", image_size=(32, 32), n_hazards=10)
     run_results(None, episodes=1, seed=5, out=tmp_path, progress=False, task=task)
     saved = json.loads((tmp_path / "results.json").read_text())
-    assert {e["task"]["condition"] for e in saved} == {"breezy"} and len(saved) == 7
+    assert {e["task"]["condition"] for e in saved} == {"breezy"}
+    assert [e["policy"] for e in saved] == list(BASELINE_ORDER)
     saved[0]["records"][0]["outcome"] = "flipped"                     # a marker
     cached = tmp_path / "cached.json"
     cached.write_text(json.dumps(saved))
@@ -132,6 +133,6 @@ def test_results_record_the_task_and_reuse_only_matching_baselines(tmp_path):
     assert "| straight | 1 | 0.0 [0.0, 79.3] | 0.0 | 100.0 |" in again      # reused
     breezy = TaskConfig.from_kwargs(observation_backend="camera", **task).to_dict()
     windy = TaskConfig.from_kwargs(observation_backend="camera", **dict(task, condition="windy"))
-    assert len(_cached_baselines(cached, 1, 5, breezy)) == 7
+    assert len(_cached_baselines(cached, 1, 5, breezy)) == len(BASELINE_ORDER)
     assert _cached_baselines(cached, 1, 5, windy.to_dict()) == {}          # another task
     assert _cached_baselines(cached, 2, 5, breezy) == {}                   # other episodes
