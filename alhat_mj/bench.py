@@ -180,7 +180,7 @@ def _step_parts(envs: dict, actions, n: int, repeats: int) -> tuple[float, ...]:
     scene it really sees): the shares of physics (the control step's substeps), frame and
     reward (eqs. 18-21, timed alone) in the step, then the seconds of one camera frame and of
     one analytic frame."""
-    from .task.reward import hazard_measure, logistic
+    from .task.reward import logistic
 
     def timed_run(env, k):
         spent = {"physics": 0.0, "frame": 0.0}
@@ -214,8 +214,7 @@ def _step_parts(envs: dict, actions, n: int, repeats: int) -> tuple[float, ...]:
 
     def reward_only(k):
         for _ in range(k):
-            logistic(hazard_measure(frame, task.weights), cfg.epsilon, cfg.logistic_scale,
-                     cfg.logistic_slope)
+            logistic(task.measure(frame), cfg.epsilon, cfg.logistic_scale, cfg.logistic_slope)
 
     t_reward = statistics.median(_time_per_call(reward_only, n) for _ in range(repeats))
     best = min(cam, key=lambda c: c[2])          # the least disturbed of the timed runs

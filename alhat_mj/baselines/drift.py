@@ -17,7 +17,7 @@ import numpy as np
 
 from ..task.observation import focal_length
 from .base import task_and_period
-from .heuristics import ImageHeuristicPolicy
+from .heuristics import ImageHeuristicPolicy, height_ratio
 
 __all__ = ["ImageMotion", "DriftHeuristicPolicy"]
 
@@ -158,6 +158,8 @@ class DriftHeuristicPolicy(ImageHeuristicPolicy):
     """
 
     name = "drift-heuristic"
+    #: pixels that must hold the brightest value to read the height from it (``height_ratio``)
+    min_pixels = 4
 
     def __init__(self, seed: int = 0, *, baseline: float = 0.4, tau: float = 3.0,
                  min_quality: float = 0.5, rotation_step: float = 1.5, min_height: float = 30.0,
@@ -208,9 +210,8 @@ class DriftHeuristicPolicy(ImageHeuristicPolicy):
         return self.sink - self.sym_sink * float(min(action)) + self.turn_sink * u ** 1.6
 
     def _update_height(self, frame: np.ndarray) -> float:
-        top = int(frame.max())
-        if top > 1 and np.count_nonzero(frame == top) >= self.min_pixels and self.eta > 0:
-            b = min(1.0, max(0.0, 1.0 - top / 255.0) / self.eta)
+        b = height_ratio(frame, self.eta, self.min_pixels)
+        if b is not None:
             low, high = self.spawn_heights
             h0 = (0.5 * (low + high) if 1.0 - b < 0.04
                   else min(high, max(low, self._lost / (1.0 - b))))
@@ -218,8 +219,6 @@ class DriftHeuristicPolicy(ImageHeuristicPolicy):
         elif self.height is None:
             self.height = 0.5 * sum(self.spawn_heights)
         return self.height
-
-    min_pixels = 4   # pixels that must hold the brightest value to read the height from it
 
     def _turn_estimate(self) -> None:
         if self.wind is None or not self._turns:
@@ -273,8 +272,7 @@ class DriftHeuristicPolicy(ImageHeuristicPolicy):
             ahead, right = self.wind
             u = float(np.clip(self.vane_gain * math.atan2(right, -ahead),
                               -self.vane_max, self.vane_max))
-            left_mass, right_mass, _ = self._weights(frame.shape)
-            diff = float(np.sum(right_mass * hazard) - np.sum(left_mass * hazard))
+            diff = self.side_difference(hazard)
             if abs(diff) >= self.deadband:
                 u += self.gain * diff
             u = float(np.clip(u, -1.0, 1.0))
@@ -285,7 +283,8 @@ class DriftHeuristicPolicy(ImageHeuristicPolicy):
             action = super().act(obs, env)
         self._turns.append(float(action[0] - action[1]))
         self._symmetric.append(float(min(action)))
-        self._lost += self.sink_rate(action) * self.period
-        if self.height is not None and not (frame.max() > 1):
-            self.height = max(0.0, self.height - self.sink_rate(action) * self.period)
+        sunk = self.sink_rate(action) * self.period
+        self._lost += sunk
+        if not hazard.any():                 # no frame value to read it from: carry h on
+            self.height = max(0.0, self.height - sunk)
         return action

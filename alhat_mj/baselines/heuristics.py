@@ -13,7 +13,17 @@ import numpy as np
 from ..task.observation import focal_length, ground_points
 from .base import differential_brakes, task_and_period
 
-__all__ = ["ImageHeuristicPolicy", "CircleHeuristicPolicy"]
+__all__ = ["ImageHeuristicPolicy", "CircleHeuristicPolicy", "height_ratio"]
+
+
+def height_ratio(frame: np.ndarray, eta: float, min_pixels: int) -> float | None:
+    """b = h / h_0 read from eq. 16's brightest hazard value G of ``frame``,
+    b = (1 - G / 255) / eta clipped to [0, 1]; None when no hazard value is held by at least
+    ``min_pixels`` pixels (average-pooled edge pixels would bias it) or eta is 0."""
+    top = int(frame.max())
+    if top > 1 and np.count_nonzero(frame == top) >= min_pixels and eta > 0:
+        return min(1.0, max(0.0, 1.0 - top / 255.0) / eta)
+    return None
 
 
 class ImageHeuristicPolicy:
@@ -85,13 +95,18 @@ class ImageHeuristicPolicy:
             self._cache[shape] = (left / left.sum(), right / right.sum(), disc)
         return self._cache[shape]
 
+    def side_difference(self, hazard: np.ndarray) -> float:
+        """m_R - m_L of the bool hazard mask ``hazard`` (class docstring)."""
+        left, right, _ = self._weights(hazard.shape)
+        return float(np.sum(right * hazard) - np.sum(left * hazard))
+
     def act(self, obs, env=None) -> np.ndarray:
         frame = np.asarray(obs)[-1]
         hazard = frame > 1
-        left, right, disc = self._weights(frame.shape)
+        _, _, disc = self._weights(frame.shape)
         if self.loiter_brake > 0.0 and hazard[disc].mean() <= self.loiter_clear:
             return differential_brakes(self.loiter_side * self.loiter_brake)
-        diff = float(np.sum(right * hazard) - np.sum(left * hazard))
+        diff = self.side_difference(hazard)
         if abs(diff) < self.deadband:
             rows, cols = frame.shape
             if hazard[rows // 2, cols // 2]:
@@ -176,9 +191,8 @@ class CircleHeuristicPolicy(ImageHeuristicPolicy):
     def height_lower_bound(self, frame: np.ndarray) -> float | None:
         """h_lo [m] from the latest frame (or the last one decayed by ``max_sink``); None if no
         frame has shown a hazard yet."""
-        top = int(frame.max())
-        if top > 1 and np.count_nonzero(frame == top) >= self.min_pixels and self.eta > 0:
-            b = min(1.0, max(0.0, 1.0 - top / 255.0) / self.eta)
+        b = height_ratio(frame, self.eta, self.min_pixels)
+        if b is not None:
             lost = self.min_sink * self._calls * self.period
             h0 = self.h0_min if b >= 1.0 else max(self.h0_min, lost / (1.0 - b))
             self._h_lo = h0 * b

@@ -197,7 +197,7 @@ class HazardLanding(base.Task):
         self._prev_payload = physics.payload_position()
         self._prev_bottom = physics.payload_bottom()
         self.done = False
-        self.stack.reset(self._frame(physics))
+        self.stack.reset(self._frame(physics, physics.confluence_position(), physics.heading()))
         r_bar = self.measure(self.stack.latest)
         self.info = dict(outcome=None, r_bar=r_bar, shaping=0.0, penalty=0.0,
                          hazard_coverage=self.hazards.coverage(cfg.world_half_extent),
@@ -233,13 +233,13 @@ class HazardLanding(base.Task):
         penalty = 0.0
         outcome = None
         touchdown = clearance = None
-        bottom = physics.payload_bottom()
+        bottom, payload = physics.payload_bottom(), physics.payload_position()
         roll, pitch, _ = euler_frd(rotation)
         if bottom <= 0.0:
             # interpolate the crossing of the ground between the two control steps
             before = self._prev_bottom
             s = before / (before - bottom) if before > bottom else 1.0
-            p = self._prev_payload + s * (physics.payload_position() - self._prev_payload)
+            p = self._prev_payload + s * (payload - self._prev_payload)
             touchdown = (float(p[0]), float(p[1]))
             clearance = self.hazards.clearance(touchdown)
             if self.hazards.contains(np.array([touchdown]))[0]:
@@ -253,17 +253,14 @@ class HazardLanding(base.Task):
         elif physics.data.time >= cfg.time_limit - 1e-9:
             outcome = "time_limit"
         self.done = outcome is not None and outcome != "time_limit"
-        self._prev_payload, self._prev_bottom = physics.payload_position(), bottom
+        self._prev_payload, self._prev_bottom = payload, bottom
         self.info.update(outcome=outcome, r_bar=r_bar, shaping=shaping, penalty=penalty,
                          touchdown_position=touchdown, touchdown_clearance=clearance,
                          clipped_actions=self.clipped_actions, steps=self.steps,
                          time=float(physics.data.time))
 
-    def _frame(self, physics: Physics, c=None, heading=None) -> np.ndarray:
-        """Eq. 16's frame from C at ``c`` [m] looking down with ``heading`` (by default the
-        physics' own; after_step passes what it has read already)."""
-        c = physics.confluence_position() if c is None else c
-        heading = physics.heading() if heading is None else heading
+    def _frame(self, physics: Physics, c: np.ndarray, heading) -> np.ndarray:
+        """Eq. 16's frame from C at ``c`` [m] looking down with the unit ``heading``."""
         if self.config.observation_backend == "camera":
             if self._camera is None or self._camera.model is not physics.model.ptr:
                 if self._camera is not None:
