@@ -34,6 +34,7 @@ def test_conditions_fill_the_fields_left_at_none_and_explicit_values_win():
     (dict(wind_shear="cubic"), "wind_shear"), (dict(wind_shear_exponent=2.0), "exponent"),
     (dict(wind_reference_height=0.0), "wind_reference_height"),
     (dict(wind_direction=(0.0, "north")), "wind_direction"),
+    (dict(calm_fraction=1.5), "calm_fraction"), (dict(calm_fraction=math.nan), "calm_fraction"),
 ])
 def test_bad_wind_parameters_name_the_field(kwargs, name):
     with pytest.raises(ValueError, match=name):
@@ -71,6 +72,30 @@ def test_windy_episodes_share_the_calm_hazards_and_start_and_calm_is_unchanged()
     assert _first_steps(windy, 12)[0]["wind_speed"] != b[0]["wind_speed"]
     for e in (calm, windy, explicit):
         e.close()
+
+
+def test_calm_fraction_mixes_calm_episodes_into_a_windy_condition():
+    """calm_fraction 0.5: about half the windy episodes are calm (no mean wind, no
+    turbulence), the others drawn as before; 0 and 1 are the two pure cases."""
+    from alhat_mj.task.scene import sample_wind
+
+    def winds(fraction, n=400):
+        config = TaskConfig(condition="windy", calm_fraction=fraction)
+        rng = np.random.RandomState(3)
+        return [sample_wind(config, rng, 120.0) for _ in range(n)]
+
+    mixed = winds(0.5)
+    is_calm = [w.speed == 0.0 and w.turbulence_w20 == 0.0 for w in mixed]
+    assert 160 <= sum(is_calm) <= 240                    # binomial(400, 0.5): +-4 sigma
+    assert all(0.0 < w.speed <= 5.0 and w.turbulence_w20 > 0
+               for w, c in zip(mixed, is_calm) if not c)
+    assert all(w.speed == 0.0 and w.turbulence_w20 == 0.0 for w in winds(1.0, 50))
+    assert all(w.turbulence_w20 > 0 for w in winds(0.0, 50))
+    # the env: a calm-drawn episode has the calm wind; the hazards are the seed's
+    env = gym.make("alhat_mj/ParafoilALHATWindy-v0", calm_fraction=1.0, **FAST)
+    _, info = env.reset(seed=11)
+    assert info["wind_speed"] == 0.0 and env.unwrapped.task.wind.turbulence_w20 == 0.0
+    env.close()
 
 
 def test_registered_ids_and_suite_tasks():

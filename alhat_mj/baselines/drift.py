@@ -125,7 +125,7 @@ class DriftHeuristicPolicy(ImageHeuristicPolicy):
 
     (``docs/validation.md`` glide table; ``slip``, the confluence point's velocity to the right
     per unit turn command, measured along full-brake turns).  Samples above ``max_wind`` are
-    dropped, the others blended in with weight period / ``tau``.
+    dropped, the others blended in with weight period / ``tau``, starting from zero wind.
 
     Steering.  While the estimated wind is below ``hover_wind`` (hysteresis of +-
     ``hover_band``), and always below ``min_height`` in whichever mode it was, it is
@@ -253,8 +253,11 @@ class DriftHeuristicPolicy(ImageHeuristicPolicy):
         sample = np.array([ahead, right]) * scale - air
         if math.hypot(*sample) > self.max_wind:
             return
+        # blended in from zero, the first sample too: a single match can be metres per second
+        # off (taking it whole made the policy hover in 80 of 100 calm tuning episodes)
         weight = min(1.0, self.period / self.tau)
-        self.wind = sample if self.wind is None else (1 - weight) * self.wind + weight * sample
+        previous = np.zeros(2) if self.wind is None else self.wind
+        self.wind = (1 - weight) * previous + weight * sample
 
     def act(self, obs, env=None) -> np.ndarray:
         frame = np.asarray(obs)[-1]

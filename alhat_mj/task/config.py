@@ -75,6 +75,12 @@ class TaskConfig:
                          own seeded gust history (calm none, breezy light, windy moderate)
     aero_randomization   relative bound r: every aerodynamic coefficient is scaled by
                          U(1 - r, 1 + r) each episode (0: off; calm 0, breezy and windy 0.2)
+    calm_fraction        probability, in [0, 1], that an episode of a condition with a wind
+                         field is flown in calm air instead: no mean wind and no turbulence
+                         (``wind`` and the aerodynamic randomisation still apply).  0 (the
+                         default) draws nothing extra, so the episodes of every seed are those
+                         of earlier versions; a mixture for training (``windy`` with 0.5: half
+                         the episodes calm)
     spawn_height         (min, max) initial height of C [m] (Table 1: 100, 150)
     spawn_half_extent    initial x, y of C ~ U(-s, s) [m] (Table 1: 150)
     heading_noise        initial heading = towards the world centre + U(-n, n) [deg] (2.5)
@@ -112,6 +118,7 @@ class TaskConfig:
     wind_reference_height: float = 10.0
     turbulence_w20: float | str | None = None
     aero_randomization: float | None = None
+    calm_fraction: float = 0.0
     spawn_height: tuple[float, float] = (100.0, 150.0)
     spawn_half_extent: float = 150.0
     heading_noise: float = 2.5
@@ -260,6 +267,7 @@ _FIELD_CHECKS = {
     **{name: _real(lambda v: v >= 0, "must be >= 0") for name in (
         "epsilon", "heading_noise", "velocity_noise", "attitude_noise")},
     "aero_randomization": _real(lambda v: 0 <= v < 1, "must be >= 0 and below 1"),
+    "calm_fraction": _real(lambda v: 0 <= v <= 1, "must be in [0, 1]"),
     "r_fail": _real(lambda v: v < 0, "must be negative"),
     "eta": _real(lambda v: 0.0 <= v <= 1.0, "must be in [0, 1]"),
     "image_size": _image_size,

@@ -135,8 +135,12 @@ def sample_wind(config: TaskConfig, rng, start_height: float) -> WindField:
     U(``wind_speed``) towards U(``wind_direction``) with the configured shear, and Dryden
     turbulence of intensity ``turbulence_w20`` seeded from ``rng`` and generated along the
     nominal descent from ``start_height`` [m].  Draws nothing from ``rng`` when the condition
-    has no wind field (calm episodes stay those of earlier versions)."""
+    has no wind field (calm episodes stay those of earlier versions).  With ``calm_fraction``
+    > 0 one uniform draw first decides whether the episode is calm (the steady ``wind``
+    alone)."""
     if not config.has_wind_field:
+        return WindField(steady=config.wind)
+    if config.calm_fraction > 0 and rng.uniform() < config.calm_fraction:
         return WindField(steady=config.wind)
     speed = float(rng.uniform(*config.wind_speed))
     direction = float(rng.uniform(*config.wind_direction))
