@@ -189,14 +189,15 @@ def run_results(policy_dir: Path | None, episodes: int = TEST.count, seed: int =
 
 def _cached_baselines(path: Path | None, episodes: int, seed: int, config: dict) -> dict:
     """policy -> entry of an earlier results.json with the same seeds, episode count and task
-    parameters ``config`` (an entry without them was flown in the default task)."""
+    parameters ``config`` (an entry without them was flown in the default task; a parameter
+    added since an entry was written takes its default, which keeps the earlier episodes)."""
     if path is None or not Path(path).is_file():
         return {}
     from .task import TaskConfig
     default = TaskConfig.from_kwargs(observation_backend="camera").to_dict()
     return {e["policy"]: e for e in json.loads(Path(path).read_text())
             if e["seed"] == seed and e["episodes"] == episodes
-            and (e.get("task") or default) == config}
+            and {**default, **(e.get("task") or {})} == config}
 
 
 def policy_named(name, env_kwargs: dict | None = None, seed: int = 0):

@@ -161,3 +161,10 @@ def test_results_record_the_task_and_reuse_only_matching_baselines(tmp_path):
     assert len(_cached_baselines(cached, 1, 5, breezy)) == len(BASELINE_ORDER)
     assert _cached_baselines(cached, 1, 5, windy.to_dict()) == {}          # another task
     assert _cached_baselines(cached, 2, 5, breezy) == {}                   # other episodes
+    # an entry written before a task parameter existed holds it at its default
+    for entry in saved:
+        del entry["task"]["calm_fraction"]
+    cached.write_text(json.dumps(saved))
+    assert len(_cached_baselines(cached, 1, 5, breezy)) == len(BASELINE_ORDER)
+    mixed = TaskConfig.from_kwargs(observation_backend="camera", calm_fraction=0.5, **task)
+    assert _cached_baselines(cached, 1, 5, mixed.to_dict()) == {}
