@@ -44,6 +44,25 @@ def test_coverage_matches_poisson_estimate():
     assert np.mean(cov) == pytest.approx(expected, abs=0.03)
 
 
+def test_the_compiled_coverage_is_the_raster_upside_down():
+    """Where the kernel is compiled, ``coverage`` rasterises in C: the same cells as ``raster``
+    (flipped: row 0 is the far edge), up to cell centres on an ellipse's edge."""
+    from alhat_mj.physics import native
+
+    if not native.available()[0]:
+        pytest.skip(f"no compiled kernel here: {native.available()[1]}")
+    rng = np.random.default_rng(4)
+    for n, half, res in ((75, 250.0, 500), (30, 100.0, 137), (1, 50.0, 64)):
+        field = HazardField.sample(rng, n, half, (10.0, 40.0))
+        grid = np.zeros((res, res), dtype=bool)
+        native.hazard_mask(grid, (0.0, 0.0, 1.0), (0.0, 1.0), 2 * half / res, 1e300,
+                           field.kernel_table())
+        raster = field.raster(half, res)
+        assert np.count_nonzero(grid[::-1] != raster) <= 2
+        assert field.coverage(half, res) == pytest.approx(raster.mean(), abs=2 / res ** 2)
+    assert HazardField(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0)).coverage(250.0) == 0.0
+
+
 def test_frame_values_eq16():
     m = np.array([[True, False]])
     assert frame_from_mask(m, 1.0, 0.5).tolist() == [[128, 1]]  # ceil(255 * 0.5) = 128
@@ -134,6 +153,29 @@ def test_the_analytic_camera_is_exact_membership_of_every_pixel():
             np.testing.assert_array_equal(camera.hazard_mask(field, pos, heading), want)
         hazardous += int(want.any())
     assert hazardous > 100                     # most frames show some hazard
+
+
+def test_the_analytic_frame_is_eq16_of_the_mask_in_one_call():
+    """``AnalyticCamera.frame`` (mask and intensities in one compiled call, or numpy) is
+    ``frame_from_mask`` of ``hazard_mask`` exactly, at every height ratio and for an empty
+    field; its output is a fresh array each call."""
+    from alhat_mj.task.observation import AnalyticCamera, frame_from_mask
+
+    rng = np.random.default_rng(5)
+    cameras = [AnalyticCamera((48, 64), 60.0, native=n) for n in (True, False)]
+    for k in range(120):
+        field = HazardField.sample(rng, 0 if k == 0 else 75, 250.0, (10.0, 40.0))
+        pos = (rng.uniform(-200, 200), rng.uniform(-200, 200), rng.uniform(0.5, 150.0))
+        yaw = rng.uniform(-math.pi, math.pi)
+        heading = (math.cos(yaw), math.sin(yaw))
+        h_bar, eta = rng.uniform(-0.1, 1.1), rng.uniform(0.0, 1.0)
+        for camera in cameras:
+            want = frame_from_mask(camera.hazard_mask(field, pos, heading), h_bar, eta)
+            got = camera.frame(field, pos, heading, h_bar, eta)
+            assert got.dtype == np.uint8 and got.shape == (48, 64)
+            np.testing.assert_array_equal(got, want)
+    a = cameras[0].frame(field, pos, heading, 0.5, 0.5)
+    assert a is not cameras[0].frame(field, pos, heading, 0.5, 0.5)
 
 
 @pytest.mark.parametrize("size, axes", [((32, 48), (0.3, 3.0)), ((17, 64), (50.0, 200.0)),

@@ -130,7 +130,27 @@ class HazardField:
             out[i0:i1, j0:j1] |= (xl / a) ** 2 + (yl / b) ** 2 <= 1.0
         return out
 
+    def kernel_table(self) -> np.ndarray:
+        """(N, 7) C-contiguous float64 rows (cx, cy, a, b, cos, sin, max(a, b)): the hazards
+        as the compiled camera kernel reads them (``physics.native.hazard_mask``)."""
+        return np.ascontiguousarray(np.column_stack([
+            self.centers, self.semi_axes, np.cos(self.angles), np.sin(self.angles),
+            self.semi_axes.max(axis=1)]), dtype=np.float64)
+
     def coverage(self, half_extent: float, resolution: int = 500) -> float:
         """Fraction of the square [-W, W]^2 covered by hazards (cell-centre raster, 1 m cells
-        at the default 500 m world)."""
+        at the default 500 m world).  Computed at every reset: the raster in C where the
+        kernel is compiled (a straight-down view of the square, one pixel per cell, about
+        1 ms), else ``raster`` (about 12 ms); the two differ only where a cell centre lies on
+        an ellipse's edge to rounding."""
+        from ..physics import native
+
+        if len(self) and native.library() is not None:
+            grid = np.zeros((resolution, resolution), dtype=bool)
+            table = self.kernel_table()
+            cell = 2.0 * half_extent / resolution
+            # C at the centre, heading +y: pixel (i, j) sees (-W + cell (j + 1/2),
+            # W - cell (i + 1/2)), the raster's cells upside down; no culling (reach 1e300)
+            native.hazard_mask(grid, (0.0, 0.0, 1.0), (0.0, 1.0), cell, 1e300, table)
+            return float(grid.mean())
         return float(self.raster(half_extent, resolution).mean())

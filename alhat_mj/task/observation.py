@@ -33,6 +33,7 @@ _GEOM = int(mujoco.mjtObj.mjOBJ_GEOM)   # a plain int: comparing arrays with the
 
 __all__ = ["ground_points", "ground_footprint", "footprint_reach", "footprint_candidates",
            "frame_from_mask",
+           "frame_value",
            "AnalyticCamera", "MujocoCamera", "FrameStack", "heading_vector"]
 
 
@@ -87,11 +88,17 @@ def ground_points(size: tuple[int, int], fovy_deg: float, position, heading) -> 
     return np.stack([px, py], axis=-1)
 
 
-def frame_from_mask(mask: np.ndarray, h_bar: float, eta: float) -> np.ndarray:
-    """Eq. 16 intensities: ceil(255 (1 - eta h_bar)) on hazard, 1 elsewhere; uint8."""
+def frame_value(h_bar: float, eta: float) -> int:
+    """Eq. 16's hazard intensity ceil(255 (1 - eta h_bar)), h_bar clipped to [0, 1], kept in
+    [2, 255] so that a hazard stays distinguishable from the 1 of free ground."""
     h_bar = min(1.0, max(0.0, h_bar))
     value = int(math.ceil(255.0 * (1.0 - eta * h_bar) - 1e-9))
-    value = max(2, min(255, value))      # hazard stays distinguishable from the 1 of free ground
+    return max(2, min(255, value))
+
+
+def frame_from_mask(mask: np.ndarray, h_bar: float, eta: float) -> np.ndarray:
+    """Eq. 16 intensities: ``frame_value(h_bar, eta)`` on hazard, 1 elsewhere; uint8."""
+    value = frame_value(h_bar, eta)
     frame = mask.astype(np.uint8)        # 1 on hazard, 0 elsewhere (a bool mask is 0 / 1)
     frame *= value - 1
     frame += 1
@@ -107,6 +114,7 @@ class AnalyticCamera:
         #: use the compiled kernel (``physics.native.hazard_mask``) where it is available
         self.native = native
         self._reach = footprint_reach(size, fovy_deg)
+        self._focal = focal_length(size[0], fovy_deg)
         self._table = (None, None)           # (hazard field, its (n, 7) table for the kernel)
         self._buffer = np.zeros(size, dtype=bool)          # the kernel's output, then copied
         self._buffer_address = self._buffer.ctypes.data
@@ -116,12 +124,31 @@ class AnalyticCamera:
         per hazard field (a field is fixed for its episode)."""
         field, table = self._table
         if field is not hazards:
-            table = np.ascontiguousarray(np.column_stack([
-                hazards.centers, hazards.semi_axes, np.cos(hazards.angles),
-                np.sin(hazards.angles), hazards.semi_axes.max(axis=1)]), dtype=np.float64)
+            table = hazards.kernel_table()
             self._table = (hazards, table)
             self._table_address = table.ctypes.data
         return table
+
+    def frame(self, hazards: HazardField, position, heading, h_bar: float,
+              eta: float) -> np.ndarray:
+        """Eq. 16's (V, U) uint8 frame from ``position`` (x, y, h) [m] looking down with the
+        unit ``heading``: ``frame_from_mask(self.hazard_mask(...), h_bar, eta)``, mask and
+        intensities in one compiled call where the kernel is available (the step's hot path:
+        about 30 us less than the two calls)."""
+        value = frame_value(h_bar, eta)
+        if self.native and len(hazards):
+            x, y, h = (float(v) for v in position)
+            out = np.empty(self.size, dtype=np.uint8)
+            self._native_table(hazards)
+            if native.hazard_frame(out, (x, y, h), (float(heading[0]), float(heading[1])),
+                                   h / self._focal, self._reach, self._table[1], value,
+                                   self._table_address):
+                return out
+        mask = self.hazard_mask(hazards, position, heading)
+        frame = mask.astype(np.uint8)
+        frame *= value - 1
+        frame += 1
+        return frame
 
     def hazard_mask(self, hazards: HazardField, position, heading) -> np.ndarray:
         """(V, U) bool: pixels whose ground point lies in a hazard.  Each hazard that can reach

@@ -32,7 +32,8 @@ import numpy as np
 from ...atomic import atomic_write
 from .. import callbacks, names
 
-__all__ = ["available", "library", "build", "NativeDynamics", "SOURCE", "hazard_mask"]
+__all__ = ["available", "library", "build", "NativeDynamics", "SOURCE", "hazard_mask",
+           "hazard_frame"]
 
 SOURCE = Path(__file__).with_name("flight_callback.c")
 FLAGS = ("-O2", "-fPIC", "-shared", "-ffp-contract=off", "-fno-fast-math", "-std=c11")
@@ -111,6 +112,8 @@ def _declare(lib) -> None:
     d, i = ctypes.c_double, ctypes.c_int
     lib.alhat_hazard_mask.argtypes = [i, i, d, d, d, d, d, d, d, i, p, p]
     lib.alhat_hazard_mask.restype = None
+    lib.alhat_hazard_frame.argtypes = [i, i, d, d, d, d, d, d, d, i, p, i, p]
+    lib.alhat_hazard_frame.restype = None
 
 
 def hazard_mask(mask: np.ndarray, position, heading, scale: float, reach: float,
@@ -131,6 +134,22 @@ def hazard_mask(mask: np.ndarray, position, heading, scale: float, reach: float,
     table, out = addresses or (hazards.ctypes.data, mask.ctypes.data)
     lib.alhat_hazard_mask(rows, cols, position[0], position[1], position[2], heading[0],
                           heading[1], scale, reach, len(hazards), table, out)
+    return True
+
+
+def hazard_frame(frame: np.ndarray, position, heading, scale: float, reach: float,
+                 hazards: np.ndarray, value: int, table_address: int) -> bool:
+    """``hazard_mask``'s pixels written as eq. 16 intensities into the C-contiguous (V, U)
+    uint8 ``frame``: ``value`` on hazard, 1 elsewhere (``task.observation.frame_from_mask``),
+    in one call.  ``position``, ``heading``, ``scale``: Python floats; ``table_address``: the
+    data address of ``hazards``.  False (nothing done) when the library is not available."""
+    lib = _state.get("lib") or library()
+    if lib is None:
+        return False
+    rows, cols = frame.shape
+    lib.alhat_hazard_frame(rows, cols, position[0], position[1], position[2], heading[0],
+                           heading[1], scale, reach, len(hazards), table_address, value,
+                           frame.ctypes.data)
     return True
 
 

@@ -454,3 +454,16 @@ void alhat_hazard_mask(int rows, int cols, double x, double y, double h, double 
     }
   }
 }
+
+/* Eq. 16's frame of the analytic camera in one call: the hazard mask of ``alhat_hazard_mask``
+ * (same arguments, same pixels) written as intensities into the V x U bytes ``frame``:
+ * ``value`` on hazard, 1 on free ground (``task.observation.frame_from_mask``). */
+void alhat_hazard_frame(int rows, int cols, double x, double y, double h, double ax, double ay,
+                        double scale, double reach, int n, const double* hazards,
+                        int value, unsigned char* frame) {
+  size_t npix = (size_t)rows * (size_t)cols;
+  unsigned char on = (unsigned char)value;
+  memset(frame, 0, npix);
+  alhat_hazard_mask(rows, cols, x, y, h, ax, ay, scale, reach, n, hazards, frame);
+  for (size_t p = 0; p < npix; p++) frame[p] = frame[p] ? on : 1;
+}

@@ -270,9 +270,9 @@ class HazardLanding(base.Task):
                     physics.model.ptr.camera(names.AGENT_CAMERA).id,
                     hazard_geom_range(physics.model.ptr, self.config), fovy_deg=self.config.fovy)
             hazard = self._camera.hazard_mask(physics.data.ptr, c, heading)
-        else:
-            hazard = self._analytic.hazard_mask(self.hazards, c, heading)
-        return frame_from_mask(hazard, c[2] / self.initial_height, self.config.eta)
+            return frame_from_mask(hazard, c[2] / self.initial_height, self.config.eta)
+        return self._analytic.frame(self.hazards, c, heading, c[2] / self.initial_height,
+                                    self.config.eta)
 
     def get_observation(self, physics):
         return collections.OrderedDict({OBSERVATION_KEY: self.stack.observation()})
