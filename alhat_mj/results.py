@@ -100,6 +100,8 @@ def compare_recipes(recipes: dict[str, tuple[Path, dict]]) -> str:
             demo += " (safe ones kept)"
         if (config.get("env") or {}).get("condition", "calm") != "calm":
             demo += f", trained {config['env']['condition']}"
+            if config["env"].get("calm_fraction"):
+                demo += f" with {100 * config['env']['calm_fraction']:g} % of episodes calm"
         if config.get("bc_weight"):
             demo += f", BC weight {config['bc_weight']}"
         if config.get("drq") is False:
