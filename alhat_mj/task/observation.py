@@ -133,8 +133,9 @@ class AnalyticCamera:
               eta: float) -> np.ndarray:
         """Eq. 16's (V, U) uint8 frame from ``position`` (x, y, h) [m] looking down with the
         unit ``heading``: ``frame_from_mask(self.hazard_mask(...), h_bar, eta)``, mask and
-        intensities in one compiled call where the kernel is available (the step's hot path:
-        about 30 us less than the two calls)."""
+        intensities in one compiled call where the kernel is available (the step's hot path;
+        measured 42.7 -> 39.6 us a frame against the two calls, of which the kernel itself is
+        about 26 us)."""
         value = frame_value(h_bar, eta)
         if self.native and len(hazards):
             x, y, h = (float(v) for v in position)
