@@ -136,20 +136,15 @@ class AnalyticCamera:
         intensities in one compiled call where the kernel is available (the step's hot path;
         measured 42.7 -> 39.6 us a frame against the two calls, of which the kernel itself is
         about 26 us)."""
-        value = frame_value(h_bar, eta)
         if self.native and len(hazards):
             x, y, h = (float(v) for v in position)
             out = np.empty(self.size, dtype=np.uint8)
-            self._native_table(hazards)
+            table = self._native_table(hazards)
             if native.hazard_frame(out, (x, y, h), (float(heading[0]), float(heading[1])),
-                                   h / self._focal, self._reach, self._table[1], value,
-                                   self._table_address):
+                                   h / self._focal, self._reach, table,
+                                   frame_value(h_bar, eta), self._table_address):
                 return out
-        mask = self.hazard_mask(hazards, position, heading)
-        frame = mask.astype(np.uint8)
-        frame *= value - 1
-        frame += 1
-        return frame
+        return frame_from_mask(self.hazard_mask(hazards, position, heading), h_bar, eta)
 
     def hazard_mask(self, hazards: HazardField, position, heading) -> np.ndarray:
         """(V, U) bool: pixels whose ground point lies in a hazard.  Each hazard that can reach
@@ -162,7 +157,7 @@ class AnalyticCamera:
             return np.zeros(self.size, dtype=bool)
         x, y, h = (float(v) for v in position)
         ax, ay = float(heading[0]), float(heading[1])
-        scale = h / focal_length(rows, self.fovy)
+        scale = h / self._focal
         if self.native:
             table, out = self._native_table(hazards), self._buffer
             out.fill(False)
