@@ -474,3 +474,65 @@ def test_device_and_n_envs_are_validated():
     if not th.cuda.is_available():
         with pytest.raises(ValueError, match="sees no CUDA GPU"):
             resolve_device("cuda")
+
+
+def _shipped_tensors():
+    from safetensors.torch import load_file
+
+    from alhat_mj.learning import SHIPPED_POLICY
+    return load_file(str(SHIPPED_POLICY / "policy.safetensors"))
+
+
+def test_init_policy_starts_from_the_shipped_weights(tmp_path):
+    """A run with init_policy = "shipped" starts from every tensor of the shipped policy (no
+    gradient step is taken before learning_starts, so its final model still holds them) and
+    records where they came from."""
+    cfg = TrainConfig(total_steps=30, learning_starts=50, buffer_size=100, batch_size=16,
+                      eval_every=30, eval_episodes=1, checkpoint_every=30, torch_threads=1,
+                      env={"observation_backend": "analytic"}, demo_policy="", bc_weight=0.0,
+                      init_policy="shipped")
+    model = train(cfg, tmp_path, progress=False)
+    shipped = _shipped_tensors()
+    trained = model.policy.state_dict()
+    assert set(trained) == set(shipped)
+    for key, value in shipped.items():
+        assert np.array_equal(trained[key].cpu().numpy(), value.numpy()), key
+    from alhat_mj.learning import SHIPPED_POLICY
+    state = json.loads((tmp_path / "state.json").read_text())
+    assert json.loads((tmp_path / "config.json").read_text())["init_policy"] == "shipped"
+    shipped_meta = json.loads((SHIPPED_POLICY / "metadata.json").read_text())
+    assert state["init_policy"]["sha256"] == shipped_meta["weights"]["sha256"]
+
+
+def test_fresh_run_differs_from_the_shipped_weights():
+    """The check above can fail: fresh networks do not hold the shipped weights."""
+    from alhat_mj.learning import build_model
+    from alhat_mj.learning.view import make_train_env
+    cfg = TrainConfig(env={"observation_backend": "analytic"}, torch_threads=1)
+    model = build_model(cfg, make_train_env(cfg))
+    shipped = _shipped_tensors()
+    key = next(k for k in shipped if k.startswith("actor.mu"))
+    assert not np.array_equal(model.policy.state_dict()[key].cpu().numpy(), shipped[key].numpy())
+
+
+@pytest.mark.parametrize("changes, match", [
+    (dict(init_policy="no/such/folder"), "init_policy 'no/such/folder'.*not a policy folder"),
+    (dict(init_policy="shipped", channels=(8, 16, 16)), "init_policy 'shipped'.*channels"),
+    (dict(init_policy="shipped", history=()), "init_policy 'shipped'.*history"),
+    (dict(init_policy="shipped", env={"observation_backend": "analytic",
+                                      "image_size": [32, 32]}), "init_policy 'shipped'.*layout"),
+])
+def test_init_policy_refuses_what_does_not_fit(changes, match, tmp_path):
+    from alhat_mj.learning import build_model
+    from alhat_mj.learning.policies import init_from_policy
+    from alhat_mj.learning.view import make_train_env
+    cfg = TrainConfig(**{"env": {"observation_backend": "analytic"}, "torch_threads": 1,
+                         **changes})
+    model = build_model(cfg, make_train_env(cfg))
+    with pytest.raises(ValueError, match=match):
+        init_from_policy(model, cfg)
+
+
+def test_init_policy_must_be_a_string():
+    with pytest.raises(ValueError, match="init_policy"):
+        TrainConfig(init_policy=3)

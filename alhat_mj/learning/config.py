@@ -83,6 +83,11 @@ class TrainConfig:
                       often, e.g. the image heuristic in wind
     bc_weight         weight of the behaviour-cloning term on the demonstration rows (0 = none;
                       0.4 is TD3+BC's alpha = 2.5)
+    init_policy       start from a saved policy's weights (actor, critics and target critics of a
+                      policy folder in the safetensors format, e.g. ``policies/sac_default``;
+                      "shipped" = the shipped policy; "" = fresh networks): fine-tuning.  Its
+                      network and observation layout must be this config's; the temperature,
+                      the optimisers and the replay buffer start afresh
     """
 
     total_steps: int = 60_000
@@ -119,6 +124,7 @@ class TrainConfig:
     demo_fraction: float = 0.5
     demo_safe_only: bool = False
     bc_weight: float = 0.4
+    init_policy: str = ""
 
     def __post_init__(self):
         for name, check in _FIELD_CHECKS.items():
@@ -226,6 +232,12 @@ def _demo_policy(name, value):
     return value
 
 
+def _init_policy(name, value):
+    if not isinstance(value, str):
+        _fail(name, value, 'a policy folder, "shipped" or ""')
+    return value
+
+
 def _device(name, value):
     if not (isinstance(value, str) and (value in ("auto", "cpu", "cuda") or (
             value.startswith("cuda:") and value[5:].isdigit()))):
@@ -262,6 +274,7 @@ _FIELD_CHECKS: dict[str, Callable] = {
     "demo_policy": _demo_policy,
     "ent_coef": _temperature,
     "device": _device,
+    "init_policy": _init_policy,
 }
 
 

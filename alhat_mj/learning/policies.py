@@ -29,7 +29,7 @@ from .policy_file import WEIGHTS_FILE, read_policy, write_policy
 from .view import agent_view, frame_space
 
 __all__ = ["PolicyLoadError", "SHIPPED_POLICY", "DEFAULT_RECIPE", "load_policy", "run_metadata",
-           "ship_policy", "convert_policy"]
+           "ship_policy", "convert_policy", "init_from_policy"]
 
 #: the shipped trained policy (committed)
 SHIPPED_POLICY = POLICIES / "sac_default"
@@ -178,3 +178,43 @@ def convert_policy(folder: str | Path) -> Path:
     model = load_model(model_file, config, device="cpu")
     write_policy(model.policy, config, frame_space(config.env), folder, meta)
     return folder
+
+
+#: the fields that shape the network and its input: a policy whose weights start a run
+#: (``TrainConfig.init_policy``) must have the run's values of all of them
+NETWORK_FIELDS = ("channels", "features_dim", "net_arch", "drq", "history", "pool",
+                  "action_repeat")
+
+
+def init_from_policy(model, config: TrainConfig) -> dict:
+    """Load the weights of the policy folder ``config.init_policy`` ("shipped": the shipped
+    policy) into the new SB3 ``model`` built for ``config``: actor, critics and target critics
+    (fine-tuning; the temperature, optimisers and replay buffer stay fresh).  Only the
+    safetensors format is read (it runs no code).  A folder that is not a policy, a hash or
+    header that does not match, or a network or observation layout other than ``config``'s is
+    a ValueError naming ``init_policy``.  Returns what was loaded (folder, SHA-256, the
+    config's training recipe) for the run's state."""
+    name = config.init_policy
+    folder = SHIPPED_POLICY if name == "shipped" else Path(name)
+    where = f"training parameter init_policy {name!r}"
+    if not ((folder / WEIGHTS_FILE).is_file() and (folder / "metadata.json").is_file()):
+        raise ValueError(f"{where}: {folder} is not a policy folder ({WEIGHTS_FILE} and "
+                         f"metadata.json; a training run's model becomes one with "
+                         f"alhat_mj.learning.ship_policy)")
+    try:
+        meta = json.loads((folder / "metadata.json").read_text())
+        saved = TrainConfig.from_dict(meta.get("config") or {}, source=f"{folder}/metadata.json")
+    except (ValueError, TypeError) as exc:
+        raise ValueError(f"{where}: {exc}") from None
+    differ = [f"{k} {getattr(saved, k)!r} (this run: {getattr(config, k)!r})"
+              for k in NETWORK_FIELDS if getattr(saved, k) != getattr(config, k)]
+    if differ:
+        raise ValueError(f"{where}: its network differs from this run's in "
+                         + ", ".join(differ))
+    try:
+        policy = read_policy(folder, meta, saved, frame_space(config.env))
+    except ValueError as exc:
+        raise ValueError(f"{where}: {exc}") from None
+    model.policy.load_state_dict(policy.state_dict(), strict=True)
+    return dict(folder=str(folder), sha256=meta["weights"]["sha256"],
+                trained_on=saved.env, trained_decisions=meta.get("trained_decisions"))

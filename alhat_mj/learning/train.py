@@ -39,6 +39,7 @@ from .checkpoints import (
 from .config import TrainConfig
 from .demonstrations import add_demonstrations
 from .monitors import training_monitors, write_curve
+from .policies import init_from_policy
 from .replay import BehaviourCloning
 from .view import make_train_vec_env
 
@@ -79,6 +80,10 @@ def _start(config: TrainConfig, out: Path, env, progress: bool):
     state = dict(provenance=provenance())
     (out / "config.json").write_text(json.dumps(config.to_dict(), indent=1))
     model = build_model(config, env, tensorboard_log=str(out / "tensorboard"))
+    if config.init_policy:
+        state["init_policy"] = init = init_from_policy(model, config)
+        if progress:
+            print(f"initial weights: {init['folder']} (sha256 {init['sha256'][:12]}...)")
     if config.demo_policy:
         state["demonstrations"] = d = add_demonstrations(config, model, progress)
         if progress:
