@@ -179,13 +179,18 @@ def _step_parts(envs: dict, actions, n: int, repeats: int) -> tuple[float, ...]:
     around the physics and the frame of each step, so the frame is rendered for the changing
     scene it really sees): the shares of physics (the control step's substeps), frame and
     reward (eqs. 18-21, timed alone) in the step, then the seconds of one camera frame and of
-    one analytic frame."""
+    one analytic frame (written into the frame stack with its eq. 18 sum, one compiled
+    call)."""
     from .task.reward import logistic
 
     def timed_run(env, k):
         spent = {"physics": 0.0, "frame": 0.0}
         physics, task = env.physics, env.task
-        step, frame = physics.step, task._frame
+        # the camera backend's frame is task._frame (render + eq. 16); the analytic backend
+        # writes its frame into the stack with eq. 18's sum in one call (frame_measure)
+        owner = task if task.config.observation_backend == "camera" else task._analytic
+        name = "_frame" if owner is task else "frame_measure"
+        step, frame = physics.step, getattr(owner, name)
 
         def timed(fn, key):
             def call(*args):
@@ -195,7 +200,8 @@ def _step_parts(envs: dict, actions, n: int, repeats: int) -> tuple[float, ...]:
                 return out
             return call
 
-        physics.step, task._frame = timed(step, "physics"), timed(frame, "frame")
+        physics.step = timed(step, "physics")
+        setattr(owner, name, timed(frame, "frame"))
         try:
             env.reset()
             t0 = time.perf_counter()
@@ -204,7 +210,8 @@ def _step_parts(envs: dict, actions, n: int, repeats: int) -> tuple[float, ...]:
                     env.reset()
             total = time.perf_counter() - t0
         finally:
-            del physics.step, task._frame
+            del physics.step
+            delattr(owner, name)
         return spent["physics"] / k, spent["frame"] / k, total / k
 
     cam = [timed_run(envs["camera"], n) for _ in range(repeats)]

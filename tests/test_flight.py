@@ -336,3 +336,28 @@ def test_euler_frd_is_the_3_2_1_angles_of_flip_r_flip():
         expected = [math.atan2(t[2, 1], t[2, 2]), -math.asin(max(-1.0, min(1.0, t[2, 0]))),
                     math.atan2(t[1, 0], t[0, 0])]
         assert euler_frd(rot).tolist() == expected
+
+
+def test_disabled_contact_and_constraint_stages_have_nothing_to_do():
+    """The MJCF switches MuJoCo's collision and constraint stages off (they cost time and found
+    nothing): with them switched back on, the landing task's model buried in the ground still
+    has no contact and no constraint row, so the switch changes no trajectory."""
+    from alhat_mj.task.config import TaskConfig
+    from alhat_mj.task.scene import build_task_model
+    model = build_task_model(ParafoilParams(), TaskConfig())
+    off = int(mujoco.mjtDisableBit.mjDSBL_CONTACT) | int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)
+    assert model.opt.disableflags & off == off
+    model.opt.disableflags &= ~off
+    data = mujoco.MjData(model)
+    mujoco.mj_resetDataKeyframe(model, data, model.key(names.TRIM_KEY).id)
+    data.qpos[2] = -0.5                      # C half a metre under the ground plane
+    with callbacks.installed():
+        mujoco.mj_forward(model, data)
+    assert data.ncon == 0 and data.nefc == 0
+    # the check can fail: a geom that may collide with the ground gives a contact
+    payload = model.geom(names.PAYLOAD_GEOM)
+    model.geom_contype[payload.id] = 1
+    model.body_contype[payload.bodyid] = 1   # the broad phase's per-body filter
+    with callbacks.installed():
+        mujoco.mj_forward(model, data)
+    assert data.ncon > 0

@@ -91,17 +91,24 @@ def test_gate_and_measure_by_hand():
     assert hazard_measure(np.full((3, 3), 255, np.uint8), np.ones((3, 3))) == pytest.approx(1.0)
 
 
+@pytest.mark.parametrize("native", [True, False])
 @pytest.mark.parametrize("kind", ["pyramid", "forward"])
-def test_hazard_measure_of_the_env_equals_eq_18(kind):
-    """The env's per-step ``HazardMeasure`` against ``hazard_measure`` on random frames (camera-
-    like values: free ground 1, hazard 2-255, a few 0s), and its shape check."""
+def test_hazard_measure_of_the_env_equals_eq_18(kind, native):
+    """The env's per-step ``HazardMeasure`` (the compiled sum, or numpy) against
+    ``hazard_measure`` on random frames (camera-like values: free ground 1, hazard 2-255, a few
+    0s; C-contiguous, strided, and float frames), and its shape check."""
     rng = np.random.default_rng(4)
     w = mask((48, 64), kind)
-    measure = HazardMeasure(w)
+    measure = HazardMeasure(w, native=native)
     for _ in range(20):
         frame = rng.integers(0, 256, size=(48, 64)).astype(np.uint8)
         frame[rng.random((48, 64)) < 0.5] = 1
-        assert measure(frame) == pytest.approx(hazard_measure(frame, w), rel=1e-12, abs=1e-15)
+        want = hazard_measure(frame, w)
+        assert want > 0.01
+        assert measure(frame) == pytest.approx(want, rel=1e-12, abs=1e-15)
+        strided = np.repeat(frame, 2, axis=1)[:, ::2]           # not C-contiguous: numpy
+        assert measure(strided) == pytest.approx(want, rel=1e-12, abs=1e-15)
+        assert measure(frame.astype(float)) == pytest.approx(want, rel=1e-12, abs=1e-15)
     assert measure(np.ones((48, 64), np.uint8)) == 0.0
     with pytest.raises(ValueError, match="shape"):
         measure(np.ones((64, 48), np.uint8))
@@ -129,6 +136,23 @@ def test_logistic_by_hand():
     assert logistic(0.0, 0.15, 10, 7.5) == pytest.approx(-10 * (1 / (1 + math.exp(1.125)) - 0.5))
     assert logistic(0.0, 0.15, 10, 7.5) == pytest.approx(2.5491, abs=1e-4)
     assert logistic(1.0, 0.15, 10, 7.5) == pytest.approx(-4.9830, abs=1e-4)
+
+
+def test_frame_stack_advance_gives_the_newest_slot_to_write():
+    """``advance`` shifts like ``push`` and hands out the newest slot, at ``latest_address``."""
+    from alhat_mj.task.observation import FrameStack
+    a, b = FrameStack(3), FrameStack(3)
+    start = np.zeros((4, 5), np.uint8)
+    a.reset(start)
+    b.reset(start)
+    for k in range(1, 5):
+        frame = np.full((4, 5), k, np.uint8)
+        a.push(frame)
+        slot = b.advance()
+        assert slot.flags.c_contiguous and slot.ctypes.data == b.latest_address
+        slot[...] = frame
+        np.testing.assert_array_equal(a.observation(), b.observation())
+    assert b.observation()[:, 0, 0].tolist() == [2, 3, 4]
 
 
 def test_the_analytic_camera_is_exact_membership_of_every_pixel():
@@ -176,6 +200,34 @@ def test_the_analytic_frame_is_eq16_of_the_mask_in_one_call():
             np.testing.assert_array_equal(got, want)
     a = cameras[0].frame(field, pos, heading, 0.5, 0.5)
     assert a is not cameras[0].frame(field, pos, heading, 0.5, 0.5)
+
+
+def test_frame_measure_writes_the_frame_and_returns_its_eq18_measure():
+    """``AnalyticCamera.frame_measure`` (frame and eq. 18 sum in one compiled call, or numpy)
+    writes exactly ``frame`` into the array it is given and returns ``hazard_measure`` of it,
+    for random fields and poses and an empty field."""
+    from alhat_mj.task.observation import AnalyticCamera
+
+    rng = np.random.default_rng(11)
+    w = mask((48, 64), "pyramid")
+    seen = 0
+    for native in (True, False):
+        camera = AnalyticCamera((48, 64), 60.0, native=native)
+        measure = HazardMeasure(w, native=native)
+        out = np.zeros((48, 64), np.uint8)
+        for k in range(60):
+            field = HazardField.sample(rng, 0 if k == 0 else 75, 250.0, (10.0, 40.0))
+            pos = (rng.uniform(-200, 200), rng.uniform(-200, 200), rng.uniform(0.5, 150.0))
+            yaw = rng.uniform(-math.pi, math.pi)
+            heading = (math.cos(yaw), math.sin(yaw))
+            h_bar, eta = rng.uniform(0.0, 1.0), 0.5
+            want = camera.frame(field, pos, heading, h_bar, eta)
+            got = camera.frame_measure(out, out.ctypes.data, field, pos, heading, h_bar, eta,
+                                       measure)
+            np.testing.assert_array_equal(out, want)
+            assert got == pytest.approx(hazard_measure(want, w), rel=1e-12, abs=1e-15)
+            seen += got > 0
+    assert seen > 40                               # most frames hold hazard pixels
 
 
 @pytest.mark.parametrize("size, axes", [((32, 48), (0.3, 3.0)), ((17, 64), (50.0, 200.0)),

@@ -146,6 +146,25 @@ class AnalyticCamera:
                 return out
         return frame_from_mask(self.hazard_mask(hazards, position, heading), h_bar, eta)
 
+    def frame_measure(self, out: np.ndarray, out_address: int, hazards: HazardField, position,
+                      heading, h_bar: float, eta: float, measure) -> float:
+        """Write ``frame(hazards, position, heading, h_bar, eta)`` into ``out`` (a C-contiguous
+        (V, U) uint8 array whose data address ``out_address`` the caller keeps, e.g. the frame
+        stack's newest slot) and return ``measure(out)`` (a ``task.reward.HazardMeasure``, eq.
+        18): frame and sum in one compiled call where the kernel is available, without a new
+        array or an address lookup (the analytic env step's hot path)."""
+        if self.native and measure.native and len(hazards):
+            x, y, h = (float(v) for v in position)
+            table = self._native_table(hazards)
+            total = native.hazard_frame_measure(
+                out_address, self.size, (x, y, h), (float(heading[0]), float(heading[1])),
+                h / self._focal, self._reach, table, frame_value(h_bar, eta),
+                self._table_address, measure.weights_address, measure.floor)
+            if total is not None:
+                return total * measure.scale
+        out[...] = self.frame(hazards, position, heading, h_bar, eta)
+        return measure(out)
+
     def hazard_mask(self, hazards: HazardField, position, heading) -> np.ndarray:
         """(V, U) bool: pixels whose ground point lies in a hazard.  Each hazard that can reach
         the footprint is tested only on the pixels of its bounding circle's box (plus one
@@ -311,10 +330,18 @@ class FrameStack:
 
     def reset(self, frame: np.ndarray) -> None:
         self._frames = np.repeat(np.asarray(frame)[None], self.n, axis=0)
+        #: data address of the newest slot (``advance``'s), fixed until the next reset
+        self.latest_address = self._frames.ctypes.data + (self.n - 1) * self._frames[0].nbytes
 
     def push(self, frame: np.ndarray) -> None:
+        self.advance()[...] = frame
+
+    def advance(self) -> np.ndarray:
+        """Shift the frames by one and return the newest slot (a C-contiguous view at
+        ``latest_address``) for the caller to write the new frame into: ``push`` without the
+        frame's copy."""
         self._frames[:-1] = self._frames[1:]
-        self._frames[-1] = frame
+        return self._frames[-1]
 
     def observation(self) -> np.ndarray:
         return self._frames.copy()

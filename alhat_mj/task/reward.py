@@ -49,21 +49,34 @@ def hazard_measure(frame: np.ndarray, weights: np.ndarray, kappa: float = 1.0) -
 class HazardMeasure:
     """``hazard_measure(frame, weights, kappa)`` as a callable of the frame: W flattened and
     1 / (255 sum W) kept, the gated frame x [x > kappa] dotted with W (for integer frames the
-    test is x > floor(kappa), the same for integers and cheaper than a float comparison)."""
+    test is x > floor(kappa), the same for integers and cheaper than a float comparison).  A
+    C-contiguous uint8 frame is summed by the compiled kernel (``physics.native.gated_dot``,
+    in pixel order: equal to the numpy dot up to rounding) where it is available and
+    ``native`` is true; ``hazard_measure`` stays the specification."""
 
-    def __init__(self, weights: np.ndarray, kappa: float = 1.0):
+    def __init__(self, weights: np.ndarray, kappa: float = 1.0, native: bool = True):
         self.shape = weights.shape
         self.kappa = kappa
-        self._floor = int(math.floor(kappa))
+        self.native = native
+        #: floor(kappa): the gate of integer intensities
+        self.floor = int(math.floor(kappa))
         self._weights = np.ascontiguousarray(weights, dtype=np.float64).ravel()
-        self._scale = 1.0 / (255.0 * float(np.sum(weights)))
+        #: data address of the flattened float64 W (for ``physics.native``)
+        self.weights_address = self._weights.ctypes.data
+        #: 1 / (255 sum W): eq. 18's normalisation of the gated sum
+        self.scale = 1.0 / (255.0 * float(np.sum(weights)))
 
     def __call__(self, frame: np.ndarray) -> float:
         if frame.shape != self.shape:
             raise ValueError(f"frame of shape {frame.shape}, weights of shape {self.shape}")
+        if self.native and frame.dtype == np.uint8 and frame.flags.c_contiguous:
+            from ..physics import native
+            total = native.gated_dot(frame, self.weights_address, self.floor)
+            if total is not None:
+                return total * self.scale
         x = frame.ravel()
-        above = x > (self._floor if x.dtype.kind in "ui" else self.kappa)
-        return float(np.dot(x * above, self._weights)) * self._scale
+        above = x > (self.floor if x.dtype.kind in "ui" else self.kappa)
+        return float(np.dot(x * above, self._weights)) * self.scale
 
 
 def logistic(z: float, eps: float, scale: float, slope: float) -> float:

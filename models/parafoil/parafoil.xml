@@ -11,9 +11,14 @@
   Masses and inertias here are the Snowflake 9-DOF split of alhat_mj/physics/params.py; alhat_mj
   rewrites them from a ParafoilParams object when it builds the model, so this file is also a
   valid stand-alone model of the default preset.  No geom collides: touchdown is detected
-  geometrically by the landing task (payload bottom at z = 0), not by contact.  Aerodynamics, apparent mass and the
-  relative-yaw spring-damper are applied from Python through mjcb_passive; MuJoCo's own fluid
-  model is off (density = viscosity = 0).
+  geometrically by the landing task (payload bottom at z = 0), not by contact.  So the model
+  has no contacts and no constraints at all (no equality, joint limit or friction loss), and
+  the collision and constraint stages are switched off (<flag contact="disable"
+  constraint="disable"/>): they found nothing and cost about 3 us of a 26 us RK4 step
+  (docs/platform.md).  Enable them again if you add a contact pair or a constraint.
+  Aerodynamics, apparent mass and the relative-yaw spring-damper are applied through
+  mjcb_passive (compiled C, or the Python specification); MuJoCo's own fluid model is off
+  (density = viscosity = 0).
 
   Brakes: two actuators with first-order dynamics (dyntype filter, time constant dynprm [s]);
   ctrl is the commanded deflection in [0, 1], act the actual deflection.  They transmit no
@@ -23,7 +28,9 @@
 -->
 <mujoco model="parafoil">
   <compiler angle="radian" autolimits="true"/>
-  <option timestep="0.02" integrator="RK4" gravity="0 0 -9.81" density="0" viscosity="0"/>
+  <option timestep="0.02" integrator="RK4" gravity="0 0 -9.81" density="0" viscosity="0">
+    <flag contact="disable" constraint="disable"/>
+  </option>
 
   <default>
     <default class="visual">

@@ -114,6 +114,10 @@ def _declare(lib) -> None:
     lib.alhat_hazard_mask.restype = None
     lib.alhat_hazard_frame.argtypes = [i, i, d, d, d, d, d, d, d, i, p, i, p]
     lib.alhat_hazard_frame.restype = None
+    lib.alhat_gated_dot.argtypes = [i, p, p, i]
+    lib.alhat_gated_dot.restype = d
+    lib.alhat_hazard_frame_measure.argtypes = [i, i, d, d, d, d, d, d, d, i, p, i, p, p, i]
+    lib.alhat_hazard_frame_measure.restype = d
 
 
 def hazard_mask(mask: np.ndarray, position, heading, scale: float, reach: float,
@@ -151,6 +155,32 @@ def hazard_frame(frame: np.ndarray, position, heading, scale: float, reach: floa
                            heading[1], scale, reach, len(hazards), table_address, value,
                            frame.ctypes.data)
     return True
+
+
+def hazard_frame_measure(frame_address: int, shape: tuple[int, int], position, heading,
+                         scale: float, reach: float, hazards: np.ndarray, value: int,
+                         table_address: int, weights_address: int, floor: int) -> float | None:
+    """``hazard_frame`` into the C-contiguous (V, U) uint8 frame at ``frame_address``, then
+    ``gated_dot`` on it, in one call; returns the eq. 18 sum (None, nothing done, when the
+    library is not available)."""
+    lib = _state.get("lib") or library()
+    if lib is None:
+        return None
+    return lib.alhat_hazard_frame_measure(
+        shape[0], shape[1], position[0], position[1], position[2], heading[0], heading[1],
+        scale, reach, len(hazards), table_address, value, frame_address, weights_address,
+        floor)
+
+
+def gated_dot(frame: np.ndarray, weights_address: int, floor: int) -> float | None:
+    """Eq. 18's numerator on the C-contiguous uint8 ``frame``: the sum of x W over its pixels
+    with x > ``floor``, W the C-contiguous float64 weights (one per pixel) at
+    ``weights_address``, summed in pixel order (``task.reward.HazardMeasure``).  None when the
+    library is not available."""
+    lib = _state.get("lib") or library()
+    if lib is None:
+        return None
+    return lib.alhat_gated_dot(frame.size, frame.ctypes.data, weights_address, floor)
 
 
 _D = ctypes.c_double

@@ -467,3 +467,32 @@ void alhat_hazard_frame(int rows, int cols, double x, double y, double h, double
   alhat_hazard_mask(rows, cols, x, y, h, ax, ay, scale, reach, n, hazards, frame);
   for (size_t p = 0; p < npix; p++) frame[p] = frame[p] ? on : 1;
 }
+
+/* Eq. 18's weighted sum over the frame's ``npix`` bytes (task.reward.HazardMeasure): the sum of
+ * x W over the pixels whose intensity x exceeds ``floor`` (eq. 19's gate x > kappa, for integer
+ * intensities x > floor(kappa)).  Four partial sums (pixels p = k mod 4), added as
+ * (s0 + s1) + (s2 + s3): a fixed order, so the result is the same on every call. */
+double alhat_gated_dot(int npix, const unsigned char* frame, const double* weights, int floor) {
+  double s[4] = {0.0, 0.0, 0.0, 0.0};
+  int p = 0;
+  for (; p + 4 <= npix; p += 4) {
+    for (int k = 0; k < 4; k++) {
+      double x = (double)frame[p + k];
+      s[k] += frame[p + k] > floor ? x * weights[p + k] : 0.0;
+    }
+  }
+  for (; p < npix; p++) {
+    if (frame[p] > floor) s[0] += (double)frame[p] * weights[p];
+  }
+  return (s[0] + s[1]) + (s[2] + s[3]);
+}
+
+/* ``alhat_hazard_frame`` followed by ``alhat_gated_dot`` on the frame it wrote: one call for
+ * the analytic backend's observation and its eq. 18 sum. */
+double alhat_hazard_frame_measure(int rows, int cols, double x, double y, double h, double ax,
+                                  double ay, double scale, double reach, int n,
+                                  const double* hazards, int value, unsigned char* frame,
+                                  const double* weights, int floor) {
+  alhat_hazard_frame(rows, cols, x, y, h, ax, ay, scale, reach, n, hazards, value, frame);
+  return alhat_gated_dot(rows * cols, frame, weights, floor);
+}

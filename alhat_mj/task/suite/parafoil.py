@@ -227,8 +227,13 @@ class HazardLanding(base.Task):
         self.steps += 1
         c = physics.confluence_position()
         rotation = physics.canopy_rotation()
-        self.stack.push(self._frame(physics, c, heading_vector(rotation)))
-        r_bar = self.measure(self.stack.latest)
+        if cfg.observation_backend == "camera":
+            self.stack.push(self._frame(physics, c, heading_vector(rotation)))
+            r_bar = self.measure(self.stack.latest)
+        else:                                # frame written into the stack, eq. 18 with it
+            r_bar = self._analytic.frame_measure(
+                self.stack.advance(), self.stack.latest_address, self.hazards, c,
+                heading_vector(rotation), c[2] / self.initial_height, cfg.eta, self.measure)
         shaping = logistic(r_bar, cfg.epsilon, cfg.logistic_scale, cfg.logistic_slope)
         penalty = 0.0
         outcome = None
