@@ -260,6 +260,41 @@ def test_backends_agree_on_random_states():
     assert np.mean(agreement) > 0.995
 
 
+def test_the_agent_camera_draws_two_stacks_with_the_same_pixels(monkeypatch):
+    """The agent camera's context draws the ellipsoids with ``MujocoCamera.NUMSTACKS`` = 2
+    stacks (cheaper) and leaves the model's own setting alone: on random poses its masks are
+    those of a camera with the model's 4 stacks, pixel for pixel; with 1 stack (no equator)
+    they are not, so the comparison can fail."""
+    import mujoco
+
+    config = TaskConfig()
+    model = build_task_model(ParafoilParams(), config)
+    data = mujoco.MjData(model)
+    rng = np.random.default_rng(12)
+    hazards = HazardField.sample(rng, 75, 250.0, (10.0, 40.0))
+    place_hazards(model, config, hazards)
+    mujoco.mj_forward(model, data)
+    poses = []
+    for _ in range(40):
+        th = rng.uniform(-math.pi, math.pi)
+        poses.append(((*rng.uniform(-150, 150, size=2), rng.uniform(0.5, 150)),
+                      (math.cos(th), math.sin(th))))
+
+    def masks(stacks):
+        monkeypatch.setattr(MujocoCamera, "NUMSTACKS", stacks)
+        cam = MujocoCamera(model, config.image_size, model.camera("agent").id,
+                           hazard_geom_range(model, config), fovy_deg=config.fovy)
+        assert model.vis.quality.numstacks == 4          # the model keeps its own setting
+        out = np.array([cam.hazard_mask(data, pos, heading) for pos, heading in poses])
+        cam.close()
+        return out
+
+    two, four = masks(2), masks(model.vis.quality.numstacks)
+    assert two.any(axis=(1, 2)).sum() > 20                 # most frames show hazards
+    np.testing.assert_array_equal(two, four)
+    assert (masks(1) != four).any()
+
+
 def test_camera_frames_in_flight_match_the_analytic_ones():
     """The rendered frames of a flying vehicle agree with eq. 16 at the same state: nothing of
     the vehicle is drawn (its sites sit at C, the camera position; drawn, they hid a wedge of

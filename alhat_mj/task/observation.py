@@ -266,6 +266,13 @@ class MujocoCamera:
 
     #: geom groups used during the agent camera's render only (drawn / not drawn)
     AGENT_GROUP, CULLED_GROUP = 3, 5
+    #: stacks of the ellipsoids in this camera's rendering context (MuJoCo builds the sphere
+    #: mesh when the context is made; the model's own setting is restored right after, so the
+    #: chase view and the viewer keep theirs).  Seen from above, a hazard's outline is its
+    #: ellipsoid's equator, which 2 stacks (two cones meeting there) draw as the model's 4 do:
+    #: the same pixels in 300 random agent frames, 0.90 -> 0.66 ms a frame
+    #: (docs/platform.md); 1 stack has no equator and draws nothing
+    NUMSTACKS = 2
 
     def __init__(self, model: mujoco.MjModel, size: tuple[int, int], camera_id: int,
                  hazard_geoms: tuple[int, int], fovy_deg: float = 60.0):
@@ -274,7 +281,12 @@ class MujocoCamera:
         self.size = size
         self.camera_id = camera_id
         self.first, self.last = hazard_geoms
-        self.renderer = _SegmentRenderer(model, height=rows, width=cols)
+        quality = model.vis.quality
+        saved, quality.numstacks = quality.numstacks, self.NUMSTACKS
+        try:
+            self.renderer = _SegmentRenderer(model, height=rows, width=cols)
+        finally:
+            quality.numstacks = saved
         self.option = mujoco.MjvOption()
         for g in range(len(self.option.geomgroup)):
             self.option.geomgroup[g] = 1 if g == self.AGENT_GROUP else 0
