@@ -104,6 +104,8 @@ def compare_recipes(recipes: dict[str, tuple[Path, dict]]) -> str:
                 demo += f" with {100 * config['env']['calm_fraction']:g} % of episodes calm"
         if config.get("bc_weight"):
             demo += f", BC weight {config['bc_weight']}"
+        if config.get("init_policy"):
+            demo += f", started from {config['init_policy']}"
         if config.get("drq") is False:
             demo += ", DrQ off"
         if config.get("history"):

@@ -10,6 +10,8 @@ The recipe (``config.TrainConfig``: its defaults are the shipped recipe):
 * replay (``replay``): random-shift augmentation, n-step returns, demonstrations in a buffer of
   their own sampled at ``demo_fraction`` of every batch, and a behaviour-cloning term of weight
   ``bc_weight`` on them (``demonstrations`` flies them with a frames-only baseline);
+* fine-tuning: ``init_policy`` starts the networks from a saved policy's weights
+  (``policies.init_from_policy``);
 * the loop (``train``) with its monitors (``monitors``: progress, validation + best model,
   checkpoints) and ``--resume``;
 * the trained model as a policy (``agent.SACAgent``) and loading / shipping policies
