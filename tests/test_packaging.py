@@ -94,3 +94,16 @@ def test_the_installed_wheel_runs_alhat_demo(installed):
                str(work / "renders"))
     assert "sac" in out
     assert _run(venv, work, "alhat", "--version").strip().endswith(_version)
+
+
+@pytest.mark.parametrize("given, expected", [(None, "0"), ("2", "2")])
+def test_importing_the_package_sets_llvmpipe_threads_unless_given(given, expected):
+    """``import alhat_mj`` makes llvmpipe rasterise in the calling thread (LP_NUM_THREADS=0,
+    faster for 64 x 64 frames) unless the variable is already set."""
+    env = {k: v for k, v in os.environ.items() if k != "LP_NUM_THREADS"}
+    if given is not None:
+        env["LP_NUM_THREADS"] = given
+    out = subprocess.run([sys.executable, "-c", "import os, alhat_mj; "
+                          "print(os.environ['LP_NUM_THREADS'])"],
+                         env=env, capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == expected
