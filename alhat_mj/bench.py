@@ -179,17 +179,18 @@ def _step_parts(envs: dict, actions, n: int, repeats: int) -> tuple[float, ...]:
     around the physics and the frame of each step, so the frame is rendered for the changing
     scene it really sees): the shares of physics (the control step's substeps), frame and
     reward (eqs. 18-21, timed alone) in the step, then the seconds of one camera frame and of
-    one analytic frame (written into the frame stack with its eq. 18 sum, one compiled
-    call)."""
+    one analytic frame (each written into the frame stack with its eq. 18 sum:
+    ``frame_measure``)."""
     from .task.reward import logistic
 
     def timed_run(env, k):
         spent = {"physics": 0.0, "frame": 0.0}
         physics, task = env.physics, env.task
-        # the camera backend's frame is task._frame (render + eq. 16); the analytic backend
-        # writes its frame into the stack with eq. 18's sum in one call (frame_measure)
-        owner = task if task.config.observation_backend == "camera" else task._analytic
-        name = "_frame" if owner is task else "frame_measure"
+        # each backend's camera writes its frame into the stack with eq. 18's sum
+        # (frame_measure: the render and its read, or the analytic frame)
+        owner = (task._agent_camera(physics) if task.config.observation_backend == "camera"
+                 else task._analytic)
+        name = "frame_measure"
         step, frame = physics.step, getattr(owner, name)
 
         def timed(fn, key):

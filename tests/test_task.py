@@ -295,6 +295,50 @@ def test_the_agent_camera_draws_two_stacks_with_the_same_pixels(monkeypatch):
     assert (masks(1) != four).any()
 
 
+def test_the_rendered_camera_compiled_helpers_match_numpy():
+    """``MujocoCamera`` with the compiled culling and frame read (``native``) against the numpy
+    path on random poses: the same geom groups drawn, the same mask, and ``frame_measure``
+    writes ``frame_from_mask(hazard_mask(...))`` into its slot and returns its eq. 18
+    measure."""
+    import mujoco
+
+    from alhat_mj.task.observation import frame_from_mask
+    from alhat_mj.task.reward import HazardMeasure, hazard_measure, mask
+
+    config = TaskConfig()
+    model = build_task_model(ParafoilParams(), config)
+    data = mujoco.MjData(model)
+    rng = np.random.default_rng(13)
+    hazards = HazardField.sample(rng, 75, 250.0, (10.0, 40.0))
+    place_hazards(model, config, hazards)
+    mujoco.mj_forward(model, data)
+    weights = mask(config.image_size, config.mask_shape)
+    cams = {n: MujocoCamera(model, config.image_size, model.camera("agent").id,
+                            hazard_geom_range(model, config), fovy_deg=config.fovy, native=n)
+            for n in (True, False)}
+    measures = {n: HazardMeasure(weights, native=n) for n in (True, False)}
+    out = np.zeros(config.image_size, np.uint8)
+    drawn_any = 0
+    for _ in range(40):
+        th = rng.uniform(-math.pi, math.pi)
+        pos = (*rng.uniform(-150, 150, size=2), rng.uniform(0.5, 150))
+        heading = (math.cos(th), math.sin(th))
+        h_bar = rng.uniform(0.0, 1.0)
+        drawn = {n: cam._build_scene(data, pos, heading) for n, cam in cams.items()}
+        assert drawn[True] == drawn[False]
+        np.testing.assert_array_equal(cams[True]._groups, cams[False]._groups)
+        drawn_any += drawn[True] > 0
+        want = frame_from_mask(cams[False].hazard_mask(data, pos, heading), h_bar, config.eta)
+        for n, cam in cams.items():
+            r_bar = cam.frame_measure(data, pos, heading, h_bar, config.eta, out,
+                                      out.ctypes.data, measures[n])
+            np.testing.assert_array_equal(out, want)
+            assert r_bar == pytest.approx(hazard_measure(want, weights), rel=1e-12, abs=1e-15)
+    for cam in cams.values():
+        cam.close()
+    assert drawn_any > 20
+
+
 def test_camera_frames_in_flight_match_the_analytic_ones():
     """The rendered frames of a flying vehicle agree with eq. 16 at the same state: nothing of
     the vehicle is drawn (its sites sit at C, the camera position; drawn, they hid a wedge of

@@ -225,16 +225,36 @@ class _SegmentRenderer(mujoco.Renderer):
         self._scene.flags[mujoco.mjtRndFlag.mjRND_IDCOLOR] = True
         self._rgb = np.empty((height, width, 3), dtype=np.uint8)
 
-    def mask_of_geoms(self, first: int, last: int, drawn: int | None = None) -> np.ndarray:
-        """(height, width) bool: pixels showing a geom with id in [first, last), for the scene
-        last built by ``update_scene``; row 0 is the image's top.  ``drawn``: how many geoms of
-        that range the caller let into the scene; when the scene holds exactly that many, every
-        drawn pixel is one of them and the per-geom table (a Python loop over the scene) is
-        skipped: the mask is then every pixel not background (segmentation id 0)."""
+        #: data address of the RGB buffer ``read`` fills (for ``physics.native``)
+        self.rgb_address = self._rgb.ctypes.data
+
+    def read(self) -> np.ndarray:
+        """Render the scene last built by ``update_scene`` and read its segmentation colours
+        into the (height, width, 3) buffer returned (OpenGL's row order: bottom row first when
+        ``flipped``; the buffer is reused by the next read)."""
         if self._gl_context:
             self._gl_context.make_current()
         mujoco.mjr_render(self._rect, self._scene, self._mjr_context)
         mujoco.mjr_readPixels(self._rgb, None, self._rect, self._mjr_context)
+        return self._rgb
+
+    @property
+    def flipped(self) -> bool:
+        """Whether ``read``'s rows run bottom to top (an OpenGL context's)."""
+        return bool(self._gl_context)
+
+    def mask_of_geoms(self, first: int, last: int, drawn: int | None = None) -> np.ndarray:
+        """(height, width) bool: pixels showing a geom with id in [first, last), for the scene
+        last built by ``update_scene`` (``read``, then ``mask_of_pixels``)."""
+        self.read()
+        return self.mask_of_pixels(first, last, drawn)
+
+    def mask_of_pixels(self, first: int, last: int, drawn: int | None = None) -> np.ndarray:
+        """``mask_of_geoms`` of the pixels the last ``read`` gave; row 0 is the image's top.
+        ``drawn``: how many geoms of that range the caller let into the scene; when the scene
+        holds exactly that many, every drawn pixel is one of them and the per-geom table (a
+        Python loop over the scene) is skipped: the mask is then every pixel not background
+        (segmentation id 0)."""
         n = self._scene.ngeom
         rgb = self._rgb
         if n < 255:                                 # ids fit the red channel
@@ -250,7 +270,7 @@ class _SegmentRenderer(mujoco.Renderer):
                 if g.segid != -1 and g.objtype == _GEOM and first <= g.objid < last:
                     table[g.segid + 1] = True
             mask = table[np.minimum(seg, n)]
-        return np.flipud(mask) if self._gl_context else mask
+        return np.flipud(mask) if self.flipped else mask
 
 
 class MujocoCamera:
@@ -275,8 +295,11 @@ class MujocoCamera:
     NUMSTACKS = 2
 
     def __init__(self, model: mujoco.MjModel, size: tuple[int, int], camera_id: int,
-                 hazard_geoms: tuple[int, int], fovy_deg: float = 60.0):
+                 hazard_geoms: tuple[int, int], fovy_deg: float = 60.0, native: bool = True):
         rows, cols = size
+        #: cull and read the frame with the compiled helpers (``physics.native``) where they
+        #: are available (the same groups and pixels as the numpy path)
+        self.native = native
         self.model = model
         self.size = size
         self.camera_id = camera_id
@@ -297,10 +320,41 @@ class MujocoCamera:
                       self.option.actuatorgroup, self.option.flexgroup, self.option.skingroup):
             other[:] = 0
         self._groups = np.full(model.ngeom, self.CULLED_GROUP, dtype=model.geom_group.dtype)
+        # the model's arrays are views of its memory: their addresses hold for its lifetime
+        self._cull_addresses = (model.geom_pos.ctypes.data, model.geom_rbound.ctypes.data,
+                                self._groups.ctypes.data)
         # footprint half-diagonal per metre of height, for culling far hazards
         self._reach = footprint_reach(size, fovy_deg)
 
     def hazard_mask(self, data: mujoco.MjData, position, heading) -> np.ndarray:
+        """(V, U) bool: the pixels that show a hazard from ``position`` (x, y, h) [m] looking
+        down with the unit ``heading`` (row 0 ahead)."""
+        drawn = self._build_scene(data, position, heading)
+        return self.renderer.mask_of_geoms(self.first, self.last, drawn)
+
+    def frame_measure(self, data: mujoco.MjData, position, heading, h_bar: float, eta: float,
+                      out: np.ndarray, out_address: int, measure) -> float:
+        """Write eq. 16's frame (``frame_from_mask(hazard_mask(...), h_bar, eta)``) into
+        ``out`` (C-contiguous (V, U) uint8 at ``out_address``, e.g. the frame stack's newest
+        slot) and return ``measure(out)`` (eq. 18): when the scene holds only hazards, the
+        segmentation read, eq. 16 and eq. 18's sum are one compiled call
+        (``physics.native.segment_frame_measure``)."""
+        drawn = self._build_scene(data, position, heading)
+        renderer = self.renderer
+        renderer.read()
+        if self.native and measure.native and renderer.scene.ngeom == drawn:
+            total = native.segment_frame_measure(
+                renderer.rgb_address, self.size, renderer.flipped, frame_value(h_bar, eta),
+                out_address, measure.weights_address, measure.floor)
+            if total is not None:
+                return total * measure.scale
+        out[...] = frame_from_mask(renderer.mask_of_pixels(self.first, self.last, drawn),
+                                   h_bar, eta)
+        return measure(out)
+
+    def _build_scene(self, data: mujoco.MjData, position, heading) -> int:
+        """Place the camera and build the renderer's scene of the hazards that can reach the
+        footprint; returns how many were let in."""
         x, y, h = (float(v) for v in position)
         ax, ay = heading
         data.cam_xpos[self.camera_id] = (x, y, h)
@@ -313,18 +367,22 @@ class MujocoCamera:
         groups = self._groups
         drawn = 0
         if last > first:
-            centers = m.geom_pos[first:last, 0:2]
-            dist = np.hypot(centers[:, 0] - x, centers[:, 1] - y)
-            near = dist <= h * self._reach + m.geom_rbound[first:last]
-            groups[first:last] = np.where(near, self.AGENT_GROUP, self.CULLED_GROUP)
-            drawn = int(np.count_nonzero(near))
+            drawn = (native.cull_geoms(first, last, self._cull_addresses, x, y, h * self._reach,
+                                       self.AGENT_GROUP, self.CULLED_GROUP)
+                     if self.native else None)
+            if drawn is None:                  # numpy: the same test, the same groups
+                centers = m.geom_pos[first:last, 0:2]
+                dist = np.hypot(centers[:, 0] - x, centers[:, 1] - y)
+                near = dist <= h * self._reach + m.geom_rbound[first:last]
+                groups[first:last] = np.where(near, self.AGENT_GROUP, self.CULLED_GROUP)
+                drawn = int(np.count_nonzero(near))
         saved = m.geom_group.copy()
         m.geom_group[:] = groups
         try:
             self.renderer.update_scene(data, camera=self.camera_id, scene_option=self.option)
         finally:
             m.geom_group[:] = saved
-        return self.renderer.mask_of_geoms(self.first, self.last, drawn)
+        return drawn
 
     def close(self) -> None:
         self.renderer.close()

@@ -118,6 +118,10 @@ def _declare(lib) -> None:
     lib.alhat_gated_dot.restype = d
     lib.alhat_hazard_frame_measure.argtypes = [i, i, d, d, d, d, d, d, d, i, p, i, p, p, i]
     lib.alhat_hazard_frame_measure.restype = d
+    lib.alhat_cull_geoms.argtypes = [i, i, p, p, d, d, d, i, i, p]
+    lib.alhat_cull_geoms.restype = i
+    lib.alhat_segment_frame_measure.argtypes = [i, i, p, i, i, p, p, i]
+    lib.alhat_segment_frame_measure.restype = d
 
 
 def hazard_mask(mask: np.ndarray, position, heading, scale: float, reach: float,
@@ -170,6 +174,35 @@ def hazard_frame_measure(frame_address: int, shape: tuple[int, int], position, h
         shape[0], shape[1], position[0], position[1], position[2], heading[0], heading[1],
         scale, reach, len(hazards), table_address, value, frame_address, weights_address,
         floor)
+
+
+def cull_geoms(first: int, last: int, addresses: tuple[int, int, int], x: float, y: float,
+               limit: float, on: int, off: int) -> int | None:
+    """The rendered camera's culling (``task.observation.MujocoCamera``): geoms ``first`` ..
+    ``last - 1`` whose centre lies within ``limit`` [m] + their bounding radius of (x, y) get
+    group ``on`` in the int32 array of groups, the others ``off``; returns how many are drawn.
+    ``addresses``: data addresses of the model's ``geom_pos`` (ngeom x 3 float64),
+    ``geom_rbound`` (float64) and the groups array.  None when the library is not
+    available."""
+    lib = _state.get("lib") or library()
+    if lib is None:
+        return None
+    pos, rbound, groups = addresses
+    return lib.alhat_cull_geoms(first, last, pos, rbound, x, y, limit, on, off, groups)
+
+
+def segment_frame_measure(rgb_address: int, shape: tuple[int, int], flip: bool, value: int,
+                          frame_address: int, weights_address: int, floor: int) -> float | None:
+    """Eq. 16's frame from a segmentation render holding only hazards (every pixel whose id is
+    not 0 is hazard): the (V, U, 3) uint8 RGB buffer at ``rgb_address`` (bottom row first when
+    ``flip``) written as ``value`` / 1 into the top-row-first (V, U) uint8 frame at
+    ``frame_address``; returns ``gated_dot`` of it.  None when the library is not
+    available."""
+    lib = _state.get("lib") or library()
+    if lib is None:
+        return None
+    return lib.alhat_segment_frame_measure(shape[0], shape[1], rgb_address, int(flip), value,
+                                           frame_address, weights_address, floor)
 
 
 def gated_dot(frame: np.ndarray, weights_address: int, floor: int) -> float | None:

@@ -496,3 +496,36 @@ double alhat_hazard_frame_measure(int rows, int cols, double x, double y, double
   alhat_hazard_frame(rows, cols, x, y, h, ax, ay, scale, reach, n, hazards, value, frame);
   return alhat_gated_dot(rows * cols, frame, weights, floor);
 }
+
+/* -- task/observation.py: MujocoCamera, the rendered backend's culling and its frame ---------
+ * Culling (the same test as ``footprint_candidates``): geom g in [first, last) is drawn iff
+ * hypot(px - x, py - y) <= limit + rbound_g, (px, py) its position in ``geom_pos`` (ngeom x 3),
+ * limit = h x reach; ``groups[g]`` gets ``on`` or ``off``.  Returns how many are drawn. */
+int alhat_cull_geoms(int first, int last, const double* geom_pos, const double* rbound,
+                     double x, double y, double limit, int on, int off, int* groups) {
+  int drawn = 0;
+  for (int g = first; g < last; g++) {
+    int near = hypot(geom_pos[3 * g] - x, geom_pos[3 * g + 1] - y) <= limit + rbound[g];
+    groups[g] = near ? on : off;
+    drawn += near;
+  }
+  return drawn;
+}
+
+/* The segmentation read of a scene holding only hazards: pixel (i, j) of the rows x cols RGB
+ * buffer ``rgb`` (OpenGL's, bottom row first when ``flip``) is hazard iff its segmentation
+ * id (r + 256 g + 65536 b) is not 0.  Writes eq. 16's ``value`` / 1 into the top-row-first
+ * frame and returns ``alhat_gated_dot`` of it (eq. 18's sum). */
+double alhat_segment_frame_measure(int rows, int cols, const unsigned char* rgb, int flip,
+                                   int value, unsigned char* frame, const double* weights,
+                                   int floor) {
+  unsigned char on = (unsigned char)value;
+  for (int i = 0; i < rows; i++) {
+    const unsigned char* src = rgb + (size_t)(flip ? rows - 1 - i : i) * cols * 3;
+    unsigned char* dst = frame + (size_t)i * cols;
+    for (int j = 0; j < cols; j++) {
+      dst[j] = (src[3 * j] | src[3 * j + 1] | src[3 * j + 2]) ? on : 1;
+    }
+  }
+  return alhat_gated_dot(rows * cols, frame, weights, floor);
+}

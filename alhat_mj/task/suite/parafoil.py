@@ -227,10 +227,12 @@ class HazardLanding(base.Task):
         self.steps += 1
         c = physics.confluence_position()
         rotation = physics.canopy_rotation()
+        # the frame is written into the stack's newest slot, eq. 18's measure computed with it
         if cfg.observation_backend == "camera":
-            self.stack.push(self._frame(physics, c, heading_vector(rotation)))
-            r_bar = self.measure(self.stack.latest)
-        else:                                # frame written into the stack, eq. 18 with it
+            r_bar = self._agent_camera(physics).frame_measure(
+                physics.data.ptr, c, heading_vector(rotation), c[2] / self.initial_height,
+                cfg.eta, self.stack.advance(), self.stack.latest_address, self.measure)
+        else:
             r_bar = self._analytic.frame_measure(
                 self.stack.advance(), self.stack.latest_address, self.hazards, c,
                 heading_vector(rotation), c[2] / self.initial_height, cfg.eta, self.measure)
@@ -267,17 +269,21 @@ class HazardLanding(base.Task):
     def _frame(self, physics: Physics, c: np.ndarray, heading) -> np.ndarray:
         """Eq. 16's frame from C at ``c`` [m] looking down with the unit ``heading``."""
         if self.config.observation_backend == "camera":
-            if self._camera is None or self._camera.model is not physics.model.ptr:
-                if self._camera is not None:
-                    self._camera.close()
-                self._camera = MujocoCamera(
-                    physics.model.ptr, self.config.image_size,
-                    physics.model.ptr.camera(names.AGENT_CAMERA).id,
-                    hazard_geom_range(physics.model.ptr, self.config), fovy_deg=self.config.fovy)
-            hazard = self._camera.hazard_mask(physics.data.ptr, c, heading)
+            hazard = self._agent_camera(physics).hazard_mask(physics.data.ptr, c, heading)
             return frame_from_mask(hazard, c[2] / self.initial_height, self.config.eta)
         return self._analytic.frame(self.hazards, c, heading, c[2] / self.initial_height,
                                     self.config.eta)
+
+    def _agent_camera(self, physics: Physics) -> MujocoCamera:
+        """The rendered backend's camera of ``physics``'s model (made again for another)."""
+        if self._camera is None or self._camera.model is not physics.model.ptr:
+            if self._camera is not None:
+                self._camera.close()
+            self._camera = MujocoCamera(
+                physics.model.ptr, self.config.image_size,
+                physics.model.ptr.camera(names.AGENT_CAMERA).id,
+                hazard_geom_range(physics.model.ptr, self.config), fovy_deg=self.config.fovy)
+        return self._camera
 
     def get_observation(self, physics):
         return collections.OrderedDict({OBSERVATION_KEY: self.stack.observation()})
