@@ -207,9 +207,10 @@ def test_safe_only_demonstrations_keep_exactly_the_safe_episodes():
     cfg = _tiny(history=(), demo_policy="straight", demo_episodes=6)
     env = make_train_env(cfg)
     model = build_model(cfg, env)
-    every, outcomes = collect_demonstrations(cfg, model, progress=False)
-    kept, outcomes_kept = collect_demonstrations(cfg.replace(demo_safe_only=True), model,
-                                                 progress=False)
+    every, outcomes, pilots = collect_demonstrations(cfg, model, progress=False)
+    kept, outcomes_kept, _ = collect_demonstrations(cfg.replace(demo_safe_only=True), model,
+                                                    progress=False)
+    assert pilots == ["straight"] * 6
     assert outcomes_kept == outcomes                      # every episode's outcome, as flown
     safe = [o == "safe_landing" for o in outcomes]
     assert 0 < sum(safe) < len(safe), outcomes            # a mixed teacher, or nothing is shown
@@ -536,3 +537,35 @@ def test_init_policy_refuses_what_does_not_fit(changes, match, tmp_path):
 def test_init_policy_must_be_a_string():
     with pytest.raises(ValueError, match="init_policy"):
         TrainConfig(init_policy=3)
+
+
+def test_calm_episodes_of_a_mixture_are_flown_by_demo_policy_calm():
+    """With demo_policy_calm, the episodes a windy mixture draws calm are flown by that baseline
+    and the windy ones by demo_policy; the run's record counts them."""
+    from alhat_mj.learning import build_model
+    from alhat_mj.learning.demonstrations import add_demonstrations, collect_demonstrations
+    from alhat_mj.learning.view import make_train_env
+
+    env_kwargs = dict(ENV, condition="windy", calm_fraction=0.5)
+    cfg = _tiny(history=(), demo_policy="straight", demo_policy_calm="circle-heuristic",
+                demo_episodes=8).replace(env=env_kwargs)
+    env = make_train_env(cfg)
+    model = build_model(cfg, env)
+    _, _, pilots = collect_demonstrations(cfg, model, progress=False)
+    calm = []
+    for i in range(cfg.demo_episodes):
+        env.reset(seed=cfg.demo_seed + i)
+        calm.append(env.unwrapped.task.wind.is_calm)
+    assert 0 < sum(calm) < len(calm)                     # both airs among the 8
+    assert pilots == ["circle-heuristic" if c else "straight" for c in calm]
+    record = add_demonstrations(cfg, model, progress=False)
+    assert record["by_policy"]["circle-heuristic"]["episodes"] == sum(calm)
+    assert record["by_policy"]["straight"]["episodes"] == len(calm) - sum(calm)
+    env.close()
+
+
+def test_demo_policy_calm_is_checked():
+    with pytest.raises(ValueError, match="demo_policy_calm"):
+        TrainConfig(demo_policy_calm="no-such-baseline")
+    with pytest.raises(ValueError, match="demo_policy_calm 'straight' needs demo_policy"):
+        TrainConfig(demo_policy="", bc_weight=0.0, demo_policy_calm="straight")

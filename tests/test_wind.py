@@ -163,3 +163,12 @@ def test_timestep_convergence_in_turbulence():
                                                           timestep=dt)),
                 20.0, schedule_function())["position"][-1] for dt in (0.02, 0.005)]
     assert np.linalg.norm(ends[0] - ends[1]) < 0.1
+
+
+def test_is_calm_means_no_air_motion_of_any_kind():
+    assert WindField().is_calm
+    assert not WindField(steady=(0.0, 0.5, 0.0)).is_calm
+    assert not WindField(speed=1.0).is_calm
+    assert not WindField(turbulence_w20=1.0, turbulence_seed=1).is_calm
+    assert not WindField(gust_amplitude=(1.0, 0.0, 0.0), gust_start=1.0,
+                         gust_duration=2.0).is_calm

@@ -75,6 +75,11 @@ class TrainConfig:
     eval_seed         first validation seed
     checkpoint_every  decisions between checkpoints (model, replay buffer, loop state)
     demo_policy       baseline that flies the demonstrations ("" = none)
+    demo_policy_calm  baseline that flies the demonstration episodes drawn in calm air (no wind
+                      of any kind: e.g. the calm_fraction episodes of a windy mixture) instead
+                      of demo_policy ("" = demo_policy flies them all).  Which air an episode
+                      drew is read from the env for this choice only: the demonstrations stay
+                      data, the agent still sees frames only
     demo_episodes     demonstration episodes, seeds ``demo_seed`` ...
     demo_seed         first demonstration seed (``task.seeds.DEMONSTRATIONS``)
     demo_fraction     fraction of every batch drawn from the demonstrations, in [0, 1)
@@ -119,6 +124,7 @@ class TrainConfig:
     eval_seed: int = seeds.VALIDATION.start
     checkpoint_every: int = 6_000
     demo_policy: str = "image-heuristic"
+    demo_policy_calm: str = ""
     demo_episodes: int = seeds.DEMONSTRATIONS.count
     demo_seed: int = seeds.DEMONSTRATIONS.start
     demo_fraction: float = 0.5
@@ -272,6 +278,7 @@ _FIELD_CHECKS: dict[str, Callable] = {
     "demo_safe_only": _boolean,
     "env": _table,
     "demo_policy": _demo_policy,
+    "demo_policy_calm": _demo_policy,
     "ent_coef": _temperature,
     "device": _device,
     "init_policy": _init_policy,
@@ -293,6 +300,9 @@ def _cross_checks(c: TrainConfig):
         (not c.demo_policy or c.demo_episodes >= 1,
          f"demo_episodes must be >= 1 with demo_policy {c.demo_policy!r}, got "
          f"{c.demo_episodes!r}"),
+        (not c.demo_policy_calm or c.demo_policy,
+         f"demo_policy_calm {c.demo_policy_calm!r} needs demo_policy (the teacher of the other "
+         f"episodes)"),
         (c.bc_weight == 0 or (c.demo_policy and c.demo_fraction > 0),
          f"bc_weight {c.bc_weight!r} needs demonstrations (demo_policy and demo_fraction > 0)"),
         (not seeds.TEST.overlaps(c.demo_seed, demos),

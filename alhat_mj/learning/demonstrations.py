@@ -1,7 +1,8 @@
 """Demonstrations: episodes of a baseline flown in the training env before training.
 
-A frames-only baseline (``TrainConfig.demo_policy``) flies ``demo_episodes`` episodes of the
-training env (seeds ``demo_seed`` ..., disjoint from the validation and test seeds,
+A frames-only baseline (``TrainConfig.demo_policy``; in the episodes drawn in calm air
+``demo_policy_calm`` where it is set) flies ``demo_episodes`` episodes of the training env
+(seeds ``demo_seed`` ..., disjoint from the validation and test seeds,
 ``alhat_mj.task.seeds``), seeing what the agent sees (``view.AgentObservation``).  Their
 transitions go into an n-step buffer of their own, attached to the agent's replay buffer
 (``replay.ShiftAugmentedReplayBuffer.attach_demonstrations``).  The agent still observes the
@@ -22,28 +23,35 @@ __all__ = ["collect_demonstrations", "add_demonstrations"]
 def collect_demonstrations(config, model, progress: bool = True):
     """Fly ``config.demo_episodes`` episodes of the training env (seeds ``config.demo_seed``,
     ...) with the baseline ``config.demo_policy``; returns (an n-step buffer holding exactly
-    their transitions, the list of outcomes).  Actions are stored scaled to the policy's
-    [-1, 1] box, as SAC stores its own.  With ``config.demo_safe_only`` the buffer holds only
-    the episodes that landed safely (the outcomes list still has every episode's)."""
+    their transitions, the list of outcomes, the list of the baselines that flew them).
+    Actions are stored scaled to the policy's [-1, 1] box, as SAC stores its own.  With
+    ``config.demo_safe_only`` the buffer holds only the episodes that landed safely (the
+    outcomes list still has every episode's).  With ``config.demo_policy_calm`` that baseline
+    flies the episodes whose wind field is calm (``WindField.is_calm``, read from the env
+    after its reset: which teacher flies is the only thing it decides)."""
     teacher = make_baseline(config.demo_policy, seed=config.demo_seed)
+    calm_teacher = (make_baseline(config.demo_policy_calm, seed=config.demo_seed)
+                    if config.demo_policy_calm else teacher)
     env = make_train_env(config)
-    rows, outcomes = [], []
+    rows, outcomes, pilots = [], [], []
     episodes = range(config.demo_episodes)
     if progress:
         from tqdm import tqdm
         episodes = tqdm(episodes, desc=f"demonstrations ({config.demo_policy})", unit="episode")
     for i in episodes:
         obs, _ = env.reset(seed=config.demo_seed + i)
-        teacher.reset(env)
+        pilot = calm_teacher if env.unwrapped.task.wind.is_calm else teacher
+        pilot.reset(env)
         done, episode = False, []
         while not done:
-            action = np.asarray(teacher.act(obs, env), dtype=np.float32)
+            action = np.asarray(pilot.act(obs, env), dtype=np.float32)
             next_obs, reward, terminated, truncated, info = env.step(action)
             done = terminated or truncated
             episode.append((obs, next_obs, model.policy.scale_action(action), reward, done,
                             truncated and not terminated))
             obs = next_obs
         outcomes.append(info.get("outcome"))
+        pilots.append(pilot.name)
         if not config.demo_safe_only or outcomes[-1] == "safe_landing":
             rows.extend(episode)
     env.close()
@@ -55,16 +63,22 @@ def collect_demonstrations(config, model, progress: bool = True):
     for o, no, a, r, d, timeout in rows:
         buffer.add(o[None], no[None], a[None], np.array([r]), np.array([d]),
                    [{"TimeLimit.truncated": timeout}])
-    return buffer, outcomes
+    return buffer, outcomes, pilots
 
 
 def add_demonstrations(config, model, progress: bool = True) -> dict:
     """Collect ``config``'s demonstrations and attach them to ``model``'s replay buffer with
     ``config.demo_fraction``; returns what they were (policy, episodes, transitions, safe rate)."""
-    demos, outcomes = collect_demonstrations(config, model, progress)
+    demos, outcomes, pilots = collect_demonstrations(config, model, progress)
     model.replay_buffer.attach_demonstrations(demos, config.demo_fraction)
-    return dict(policy=config.demo_policy, episodes=config.demo_episodes,
-                kept=(sum(o == "safe_landing" for o in outcomes) if config.demo_safe_only
-                      else len(outcomes)),
-                transitions=int(demos.size()),
-                safe_landing=sum(o == "safe_landing" for o in outcomes) / len(outcomes))
+    out = dict(policy=config.demo_policy, episodes=config.demo_episodes,
+               kept=(sum(o == "safe_landing" for o in outcomes) if config.demo_safe_only
+                     else len(outcomes)),
+               transitions=int(demos.size()),
+               safe_landing=sum(o == "safe_landing" for o in outcomes) / len(outcomes))
+    if config.demo_policy_calm:      # per teacher: episodes flown and landed safely
+        out["by_policy"] = {
+            name: dict(episodes=pilots.count(name),
+                       safe=sum(o == "safe_landing" for o, p in zip(outcomes, pilots) if p == name))
+            for name in sorted(set(pilots))}
+    return out

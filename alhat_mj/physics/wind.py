@@ -88,6 +88,12 @@ class WindField:
     gust_duration: float = 0.0
     _table: tuple = field(default=(), init=False, repr=False, compare=False)
 
+    @property
+    def is_calm(self) -> bool:
+        """No air motion at all: no steady wind, no mean wind, no turbulence, no gust."""
+        return (not any(self.steady) and self.speed == 0.0 and self.turbulence_w20 == 0.0
+                and not any(self.gust_amplitude))
+
     def __post_init__(self) -> None:
         for name in ("steady", "gust_amplitude"):
             v = getattr(self, name)
