@@ -37,7 +37,9 @@ def collect_demonstrations(config, model, progress: bool = True):
     episodes = range(config.demo_episodes)
     if progress:
         from tqdm import tqdm
-        episodes = tqdm(episodes, desc=f"demonstrations ({config.demo_policy})", unit="episode")
+        who = config.demo_policy + (f", {config.demo_policy_calm} in calm air"
+                                    if config.demo_policy_calm else "")
+        episodes = tqdm(episodes, desc=f"demonstrations ({who})", unit="episode")
     for i in episodes:
         obs, _ = env.reset(seed=config.demo_seed + i)
         pilot = calm_teacher if env.unwrapped.task.wind.is_calm else teacher

@@ -90,6 +90,8 @@ def _start(config: TrainConfig, out: Path, env, progress: bool):
             print(f"demonstrations: {d['episodes']} episodes of {d['policy']} "
                   f"({d['kept']} kept), {d['transitions']} transitions, "
                   f"safe landings {d['safe_landing']:.0%}")
+            for name, n in (d.get("by_policy") or {}).items():
+                print(f"  {name}: {n['episodes']} episodes, {n['safe']} landed safely")
     return model, state
 
 
