@@ -228,17 +228,30 @@ def test_unknown_domain_and_task():
         suite.load("parafoil", "swingup")
 
 
-def test_backends_agree_on_random_states():
-    """Camera (MuJoCo rendering) and analytic eq. 16 frames: >= 98% identical pixels."""
-    config = TaskConfig()
-    model = build_task_model(ParafoilParams(), config)
+def _hazard_scene(seed: int):
+    """(config, model, data, hazards, rng): the task model with 75 seeded hazards placed and
+    its kinematics computed, and the random stream that drew them (for the poses)."""
     import mujoco
 
+    config = TaskConfig()
+    model = build_task_model(ParafoilParams(), config)
     data = mujoco.MjData(model)
-    rng = np.random.default_rng(8)
+    rng = np.random.default_rng(seed)
     hazards = HazardField.sample(rng, 75, 250.0, (10.0, 40.0))
     place_hazards(model, config, hazards)
     mujoco.mj_forward(model, data)
+    return config, model, data, hazards, rng
+
+
+def _random_pose(rng):
+    """((x, y, h) [m], unit heading) over the hazard field."""
+    th = rng.uniform(-math.pi, math.pi)
+    return (*rng.uniform(-150, 150, size=2), rng.uniform(0.5, 150)), (math.cos(th), math.sin(th))
+
+
+def test_backends_agree_on_random_states():
+    """Camera (MuJoCo rendering) and analytic eq. 16 frames: >= 98% identical pixels."""
+    config, model, data, hazards, rng = _hazard_scene(8)
     cam = MujocoCamera(
         model,
         config.image_size,
@@ -249,9 +262,7 @@ def test_backends_agree_on_random_states():
     ana = AnalyticCamera(config.image_size, config.fovy)
     agreement = []
     for _ in range(60):
-        pos = (*rng.uniform(-150, 150, size=2), rng.uniform(0.5, 150))
-        th = rng.uniform(-math.pi, math.pi)
-        heading = (math.cos(th), math.sin(th))
+        pos, heading = _random_pose(rng)
         agreement.append(
             np.mean(cam.hazard_mask(data, pos, heading) == ana.hazard_mask(hazards, pos, heading))
         )
@@ -265,20 +276,8 @@ def test_the_agent_camera_draws_two_stacks_with_the_same_pixels(monkeypatch):
     stacks (cheaper) and leaves the model's own setting alone: on random poses its masks are
     those of a camera with the model's 4 stacks, pixel for pixel; with 1 stack (no equator)
     they are not, so the comparison can fail."""
-    import mujoco
-
-    config = TaskConfig()
-    model = build_task_model(ParafoilParams(), config)
-    data = mujoco.MjData(model)
-    rng = np.random.default_rng(12)
-    hazards = HazardField.sample(rng, 75, 250.0, (10.0, 40.0))
-    place_hazards(model, config, hazards)
-    mujoco.mj_forward(model, data)
-    poses = []
-    for _ in range(40):
-        th = rng.uniform(-math.pi, math.pi)
-        poses.append(((*rng.uniform(-150, 150, size=2), rng.uniform(0.5, 150)),
-                      (math.cos(th), math.sin(th))))
+    config, model, data, _, rng = _hazard_scene(12)
+    poses = [_random_pose(rng) for _ in range(40)]
 
     def masks(stacks):
         monkeypatch.setattr(MujocoCamera, "NUMSTACKS", stacks)
@@ -300,18 +299,10 @@ def test_the_rendered_camera_compiled_helpers_match_numpy():
     path on random poses: the same geom groups drawn, the same mask, and ``frame_measure``
     writes ``frame_from_mask(hazard_mask(...))`` into its slot and returns its eq. 18
     measure."""
-    import mujoco
-
     from alhat_mj.task.observation import frame_from_mask
     from alhat_mj.task.reward import HazardMeasure, hazard_measure, mask
 
-    config = TaskConfig()
-    model = build_task_model(ParafoilParams(), config)
-    data = mujoco.MjData(model)
-    rng = np.random.default_rng(13)
-    hazards = HazardField.sample(rng, 75, 250.0, (10.0, 40.0))
-    place_hazards(model, config, hazards)
-    mujoco.mj_forward(model, data)
+    config, model, data, _, rng = _hazard_scene(13)
     weights = mask(config.image_size, config.mask_shape)
     cams = {n: MujocoCamera(model, config.image_size, model.camera("agent").id,
                             hazard_geom_range(model, config), fovy_deg=config.fovy, native=n)
@@ -320,9 +311,7 @@ def test_the_rendered_camera_compiled_helpers_match_numpy():
     out = np.zeros(config.image_size, np.uint8)
     drawn_any = 0
     for _ in range(40):
-        th = rng.uniform(-math.pi, math.pi)
-        pos = (*rng.uniform(-150, 150, size=2), rng.uniform(0.5, 150))
-        heading = (math.cos(th), math.sin(th))
+        pos, heading = _random_pose(rng)
         h_bar = rng.uniform(0.0, 1.0)
         drawn = {n: cam._build_scene(data, pos, heading) for n, cam in cams.items()}
         assert drawn[True] == drawn[False]
