@@ -96,6 +96,8 @@ def compare_recipes(recipes: dict[str, tuple[Path, dict]]) -> str:
         last = rows[-1]
         demo = (f", demonstrations: {config['demo_episodes']} x {config['demo_policy']}"
                 if config.get("demo_policy") else "")
+        if config.get("demo_policy_calm"):
+            demo += f" ({config['demo_policy_calm']} in calm air)"
         if config.get("demo_safe_only"):
             demo += " (safe ones kept)"
         if (config.get("env") or {}).get("condition", "calm") != "calm":
