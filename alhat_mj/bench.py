@@ -188,10 +188,9 @@ def _step_parts(envs: dict, actions, n: int, repeats: int) -> tuple[float, ...]:
         physics, task = env.physics, env.task
         # each backend's camera writes its frame into the stack with eq. 18's sum
         # (frame_measure: the render and its read, or the analytic frame)
-        owner = (task._agent_camera(physics) if task.config.observation_backend == "camera"
-                 else task._analytic)
-        name = "frame_measure"
-        step, frame = physics.step, getattr(owner, name)
+        camera = (task._agent_camera(physics) if task.config.observation_backend == "camera"
+                  else task._analytic)
+        step, frame = physics.step, camera.frame_measure
 
         def timed(fn, key):
             def call(*args):
@@ -201,8 +200,7 @@ def _step_parts(envs: dict, actions, n: int, repeats: int) -> tuple[float, ...]:
                 return out
             return call
 
-        physics.step = timed(step, "physics")
-        setattr(owner, name, timed(frame, "frame"))
+        physics.step, camera.frame_measure = timed(step, "physics"), timed(frame, "frame")
         try:
             env.reset()
             t0 = time.perf_counter()
@@ -211,8 +209,7 @@ def _step_parts(envs: dict, actions, n: int, repeats: int) -> tuple[float, ...]:
                     env.reset()
             total = time.perf_counter() - t0
         finally:
-            del physics.step
-            delattr(owner, name)
+            del physics.step, camera.frame_measure
         return spent["physics"] / k, spent["frame"] / k, total / k
 
     cam = [timed_run(envs["camera"], n) for _ in range(repeats)]

@@ -222,7 +222,7 @@ def test_frame_measure_writes_the_frame_and_returns_its_eq18_measure():
             heading = (math.cos(yaw), math.sin(yaw))
             h_bar, eta = rng.uniform(0.0, 1.0), 0.5
             want = camera.frame(field, pos, heading, h_bar, eta)
-            got = camera.frame_measure(out, out.ctypes.data, field, pos, heading, h_bar, eta,
+            got = camera.frame_measure(field, pos, heading, h_bar, eta, out, out.ctypes.data,
                                        measure)
             np.testing.assert_array_equal(out, want)
             assert got == pytest.approx(hazard_measure(want, w), rel=1e-12, abs=1e-15)

@@ -146,13 +146,14 @@ class AnalyticCamera:
                 return out
         return frame_from_mask(self.hazard_mask(hazards, position, heading), h_bar, eta)
 
-    def frame_measure(self, out: np.ndarray, out_address: int, hazards: HazardField, position,
-                      heading, h_bar: float, eta: float, measure) -> float:
+    def frame_measure(self, hazards: HazardField, position, heading, h_bar: float, eta: float,
+                      out: np.ndarray, out_address: int, measure) -> float:
         """Write ``frame(hazards, position, heading, h_bar, eta)`` into ``out`` (a C-contiguous
         (V, U) uint8 array whose data address ``out_address`` the caller keeps, e.g. the frame
         stack's newest slot) and return ``measure(out)`` (a ``task.reward.HazardMeasure``, eq.
         18): frame and sum in one compiled call where the kernel is available, without a new
-        array or an address lookup (the analytic env step's hot path)."""
+        array or an address lookup (the analytic env step's hot path; the same arguments as
+        ``MujocoCamera.frame_measure`` with the hazard field for the scene)."""
         if self.native and measure.native and len(hazards):
             x, y, h = (float(v) for v in position)
             table = self._native_table(hazards)

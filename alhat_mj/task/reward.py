@@ -16,6 +16,8 @@ import math
 
 import numpy as np
 
+from ..physics import native
+
 __all__ = ["MASKS", "mask", "gate", "hazard_measure", "HazardMeasure", "logistic"]
 
 MASKS = ("pyramid", "forward")
@@ -70,7 +72,6 @@ class HazardMeasure:
         if frame.shape != self.shape:
             raise ValueError(f"frame of shape {frame.shape}, weights of shape {self.shape}")
         if self.native and frame.dtype == np.uint8 and frame.flags.c_contiguous:
-            from ..physics import native
             total = native.gated_dot(frame, self.weights_address, self.floor)
             if total is not None:
                 return total * self.scale

@@ -228,14 +228,11 @@ class HazardLanding(base.Task):
         c = physics.confluence_position()
         rotation = physics.canopy_rotation()
         # the frame is written into the stack's newest slot, eq. 18's measure computed with it
-        if cfg.observation_backend == "camera":
-            r_bar = self._agent_camera(physics).frame_measure(
-                physics.data.ptr, c, heading_vector(rotation), c[2] / self.initial_height,
-                cfg.eta, self.stack.advance(), self.stack.latest_address, self.measure)
-        else:
-            r_bar = self._analytic.frame_measure(
-                self.stack.advance(), self.stack.latest_address, self.hazards, c,
-                heading_vector(rotation), c[2] / self.initial_height, cfg.eta, self.measure)
+        camera, scene = ((self._agent_camera(physics), physics.data.ptr)
+                         if cfg.observation_backend == "camera" else (self._analytic, self.hazards))
+        r_bar = camera.frame_measure(scene, c, heading_vector(rotation), c[2] / self.initial_height,
+                                     cfg.eta, self.stack.advance(), self.stack.latest_address,
+                                     self.measure)
         shaping = logistic(r_bar, cfg.epsilon, cfg.logistic_scale, cfg.logistic_slope)
         penalty = 0.0
         outcome = None
