@@ -19,7 +19,7 @@ from ..task.observation import focal_length
 from .base import task_and_period
 from .heuristics import ImageHeuristicPolicy, height_ratio
 
-__all__ = ["ImageMotion", "DriftHeuristicPolicy"]
+__all__ = ["ImageMotion", "DriftEstimate", "DriftHeuristicPolicy"]
 
 
 class ImageMotion:
@@ -101,10 +101,11 @@ class ImageMotion:
         return float(shift_rows), float(-shift_cols), float(peak / spread)
 
 
-class DriftHeuristicPolicy(ImageHeuristicPolicy):
-    """The image heuristic, holding into the wind instead of circling once it sees a wind.
-
-    Sees only the latest frame of ``obs``, its own earlier frames and its own commands.
+class DriftEstimate:
+    """Height and wind from a frames-only vehicle's own frames and commands: the estimate the
+    ``drift-heuristic`` steers by, and that an agent with ``TrainConfig.wind_estimate`` sees
+    (``learning.view``).  It reads nothing but the latest frame of each decision and the
+    command flown after it.
 
     Height h [m] (eq. 16, as ``CircleHeuristicPolicy``): the brightest hazard value of the
     latest frame gives b = h / h_0; the height lost since release is the sum of the sink rates
@@ -127,70 +128,51 @@ class DriftHeuristicPolicy(ImageHeuristicPolicy):
     per unit turn command, measured along full-brake turns).  Samples above ``max_wind`` are
     dropped, the others blended in with weight period / ``tau``, starting from zero wind.
 
-    Steering.  While the estimated wind is below ``hover_wind`` (hysteresis of +-
-    ``hover_band``), and always below ``min_height`` in whichever mode it was, it is
-    ``ImageHeuristicPolicy`` (avoidance, loiter circle, search turn).  Otherwise it *hovers*:
-    symmetric brake ``hover_brake`` with the turn
+    Use: ``reset(task_config, period)`` at an episode's start; at each decision ``update(frame)``
+    (the latest frame, uint8 (V, U)) returns (the hazard mask, h), then ``record(action)`` the
+    brakes flown until the next decision.  ``wind`` is None until the first accepted sample.
 
-        u = clip(vane_gain e, -vane_max, vane_max) + gain (m_R - m_L)   (deadband as the image
-            heuristic's),   e = atan2(w_right, -w_ahead) [rad] (> 0: the wind comes from the left)
-
-    flown as the brakes (left, right) = (s + (1 - s) u, s (1 - u)) for u >= 0 and mirrored for
-    u < 0, s = ``hover_brake`` (at s = 1: the right brake eased off turns it left).
-
-    Arguments (defaults chosen on 100 windy and 100 calm episodes of the analytic backend,
-    seeds 20000-20099; ``training/EXPERIMENTS.md``), besides ``ImageHeuristicPolicy``'s:
+    Arguments (``DriftHeuristicPolicy``'s; defaults chosen with it):
         baseline        time between the two frames compared [s]
         tau             time constant of the wind estimate's blending [s]
         min_quality     correlation a match needs [-]
         rotation_step   spacing of the heading changes tried around the commanded one [deg]
-        min_height      no wind samples and no mode change below this height [m]
+        min_height      no wind samples below this height [m]
         max_wind        wind samples above this speed are dropped [m/s]
-        hover_wind      estimated wind speed from which it hovers [m/s]
-        hover_band      half-width of the hysteresis around ``hover_wind`` [m/s]
-        hover_brake     symmetric brake while hovering [-]
-        vane_gain       turn per radian of heading error from upwind [1/rad]
-        vane_max        largest turn of that term [-]
         airspeed, sym_slowdown, turn_slowdown, slip, turn_rate, sink, sym_sink, turn_sink
             the flight model above [m/s, m/s per unit brake, deg/s]; sink rate
             = sink - sym_sink s + turn_sink |u|^1.6 [m/s] (3.83, 3.17, 4.47 m/s at the
             straight, full symmetric and full one-sided glides)
     """
 
-    name = "drift-heuristic"
     #: pixels that must hold the brightest value to read the height from it (``height_ratio``)
     min_pixels = 4
+    #: the arguments whose value must be > 0 (the others >= 0), with their defaults
+    POSITIVE = dict(baseline=0.4, tau=3.0, airspeed=7.14, turn_rate=31.72, sink=3.83,
+                    max_wind=8.0)
+    NON_NEGATIVE = dict(min_quality=0.5, rotation_step=1.5, min_height=30.0,
+                        sym_slowdown=1.05, turn_slowdown=0.15, slip=1.75, sym_sink=0.66,
+                        turn_sink=0.64)
 
-    def __init__(self, seed: int = 0, *, baseline: float = 0.4, tau: float = 3.0,
-                 min_quality: float = 0.5, rotation_step: float = 1.5, min_height: float = 30.0,
-                 max_wind: float = 8.0, hover_wind: float = 2.0, hover_band: float = 0.5,
-                 hover_brake: float = 1.0, vane_gain: float = 1.0, vane_max: float = 0.6,
-                 airspeed: float = 7.14, sym_slowdown: float = 1.05, turn_slowdown: float = 0.15,
-                 slip: float = 1.75, turn_rate: float = 31.72, sink: float = 3.83,
-                 sym_sink: float = 0.66, turn_sink: float = 0.64, **image_heuristic):
-        super().__init__(seed, **image_heuristic)
-        positive = dict(baseline=baseline, tau=tau, airspeed=airspeed, turn_rate=turn_rate,
-                        sink=sink, max_wind=max_wind)
-        others = dict(min_quality=min_quality, rotation_step=rotation_step,
-                      min_height=min_height, hover_wind=hover_wind, hover_band=hover_band,
-                      hover_brake=hover_brake, vane_gain=vane_gain, vane_max=vane_max,
-                      sym_slowdown=sym_slowdown, turn_slowdown=turn_slowdown, slip=slip,
-                      sym_sink=sym_sink, turn_sink=turn_sink)
-        for key, value in {**positive, **others}.items():
-            value = float(value)
-            if not math.isfinite(value) or value < 0 or (key in positive and value == 0):
-                bound = "> 0" if key in positive else ">= 0"
+    def __init__(self, **params):
+        unknown = sorted(set(params) - set(self.POSITIVE) - set(self.NON_NEGATIVE))
+        if unknown:
+            raise TypeError(f"DriftEstimate: unknown argument(s) {unknown}")
+        for key, default in {**self.POSITIVE, **self.NON_NEGATIVE}.items():
+            value = float(params.get(key, default))
+            if not math.isfinite(value) or value < 0 or (key in self.POSITIVE and value == 0):
+                bound = "> 0" if key in self.POSITIVE else ">= 0"
                 raise ValueError(f"{key} must be finite and {bound}, got {value!r}")
             setattr(self, key, value)
-        if self.hover_brake > 1.0 or self.vane_max > 1.0:
-            raise ValueError(f"hover_brake and vane_max must lie in [0, 1], got "
-                             f"{self.hover_brake!r} and {self.vane_max!r}")
-        self.reset(None)
+        self.reset(None, 0.1)
 
-    def reset(self, env, repeat: int | None = None) -> None:
-        """Read the camera and task constants of ``env`` (without one: the default
-        ``TaskConfig``'s) and the decision period (``Policy.reset``); forget the episode."""
-        cfg, self.period = task_and_period(env, repeat)
+    def reset(self, cfg, period: float) -> None:
+        """Forget the episode; ``cfg``: the task's ``TaskConfig`` (None: the default one),
+        ``period``: the decision period [s]."""
+        if cfg is None:
+            from ..task.config import TaskConfig
+            cfg = TaskConfig()
+        self.period = float(period)
         self.fovy, self.eta = float(cfg.fovy), float(cfg.eta)
         self.spawn_heights = tuple(float(v) for v in cfg.spawn_height)
         self.lag = max(1, int(round(self.baseline / self.period)))
@@ -200,14 +182,38 @@ class DriftHeuristicPolicy(ImageHeuristicPolicy):
         self._turns: list[float] = []
         self._symmetric: list[float] = []
         self._lost = 0.0
+        self._hazard_seen = False
         self.height: float | None = None
         self.wind: np.ndarray | None = None
-        self.hovering = False
+
+    @property
+    def speed(self) -> float:
+        """|wind| [m/s] (0 before the first sample)."""
+        return 0.0 if self.wind is None else math.hypot(*self.wind)
 
     def sink_rate(self, action: np.ndarray) -> float:
         """Modelled sink rate [m/s] of the brakes ``action`` (class docstring)."""
         u = abs(float(action[0]) - float(action[1]))
         return self.sink - self.sym_sink * float(min(action)) + self.turn_sink * u ** 1.6
+
+    def update(self, frame: np.ndarray) -> tuple[np.ndarray, float]:
+        """Take the decision's latest frame: (its hazard mask, the height estimate [m])."""
+        frame = np.asarray(frame)
+        hazard = frame > 1
+        self._hazard_seen = bool(hazard.any())
+        h = self._update_height(frame)
+        self._turn_estimate()
+        self._sample_wind(hazard, h)
+        return hazard, h
+
+    def record(self, action) -> None:
+        """The brakes (left, right) flown from this decision to the next."""
+        self._turns.append(float(action[0] - action[1]))
+        self._symmetric.append(float(min(action)))
+        sunk = self.sink_rate(action) * self.period
+        self._lost += sunk
+        if not self._hazard_seen:           # no frame value to read it from: carry h on
+            self.height = max(0.0, self.height - sunk)
 
     def _update_height(self, frame: np.ndarray) -> float:
         b = height_ratio(frame, self.eta, self.min_pixels)
@@ -259,20 +265,88 @@ class DriftHeuristicPolicy(ImageHeuristicPolicy):
         previous = np.zeros(2) if self.wind is None else self.wind
         self.wind = (1 - weight) * previous + weight * sample
 
+
+class DriftHeuristicPolicy(ImageHeuristicPolicy):
+    """The image heuristic, holding into the wind instead of circling once it sees a wind.
+
+    Sees only the latest frame of ``obs``, its own earlier frames and its own commands: its
+    height and wind come from ``DriftEstimate`` (``estimate``; ``height``, ``wind``,
+    ``period`` and ``lag`` are that estimate's).
+
+    Steering.  While the estimated wind is below ``hover_wind`` (hysteresis of +-
+    ``hover_band``), and always below ``min_height`` in whichever mode it was, it is
+    ``ImageHeuristicPolicy`` (avoidance, loiter circle, search turn).  Otherwise it *hovers*:
+    symmetric brake ``hover_brake`` with the turn
+
+        u = clip(vane_gain e, -vane_max, vane_max) + gain (m_R - m_L)   (deadband as the image
+            heuristic's),   e = atan2(w_right, -w_ahead) [rad] (> 0: the wind comes from the left)
+
+    flown as the brakes (left, right) = (s + (1 - s) u, s (1 - u)) for u >= 0 and mirrored for
+    u < 0, s = ``hover_brake`` (at s = 1: the right brake eased off turns it left).
+
+    Arguments (defaults chosen on 100 windy and 100 calm episodes of the analytic backend,
+    seeds 20000-20099; ``training/EXPERIMENTS.md``), besides ``ImageHeuristicPolicy``'s and
+    ``DriftEstimate``'s (``baseline``, ``tau``, ``min_quality``, ``rotation_step``,
+    ``min_height``, ``max_wind`` and the flight model's figures):
+        hover_wind      estimated wind speed from which it hovers [m/s]
+        hover_band      half-width of the hysteresis around ``hover_wind`` [m/s]
+        hover_brake     symmetric brake while hovering [-]
+        vane_gain       turn per radian of heading error from upwind [1/rad]
+        vane_max        largest turn of that term [-]
+    """
+
+    name = "drift-heuristic"
+
+    def __init__(self, seed: int = 0, *, hover_wind: float = 2.0, hover_band: float = 0.5,
+                 hover_brake: float = 1.0, vane_gain: float = 1.0, vane_max: float = 0.6,
+                 **others):
+        estimate = {k: others.pop(k) for k in list(others)
+                    if k in DriftEstimate.POSITIVE or k in DriftEstimate.NON_NEGATIVE}
+        super().__init__(seed, **others)
+        self.estimate = DriftEstimate(**estimate)
+        steering = dict(hover_wind=hover_wind, hover_band=hover_band, hover_brake=hover_brake,
+                        vane_gain=vane_gain, vane_max=vane_max)
+        for key, value in steering.items():
+            value = float(value)
+            if not math.isfinite(value) or value < 0:
+                raise ValueError(f"{key} must be finite and >= 0, got {value!r}")
+            setattr(self, key, value)
+        if self.hover_brake > 1.0 or self.vane_max > 1.0:
+            raise ValueError(f"hover_brake and vane_max must lie in [0, 1], got "
+                             f"{self.hover_brake!r} and {self.vane_max!r}")
+        self.reset(None)
+
+    def __getattr__(self, name):
+        # the estimate's figures and parameters read as the policy's (policy.wind, .min_height)
+        if name != "estimate" and "estimate" in self.__dict__:
+            return getattr(self.__dict__["estimate"], name)
+        raise AttributeError(name)
+
+    @property
+    def wind(self):
+        return self.estimate.wind
+
+    @wind.setter
+    def wind(self, value):
+        self.estimate.wind = value
+
+    def reset(self, env, repeat: int | None = None) -> None:
+        """Read the camera and task constants of ``env`` (without one: the default
+        ``TaskConfig``'s) and the decision period (``Policy.reset``); forget the episode."""
+        cfg, period = task_and_period(env, repeat)
+        self.estimate.reset(cfg, period)
+        self.hovering = False
+
     def act(self, obs, env=None) -> np.ndarray:
-        frame = np.asarray(obs)[-1]
-        hazard = frame > 1
-        h = self._update_height(frame)
-        self._turn_estimate()
-        self._sample_wind(hazard, h)
-        speed = 0.0 if self.wind is None else math.hypot(*self.wind)
-        if h >= self.min_height:
+        hazard, h = self.estimate.update(np.asarray(obs)[-1])
+        speed = self.estimate.speed
+        if h >= self.estimate.min_height:
             if speed >= self.hover_wind + self.hover_band:
                 self.hovering = True
             elif speed < self.hover_wind - self.hover_band:
                 self.hovering = False
         if self.hovering:
-            ahead, right = self.wind
+            ahead, right = self.estimate.wind
             u = float(np.clip(self.vane_gain * math.atan2(right, -ahead),
                               -self.vane_max, self.vane_max))
             diff = self.side_difference(hazard)
@@ -284,10 +358,5 @@ class DriftHeuristicPolicy(ImageHeuristicPolicy):
                                s - s * max(u, 0.0) + (1.0 - s) * max(-u, 0.0)], dtype=np.float32)
         else:
             action = super().act(obs, env)
-        self._turns.append(float(action[0] - action[1]))
-        self._symmetric.append(float(min(action)))
-        sunk = self.sink_rate(action) * self.period
-        self._lost += sunk
-        if not hazard.any():                 # no frame value to read it from: carry h on
-            self.height = max(0.0, self.height - sunk)
+        self.estimate.record(action)
         return action

@@ -65,9 +65,13 @@ class SACAgent:
         return AgentObservation(env, view)
 
     def reset(self, env=None, repeat: int | None = None) -> None:
-        """Forget the episode (``env`` and ``repeat`` are not read: the view counts)."""
+        """Forget the episode; ``env``'s task (its camera) is given to the view's wind
+        estimate, if it has one (``repeat`` is not read: the view counts)."""
         self._count = 0
         self._action = None
+        task = getattr(getattr(env, "unwrapped", env), "task", None) if env is not None else None
+        if task is not None:
+            self.view.set_task(task.config)
 
     def act(self, obs, env=None) -> np.ndarray:
         obs = np.asarray(obs)
@@ -78,6 +82,7 @@ class SACAgent:
         if self._count % self.view.action_repeat == 0:
             action, _ = self.model.predict(self.view.observation(obs), deterministic=True)
             self._action = np.clip(np.asarray(action, dtype=np.float32), 0.0, 1.0)
+            self.view.record(self._action)
         self._count += 1
         return self._action
 

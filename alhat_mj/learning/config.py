@@ -45,6 +45,10 @@ class TrainConfig:
     pool              average-pooling factor of the frames (2: 64 x 64 -> 32 x 32)
     history           earlier frames kept in front of the stack, env steps back from the latest
                       frame, increasing ((10, 30, 60, 100): 1, 3, 6, 10 s ago; () = none)
+    wind_estimate     the agent also sees its own wind estimate: two constant planes in front
+                      of its frames (``view.WindPlanes``: the drift heuristic's estimate from
+                      the ground's motion between its own frames and its own commands — a
+                      function of what a frames-only vehicle has, no wind or state is read)
     buffer_size       replay buffer transitions
     batch_size        transitions per gradient step
     learning_rate     Adam step size of actor, critics and temperature
@@ -101,6 +105,7 @@ class TrainConfig:
     action_repeat: int = 2
     pool: int = 2
     history: tuple[int, ...] = (10, 30, 60, 100)
+    wind_estimate: bool = False
     buffer_size: int = 100_000
     batch_size: int = 128
     learning_rate: float = 3e-4
@@ -276,6 +281,7 @@ _FIELD_CHECKS: dict[str, Callable] = {
     "net_arch": _integers(None),
     "drq": _boolean,
     "demo_safe_only": _boolean,
+    "wind_estimate": _boolean,
     "env": _table,
     "demo_policy": _demo_policy,
     "demo_policy_calm": _demo_policy,

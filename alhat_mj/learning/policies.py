@@ -183,7 +183,7 @@ def convert_policy(folder: str | Path) -> Path:
 #: the fields that shape the network and its input: a policy whose weights start a run
 #: (``TrainConfig.init_policy``) must have the run's values of all of them
 NETWORK_FIELDS = ("channels", "features_dim", "net_arch", "drq", "history", "pool",
-                  "action_repeat")
+                  "action_repeat", "wind_estimate")
 
 
 def init_from_policy(model, config: TrainConfig) -> dict:

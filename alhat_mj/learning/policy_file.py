@@ -57,12 +57,16 @@ def sha256(path: Path) -> str:
 
 def observation_layout(config: TrainConfig, space: gym.spaces.Box) -> dict:
     """What the network's input is: shape and dtype, the env frames it is made of (``space``),
-    the frame history, pooling and action repeat of ``view.agent_view``, and the action box."""
+    the frame history, pooling and action repeat of ``view.agent_view`` (and its wind-estimate
+    planes, where it has them), and the action box."""
     view = agent_view(config, space)
-    return dict(shape=list(view.observation_space.shape), dtype="uint8",
-                env_frames=list(space.shape), history=list(config.history), pool=config.pool,
-                action_repeat=config.action_repeat,
-                action_low=ACTION_SPACE.low.tolist(), action_high=ACTION_SPACE.high.tolist())
+    layout = dict(shape=list(view.observation_space.shape), dtype="uint8",
+                  env_frames=list(space.shape), history=list(config.history), pool=config.pool,
+                  action_repeat=config.action_repeat,
+                  action_low=ACTION_SPACE.low.tolist(), action_high=ACTION_SPACE.high.tolist())
+    if config.wind_estimate:        # only then: older policies' layouts stay what they were
+        layout["wind_estimate"] = "2 planes in front of the frames (view.WindPlanes)"
+    return layout
 
 
 def write_policy(policy, config: TrainConfig, space: gym.spaces.Box, dest: Path,

@@ -8,7 +8,12 @@ The env gives uint8 frame stacks (n_o, V, U) every 0.1 s control step (eq. 17). 
    one are put in front of the stack, oldest first (``FrameHistory``; still frames only, the
    agent's memory, not vehicle state);
 2. decides every ``action_repeat`` env steps, holding its action in between (rewards summed);
-3. sees the frames average-pooled by ``pool`` (``pool_frames``; uint8 stays uint8).
+3. sees the frames average-pooled by ``pool`` (``pool_frames``; uint8 stays uint8);
+4. with ``wind_estimate``, also sees its own wind estimate in front of the frames: two constant
+   planes (ahead, right in the heading frame) of ``baselines.drift.DriftEstimate`` — the
+   drift heuristic's estimate from the ground's motion between its own (pooled) frames and
+   its own commands, nothing else (``WindPlanes``; the view is told each decision's command
+   by ``record``).
 
 ``make_train_env`` wraps the registered env in ``AgentObservation`` (the view as a Gymnasium
 wrapper); ``agent.SACAgent`` drives the same ``AgentView`` step by step inside evaluation; and
@@ -26,8 +31,8 @@ import numpy as np
 from ..task import ENV_ID
 from ..task.config import TaskConfig
 
-__all__ = ["pool_frames", "FrameHistory", "AgentView", "agent_view", "frame_space",
-           "AgentObservation", "make_train_env"]
+__all__ = ["pool_frames", "FrameHistory", "WindPlanes", "AgentView", "agent_view",
+           "frame_space", "AgentObservation", "make_train_env"]
 
 
 def pool_frames(obs: np.ndarray, factor: int) -> np.ndarray:
@@ -64,14 +69,59 @@ class FrameHistory:
         return np.concatenate([older, obs])
 
 
+class WindPlanes:
+    """The agent's own wind estimate as two constant uint8 planes: ``DriftEstimate`` (the drift
+    heuristic's: the ground's motion between the latest frames of its decisions, its height read
+    from eq. 16's hazard values, its own commands) updated once per decision with the decision's
+    latest pooled frame, then told the command flown (``record``).  Plane values
+    ``clip(128 + SCALE w, 0, 255)`` rounded, w = (ahead, right) [m/s] in the heading frame
+    (0 before the estimate's first sample): +-7.9 m/s fit, the estimate drops samples above
+    8 m/s."""
+
+    #: plane value per m/s of estimated wind
+    SCALE = 16.0
+    PLANES = 2
+
+    def __init__(self, period: float, task=None):
+        from ..baselines.drift import DriftEstimate
+        self.period = float(period)
+        self.estimate = DriftEstimate()
+        self.task = task
+        self._fresh = False
+
+    def reset(self) -> None:
+        self.estimate.reset(self.task, self.period)
+        self._fresh = True
+
+    def push(self) -> None:
+        self._fresh = True
+
+    def planes(self, frame: np.ndarray) -> np.ndarray:
+        """(2, V, U) uint8 of the estimate after the decision's latest frame ``frame``
+        (updated once per new frame: a second call without ``push`` changes nothing)."""
+        if self._fresh:
+            self.estimate.update(frame)
+            self._fresh = False
+        wind = np.zeros(2) if self.estimate.wind is None else self.estimate.wind
+        values = np.clip(np.rint(128.0 + self.SCALE * np.asarray(wind)), 0, 255)
+        return np.broadcast_to(values.astype(np.uint8)[:, None, None],
+                               (self.PLANES, *frame.shape)).copy()
+
+    def record(self, action) -> None:
+        self.estimate.record(np.clip(np.asarray(action, dtype=float), 0.0, 1.0))
+
+
 class AgentView:
     """What the agent sees of env frame stacks from ``frame_space``: ``reset(obs)`` after each
     env reset, ``push(obs)`` after every env step, ``observation(obs)`` at a decision (the
-    memory's frames in front of ``obs``, pooled).  ``observation_space``: the agent's;
-    ``frame_space``: the env's it takes."""
+    memory's frames in front of ``obs``, pooled; with ``wind_estimate`` the two planes of
+    ``WindPlanes`` in front of those), ``record(action)`` with the command the decision flies
+    (read only by the wind estimate).  ``observation_space``: the agent's; ``frame_space``: the
+    env's it takes.  ``task``: the ``TaskConfig`` whose camera the estimate reads (None: the
+    default's; ``set_task`` changes it)."""
 
     def __init__(self, frame_space: gym.spaces.Box, history=(), pool: int = 1,
-                 action_repeat: int = 1):
+                 action_repeat: int = 1, wind_estimate: bool = False, task=None):
         c, h, w = frame_space.shape
         if h % pool or w % pool:
             raise ValueError(f"pool factor {pool} must divide the image size {h} x {w}")
@@ -79,17 +129,39 @@ class AgentView:
         self.history = FrameHistory(history)
         self.pool = int(pool)
         self.action_repeat = int(action_repeat)
+        self.wind = None
+        if wind_estimate:
+            period = (task or TaskConfig()).control_timestep * self.action_repeat
+            self.wind = WindPlanes(period, task)
+        extra = WindPlanes.PLANES if self.wind else 0
         self.observation_space = gym.spaces.Box(
-            0, 255, (c + len(self.history.lags), h // pool, w // pool), np.uint8)
+            0, 255, (extra + c + len(self.history.lags), h // pool, w // pool), np.uint8)
+
+    def set_task(self, task) -> None:
+        """The task (``TaskConfig``) of the env the view now sees."""
+        if self.wind is not None:
+            self.wind.task = task
+            self.wind.period = task.control_timestep * self.action_repeat
 
     def reset(self, obs: np.ndarray) -> None:
         self.history.reset(obs)
+        if self.wind is not None:
+            self.wind.reset()
 
     def push(self, obs: np.ndarray) -> None:
         self.history.push(obs)
+        if self.wind is not None:
+            self.wind.push()
 
     def observation(self, obs: np.ndarray) -> np.ndarray:
-        return pool_frames(self.history.observation(obs), self.pool)
+        frames = pool_frames(self.history.observation(obs), self.pool)
+        if self.wind is None:
+            return frames
+        return np.concatenate([self.wind.planes(frames[-1]), frames])
+
+    def record(self, action) -> None:
+        if self.wind is not None:
+            self.wind.record(action)
 
 
 def frame_space(env_kwargs: dict | None = None) -> gym.spaces.Box:
@@ -102,7 +174,8 @@ def agent_view(config, space: gym.spaces.Box | None = None) -> AgentView:
     """The ``AgentView`` of ``config`` (a ``TrainConfig``) on frames from ``space`` (default:
     the frames of ``config.env``)."""
     space = frame_space(config.env) if space is None else space
-    return AgentView(space, config.history, config.pool, config.action_repeat)
+    return AgentView(space, config.history, config.pool, config.action_repeat,
+                     config.wind_estimate, TaskConfig.from_kwargs(**config.env))
 
 
 class AgentObservation(gym.Wrapper):
@@ -119,6 +192,9 @@ class AgentObservation(gym.Wrapper):
 
     def reset(self, **kwargs):
         obs, info = self.env.reset(**kwargs)
+        task = getattr(self.env.unwrapped, "task", None)
+        if task is not None:
+            self.view.set_task(task.config)
         self.view.reset(obs)
         return self.view.observation(obs), info
 
@@ -133,6 +209,7 @@ class AgentObservation(gym.Wrapper):
 
     def step(self, action):
         total = 0.0
+        self.view.record(action)
         for _ in range(self.repeat):
             obs, reward, terminated, truncated, info = self.env.step(action)
             self.view.push(obs)
