@@ -126,3 +126,30 @@ def test_it_reads_the_decision_period_and_forgets_the_episode():
     policy.wind, policy.hovering = np.ones(2), True
     policy.reset(None)
     assert policy.wind is None and not policy.hovering
+
+
+def test_an_agent_view_with_wind_estimate_shows_the_heuristics_own_estimate():
+    """``TrainConfig.wind_estimate``: the two planes in front of the agent's frames hold the
+    estimate the drift heuristic steers by (the same ``DriftEstimate`` on the same pooled frames
+    and commands), to the planes' resolution of 1/16 m/s, at every decision of a windy flight."""
+    from alhat_mj.learning import TrainConfig
+    from alhat_mj.learning.view import WindPlanes, make_train_env
+
+    cfg = TrainConfig(wind_estimate=True,
+                      env=dict(observation_backend="analytic", wind=(0.0, 4.0, 0.0)))
+    env = make_train_env(cfg)
+    obs, _ = env.reset(seed=3)
+    pilot = DriftHeuristicPolicy()
+    pilot.reset(env)
+    largest = 0.0
+    for _ in range(100):
+        action = pilot.act(obs, env)
+        shown = (obs[:2, 0, 0].astype(float) - 128.0) / WindPlanes.SCALE
+        wind = np.zeros(2) if pilot.wind is None else pilot.wind
+        assert np.all(np.abs(shown - wind) <= 0.5 / WindPlanes.SCALE + 1e-9)
+        largest = max(largest, float(np.hypot(*shown)))
+        obs, _, terminated, truncated, _ = env.step(action)
+        if terminated or truncated:
+            break
+    env.close()
+    assert largest > 2.0        # it saw the 4 m/s wind (the planes are not stuck at zero)

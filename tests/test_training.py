@@ -21,9 +21,9 @@ PLAIN = dict(demo_policy="", bc_weight=0.0, history=())
 
 def _tiny(**changes) -> TrainConfig:
     """A 40-decision run of the shipped recipe on 32 x 32 frames, validated once."""
-    return TrainConfig(total_steps=40, learning_starts=20, buffer_size=200, batch_size=16,
-                       eval_every=40, eval_episodes=1, checkpoint_every=40, env=ENV,
-                       torch_threads=1, **changes)
+    return TrainConfig(**{**dict(total_steps=40, learning_starts=20, buffer_size=200,
+                                 batch_size=16, eval_every=40, eval_episodes=1,
+                                 checkpoint_every=40, env=ENV, torch_threads=1), **changes})
 
 
 @pytest.fixture(scope="module")
@@ -321,7 +321,7 @@ def _decisions_beside_training(cfg, commands, seed):
     from alhat_mj.learning import agent_for, make_train_env
 
     train_env = make_train_env(cfg)
-    plain = gym.make(ENV_ID, **ENV)
+    plain = gym.make(ENV_ID, **cfg.env)
     obs_t, _ = train_env.reset(seed=seed)
     obs, _ = plain.reset(seed=seed)
     seen = []
@@ -361,6 +361,61 @@ def test_history_run_trains_ships_and_acts_like_in_training(tmp_path):
     commands = [np.array([0.3, 0.0], np.float32)] * 12
     for shown, obs_t, _, _ in _decisions_beside_training(cfg, commands, seed=3):
         np.testing.assert_array_equal(shown, obs_t)
+
+
+def test_wind_estimate_run_trains_ships_and_acts_like_in_training(tmp_path):
+    """A run that sees its own wind estimate: two planes in front of the frames; the shipped
+    agent builds the same observation as the training env at every decision (the estimate is
+    told each decision's command in both), and in a steady 3 m/s wind the planes leave their
+    zero value (128) — the check would fail if the estimate never updated."""
+    cfg = _tiny(**{**PLAIN, "wind_estimate": True, "env": {**ENV, "wind": [0.0, 3.0, 0.0]}})
+    model = train(cfg, tmp_path / "run", progress=False)
+    assert model.observation_space.shape[0] == 2 + 4
+    policy = load_policy(ship_policy(tmp_path / "run", tmp_path / "policy"), cfg.env)
+    assert policy.view.wind is not None
+    meta = json.loads((tmp_path / "policy" / "metadata.json").read_text())
+    assert meta["config"]["wind_estimate"] is True
+    commands = [np.array([0.3 * (k % 3 == 0), 0.2], np.float32) for k in range(30)]
+    planes = []
+    for shown, obs_t, _, _ in _decisions_beside_training(cfg, commands, seed=3):
+        np.testing.assert_array_equal(shown, obs_t)
+        assert (shown[:2] == shown[:2, :1, :1]).all()          # constant planes
+        planes.append(shown[:2, 0, 0])
+    assert np.any(np.asarray(planes) != 128)
+
+
+def test_wind_estimate_reads_only_frames_and_commands():
+    """The planes are a function of the env's frames and the commands flown: a bare
+    ``AgentView`` (no env, no simulator) given the frames and commands of a windy episode
+    builds the training env's observations exactly; asking twice at one decision changes
+    nothing."""
+    from alhat_mj.learning import make_train_env
+    from alhat_mj.learning.view import AgentView
+
+    cfg = _tiny(**{**PLAIN, "wind_estimate": True, "env": {**ENV, "wind": [2.0, 2.0, 0.0]}})
+    train_env, plain = make_train_env(cfg), gym.make(ENV_ID, **cfg.env)
+    theirs, _ = train_env.reset(seed=5)
+    raw, _ = plain.reset(seed=5)
+    view = AgentView(plain.observation_space, (), cfg.pool, cfg.action_repeat, True)
+    view.reset(raw)
+    mine = view.observation(raw)
+    np.testing.assert_array_equal(mine, view.observation(raw))
+    moved = False
+    try:
+        for k in range(40):
+            np.testing.assert_array_equal(mine, theirs)
+            moved |= bool((mine[:2] != 128).any())
+            action = np.array([0.5 * (k % 4 == 1), 0.1], np.float32)
+            view.record(action)
+            for _ in range(cfg.action_repeat):
+                raw, *_ = plain.step(action)
+                view.push(raw)
+            mine = view.observation(raw)
+            theirs, *_ = train_env.step(action)
+    finally:
+        train_env.close()
+        plain.close()
+    assert moved
 
 
 # -- the configuration: defaults are the shipped recipe, recipes are overrides -------------------
@@ -403,6 +458,7 @@ def test_removed_experiments_are_refused_by_name_and_off_values_load(field, valu
         (dict(net_arch=()), "net_arch"),
         (dict(drq="yes"), "drq must be true or false"),
         (dict(demo_safe_only=1), "demo_safe_only must be true or false, got 1"),
+        (dict(wind_estimate="yes"), "wind_estimate must be true or false, got 'yes'"),
         (dict(ent_coef="warm"), "ent_coef"),
         (dict(env=[1]), "env must be a table"),
     ],
@@ -520,6 +576,7 @@ def test_fresh_run_differs_from_the_shipped_weights():
     (dict(init_policy="no/such/folder"), "init_policy 'no/such/folder'.*not a policy folder"),
     (dict(init_policy="shipped", channels=(8, 16, 16)), "init_policy 'shipped'.*channels"),
     (dict(init_policy="shipped", history=()), "init_policy 'shipped'.*history"),
+    (dict(init_policy="shipped", wind_estimate=True), "init_policy 'shipped'.*wind_estimate"),
     (dict(init_policy="shipped", env={"observation_backend": "analytic",
                                       "image_size": [32, 32]}), "init_policy 'shipped'.*layout"),
 ])

@@ -4,7 +4,9 @@ The recipe (``config.TrainConfig``: its defaults are the shipped recipe):
 
 * observation (``view``): the env's uint8 (4, 64, 64) frame stack, with the agent's memory of
   earlier frames (``history``) in front of it, average-pooled by ``pool`` (2 -> 32 x 32); each
-  decision held for ``action_repeat`` env steps; no vehicle state, as in the paper;
+  decision held for ``action_repeat`` env steps; no vehicle state, as in the paper; with
+  ``wind_estimate`` (not in the shipped recipe) also the agent's own frames-only wind estimate
+  as two constant planes (``view.WindPlanes``);
 * networks (``networks``): 3 convolutions -> LayerNorm + tanh bottleneck -> MLP heads, actor and
   critics each with their own encoder (``drq = false``) or the DrQ arrangement;
 * replay (``replay``): random-shift augmentation, n-step returns, demonstrations in a buffer of
