@@ -42,14 +42,18 @@ def test_the_shipped_policy_is_a_policy_file_and_loads_without_pickle(monkeypatc
 
 
 def test_the_shipped_policy_reproduces_its_recorded_test_episodes():
-    """The records of ``results.json`` (written from the SB3 archive before the conversion)."""
+    """The records of ``results.json`` (written from the SB3 archive before the conversion):
+    the same outcomes and lengths, touchdown points within 0.25 m.  Not to the micrometre:
+    float rounding differs between CPUs (torch's and MuJoCo's vector kernels), and a closed
+    loop of ~300 decisions amplifies it — on an AMD EPYC the 20 episodes kept every outcome and
+    length and moved touchdown points by up to 0.078 m from the machine that recorded them."""
     stored = next(r for r in json.loads((SHIPPED_POLICY / "results.json").read_text())
                   if r["policy"] == "sac")
     now = evaluate(load_policy(None), episodes=20, seed=stored["seed"], progress=False)
     for old, new in zip(stored["records"], now.to_dict()["records"]):
         assert (old["seed"], old["outcome"], old["length"]) == (
             new["seed"], new["outcome"], new["length"])
-        assert new["touchdown_position"] == pytest.approx(old["touchdown_position"], abs=1e-6)
+        assert new["touchdown_position"] == pytest.approx(old["touchdown_position"], abs=0.25)
 
 
 @pytest.mark.parametrize(
