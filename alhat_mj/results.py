@@ -115,6 +115,8 @@ def compare_recipes(recipes: dict[str, tuple[Path, dict]]) -> str:
             env = config.get("env") or {}
             dt = float(env.get("control_timestep", TaskConfig.control_timestep))
             demo += f", frames of {', '.join(f'{k * dt:g}' for k in config['history'])} s ago kept"
+        if config.get("wind_estimate"):
+            demo += ", own wind estimate seen"
         if config.get("last_action"):
             demo += ", last command seen"
         if config.get("critic_state"):

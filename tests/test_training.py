@@ -382,6 +382,40 @@ def test_wind_estimate_run_trains_ships_and_acts_like_in_training(tmp_path):
         assert (shown[:2] == shown[:2, :1, :1]).all()          # constant planes
         planes.append(shown[:2, 0, 0])
     assert np.any(np.asarray(planes) != 128)
+    # a policy with the planes cannot start a run without them (the reverse is widened)
+    from alhat_mj.learning import build_model
+    from alhat_mj.learning.policies import init_from_policy
+    from alhat_mj.learning.view import make_train_env
+    plain = _tiny(**{**PLAIN, "init_policy": str(tmp_path / "policy"), "env": cfg.env})
+    with pytest.raises(ValueError, match="init_policy.*wind_estimate True"):
+        init_from_policy(build_model(plain, make_train_env(plain)), plain)
+
+
+def test_init_policy_widens_the_shipped_network_for_the_wind_planes():
+    """``init_policy = "shipped"`` with ``wind_estimate``: the first convolutions gain zero
+    weights for the two planes, so the new network's actions are the shipped policy's whatever
+    the planes hold; a tensor of another shape is refused."""
+    import torch as th
+
+    from alhat_mj.learning import build_model
+    from alhat_mj.learning.policies import _widen_for_wind_planes, init_from_policy
+    from alhat_mj.learning.view import make_train_env
+    cfg = TrainConfig(env={"observation_backend": "analytic"}, torch_threads=1,
+                      wind_estimate=True, init_policy="shipped")
+    model = build_model(cfg, make_train_env(cfg))
+    assert init_from_policy(model, cfg)["widened"]
+    shipped = load_policy(None).model
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        frames = rng.integers(0, 256, (8, 32, 32), dtype=np.uint8)
+        planes = np.broadcast_to(rng.integers(0, 256, (2, 1, 1), dtype=np.uint8), (2, 32, 32))
+        new, _ = model.predict(np.concatenate([planes, frames]), deterministic=True)
+        old, _ = shipped.predict(frames, deterministic=True)
+        np.testing.assert_allclose(new, old, atol=1e-6)
+    first = model.policy.actor.features_extractor.convs[0].weight
+    assert first.shape[1] == 10 and th.count_nonzero(first[:, :2]) == 0 and first.requires_grad
+    with pytest.raises(ValueError, match="init_policy: w has shape"):
+        _widen_for_wind_planes({"w": th.zeros(4, 8, 3, 3)}, {"w": th.zeros(4, 11, 3, 3)})
 
 
 def test_wind_estimate_reads_only_frames_and_commands():
@@ -576,7 +610,6 @@ def test_fresh_run_differs_from_the_shipped_weights():
     (dict(init_policy="no/such/folder"), "init_policy 'no/such/folder'.*not a policy folder"),
     (dict(init_policy="shipped", channels=(8, 16, 16)), "init_policy 'shipped'.*channels"),
     (dict(init_policy="shipped", history=()), "init_policy 'shipped'.*history"),
-    (dict(init_policy="shipped", wind_estimate=True), "init_policy 'shipped'.*wind_estimate"),
     (dict(init_policy="shipped", env={"observation_backend": "analytic",
                                       "image_size": [32, 32]}), "init_policy 'shipped'.*layout"),
 ])

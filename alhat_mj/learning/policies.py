@@ -192,8 +192,11 @@ def init_from_policy(model, config: TrainConfig) -> dict:
     (fine-tuning; the temperature, optimisers and replay buffer stay fresh).  Only the
     safetensors format is read (it runs no code).  A folder that is not a policy, a hash or
     header that does not match, or a network or observation layout other than ``config``'s is
-    a ValueError naming ``init_policy``.  Returns what was loaded (folder, SHA-256, the
-    config's training recipe) for the run's state."""
+    a ValueError naming ``init_policy``.  One difference is bridged: a policy without the wind
+    planes starts a run with them (``wind_estimate``) — its first convolutions gain zero
+    weights for the two planes (``_widen_for_wind_planes``), so the new network acts exactly
+    as the saved one until training moves them.  Returns what was loaded (folder, SHA-256, the
+    config's training recipe, whether it was widened) for the run's state."""
     name = config.init_policy
     folder = SHIPPED_POLICY if name == "shipped" else Path(name)
     where = f"training parameter init_policy {name!r}"
@@ -206,8 +209,10 @@ def init_from_policy(model, config: TrainConfig) -> dict:
         saved = TrainConfig.from_dict(meta.get("config") or {}, source=f"{folder}/metadata.json")
     except (ValueError, TypeError) as exc:
         raise ValueError(f"{where}: {exc}") from None
+    widen = config.wind_estimate and not saved.wind_estimate
     differ = [f"{k} {getattr(saved, k)!r} (this run: {getattr(config, k)!r})"
-              for k in NETWORK_FIELDS if getattr(saved, k) != getattr(config, k)]
+              for k in NETWORK_FIELDS if getattr(saved, k) != getattr(config, k)
+              and not (k == "wind_estimate" and widen)]
     if differ:
         raise ValueError(f"{where}: its network differs from this run's in "
                          + ", ".join(differ))
@@ -215,6 +220,33 @@ def init_from_policy(model, config: TrainConfig) -> dict:
         policy = read_policy(folder, meta, saved, frame_space(config.env))
     except ValueError as exc:
         raise ValueError(f"{where}: {exc}") from None
-    model.policy.load_state_dict(policy.state_dict(), strict=True)
-    return dict(folder=str(folder), sha256=meta["weights"]["sha256"],
+    weights = policy.state_dict()
+    if widen:
+        weights = _widen_for_wind_planes(weights, model.policy.state_dict())
+    model.policy.load_state_dict(weights, strict=True)
+    return dict(folder=str(folder), sha256=meta["weights"]["sha256"], widened=widen,
                 trained_on=saved.env, trained_decisions=meta.get("trained_decisions"))
+
+
+def _widen_for_wind_planes(weights: dict, target: dict) -> dict:
+    """``weights`` of a network without the wind planes, shaped for ``target`` (the same network
+    with them): every tensor that takes the observation (the encoders' first convolutions,
+    (out, c, 3, 3)) gains zero weights for the planes in front of the frames
+    (``view.WindPlanes``, channels 0 and 1); every other tensor must already match."""
+    import torch as th
+
+    from .view import WindPlanes
+    planes = WindPlanes.PLANES
+    out = {}
+    for key, value in weights.items():
+        want = tuple(target[key].shape)
+        have = tuple(value.shape)
+        if have != want:
+            if not (len(have) == 4 and want[0] == have[0] and want[1] == have[1] + planes
+                    and want[2:] == have[2:]):
+                raise ValueError(f"training parameter init_policy: {key} has shape {have}, "
+                                 f"the run's {want}")
+            value = th.cat([th.zeros(want[0], planes, *want[2:], dtype=value.dtype), value],
+                           dim=1)
+        out[key] = value
+    return out
