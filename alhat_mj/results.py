@@ -35,9 +35,14 @@ def _read_curve(curve_csv: Path) -> list[dict]:
     return rows
 
 
-def plot_curve(curve_csv: Path, out: Path, others: dict[str, Path] | None = None) -> Path:
+def plot_curve(curve_csv: Path, out: Path, others: dict[str, Path] | None = None,
+               windy=()) -> Path:
     """Validation safe-landing rate (with its 95% Wilson interval) against env steps; the
-    curves ``others`` (label -> CSV) are drawn beside it, without their intervals."""
+    curves ``others`` (label -> CSV) are drawn beside it, without their intervals.  The labels
+    in ``windy`` (recipes trained and validated in wind, on other episodes) get a panel of their
+    own; each panel's legend sits below it, so that no curve is hidden."""
+    import itertools
+
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -46,19 +51,28 @@ def plot_curve(curve_csv: Path, out: Path, others: dict[str, Path] | None = None
     y = [100 * float(r["safe_landing"]) for r in rows]
     lo = [100 * float(r["safe_low"]) for r in rows]
     hi = [100 * float(r["safe_high"]) for r in rows]
-    fig, ax = plt.subplots(figsize=(7, 4))
-    ax.fill_between(x, lo, hi, alpha=0.25, label="95% Wilson interval")
-    ax.plot(x, y, "o-", label="shipped policy's run" if others else "SAC, validation seeds")
-    for label, path in (others or {}).items():
-        o = _read_curve(path)
-        ax.plot([int(r["env_steps"]) for r in o], [100 * float(r["safe_landing"]) for r in o],
-                ".--", label=label)
-    ax.set(xlabel="env steps (0.1 s each)", ylabel="safe landings [%]", ylim=(0, 100),
-           title="Training curve (validation episodes, deterministic actions)")
-    ax.grid(True, alpha=0.4)
-    ax.legend(loc="lower right", fontsize="small")
+    others = dict(others or {})
+    groups = [{k: v for k, v in others.items() if k not in windy}]
+    if any(k in windy for k in others):
+        groups.append({k: v for k, v in others.items() if k in windy})
+    fig, axes = plt.subplots(1, len(groups), figsize=(6.5 * len(groups), 5.5), squeeze=False)
+    titles = ["calm air", "trained in wind (their own validation episodes)"]
+    styles = itertools.cycle(itertools.product(".sv^", ["--", ":"]))
+    for k, (ax, group) in enumerate(zip(axes[0], groups)):
+        ax.fill_between(x, lo, hi, alpha=0.25, label="95% Wilson interval")
+        ax.plot(x, y, "o-", label="shipped policy's run" if others else "SAC, validation seeds")
+        for label, path in group.items():
+            o = _read_curve(path)
+            marker, line = next(styles)
+            ax.plot([int(r["env_steps"]) for r in o],
+                    [100 * float(r["safe_landing"]) for r in o], marker + line, label=label)
+        ax.set(xlabel="env steps (0.1 s each)", ylabel="safe landings [%]", ylim=(0, 100),
+               title=titles[k] if len(groups) > 1 else None)
+        ax.grid(True, alpha=0.4)
+        ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=3, fontsize="x-small")
+    fig.suptitle("Training curves (validation episodes, deterministic actions)")
     fig.tight_layout()
-    fig.savefig(out, dpi=90)
+    fig.savefig(out, dpi=90, bbox_inches="tight")
     plt.close(fig)
     return out
 
@@ -180,7 +194,9 @@ def run_results(policy_dir: Path | None, episodes: int = TEST.count, seed: int =
     curve = Path(policy_dir) / "curve.csv"
     if curve.is_file():
         others = recipe_curves()
-        plot_curve(curve, out / "curve.png", {name: c for name, (c, _) in others.items()})
+        plot_curve(curve, out / "curve.png", {name: c for name, (c, _) in others.items()},
+                   windy={name for name, (_, cfg) in others.items()
+                          if (cfg.get("env") or {}).get("condition", "calm") != "calm"})
         lines += [
             "",
             f"Training curve: `{_relative(out / 'curve.png')}`, data "
