@@ -17,8 +17,8 @@ from pathlib import Path
 
 from .task.seeds import TEST
 
-__all__ = ["run_results", "plot_curve", "archive_curve", "recipe_curves", "compare_recipes",
-           "render_episode", "demo", "policy_named"]
+__all__ = ["run_results", "plot_curve", "archive_curve", "recipe_curves", "trained_in_wind",
+           "compare_recipes", "render_episode", "demo", "policy_named"]
 
 BASELINE_ORDER = ("straight", "random", "vector-field", "vector-field-seen",
                   "vector-field-seen-ground", "image-heuristic", "circle-heuristic",
@@ -97,6 +97,12 @@ def recipe_curves(dest: Path = CURVES_DIR) -> dict[str, tuple[Path, dict]]:
         config = curve.with_name(f"{name}_config.json")
         found[name] = (curve, json.loads(config.read_text()) if config.is_file() else {})
     return found
+
+
+def trained_in_wind(recipes: dict[str, tuple[Path, dict]]) -> set[str]:
+    """The names of ``recipe_curves`` entries whose training env is not calm air."""
+    return {name for name, (_, cfg) in recipes.items()
+            if (cfg.get("env") or {}).get("condition", "calm") != "calm"}
 
 
 def compare_recipes(recipes: dict[str, tuple[Path, dict]]) -> str:
@@ -195,8 +201,7 @@ def run_results(policy_dir: Path | None, episodes: int = TEST.count, seed: int =
     if curve.is_file():
         others = recipe_curves()
         plot_curve(curve, out / "curve.png", {name: c for name, (c, _) in others.items()},
-                   windy={name for name, (_, cfg) in others.items()
-                          if (cfg.get("env") or {}).get("condition", "calm") != "calm"})
+                   windy=trained_in_wind(others))
         lines += [
             "",
             f"Training curve: `{_relative(out / 'curve.png')}`, data "
