@@ -654,6 +654,40 @@ def test_calm_episodes_of_a_mixture_are_flown_by_demo_policy_calm():
     env.close()
 
 
+def test_a_saved_policy_flies_demonstrations_as_it_flies_alone():
+    """``demo_policy = "shipped"``: the demonstration episode is the shipped policy's own
+    episode on that seed (it is fed every env frame through ``AgentObservation.frames``): the
+    stored actions are the ones it commands flying the plain env, decision by decision, and the
+    outcome is its evaluation's.  A policy deciding at another period is refused."""
+    from alhat_mj.learning import build_model
+    from alhat_mj.learning.demonstrations import PolicyTeacher, collect_demonstrations
+    from alhat_mj.learning.view import make_train_env
+
+    env_kwargs = {"observation_backend": "analytic"}
+    cfg = _tiny(history=(), demo_policy="shipped", demo_episodes=1, env=env_kwargs)
+    model = build_model(cfg, make_train_env(cfg))
+    buffer, outcomes, pilots = collect_demonstrations(cfg, model, progress=False)
+    assert pilots == ["shipped"]
+    agent, env = load_policy(None), gym.make(ENV_ID, **env_kwargs)
+    obs, _ = env.reset(seed=cfg.demo_seed)
+    agent.reset(env.unwrapped)
+    actions, done = [], False
+    while not done:
+        action = agent.act(obs)
+        if len(actions) == 0 or agent._count % 2 == 1:      # a decision: the model was asked
+            actions.append(action)
+        obs, _, terminated, truncated, info = env.step(action)
+        done = terminated or truncated
+    env.close()
+    stored = buffer.actions[: buffer.size(), 0]
+    np.testing.assert_allclose(stored, 2.0 * np.asarray(actions) - 1.0, atol=1e-6)
+    assert outcomes == [info["outcome"]]
+    with pytest.raises(ValueError, match="action_repeat"):
+        PolicyTeacher("shipped", cfg.replace(action_repeat=4))
+    with pytest.raises(ValueError, match="demo_policy_calm"):
+        TrainConfig(demo_policy_calm="autopilot")
+
+
 def test_demo_policy_calm_is_checked():
     with pytest.raises(ValueError, match="demo_policy_calm"):
         TrainConfig(demo_policy_calm="no-such-baseline")

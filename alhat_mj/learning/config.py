@@ -78,10 +78,11 @@ class TrainConfig:
     eval_episodes     validation episodes, seeds ``eval_seed`` ... (``task.seeds.VALIDATION``)
     eval_seed         first validation seed
     checkpoint_every  decisions between checkpoints (model, replay buffer, loop state)
-    demo_policy       baseline that flies the demonstrations ("" = none)
-    demo_policy_calm  baseline that flies the demonstration episodes drawn in calm air (no wind
-                      of any kind: e.g. the calm_fraction episodes of a windy mixture) instead
-                      of demo_policy ("" = demo_policy flies them all).  Which air an episode
+    demo_policy       what flies the demonstrations: a frames-only baseline, "shipped" (the
+                      shipped policy) or a saved policy's folder ("" = none)
+    demo_policy_calm  the same for the demonstration episodes drawn in calm air (no wind of any
+                      kind: e.g. the calm_fraction episodes of a windy mixture) instead of
+                      demo_policy ("" = demo_policy flies them all).  Which air an episode
                       drew is read from the env for this choice only: the demonstrations stay
                       data, the agent still sees frames only
     demo_episodes     demonstration episodes, seeds ``demo_seed`` ...
@@ -238,8 +239,11 @@ def _table(name, value):
 
 def _demo_policy(name, value):
     from ..baselines import BASELINES
-    if value != "" and value not in BASELINES:
-        _fail(name, value, f"one of {sorted(BASELINES)} or \"\"")
+    # a policy folder is looked for when the demonstrations are flown (as init_policy's)
+    if not isinstance(value, str) or not (value in ("", "shipped") or value in BASELINES
+                                          or "/" in value):
+        _fail(name, value, f"one of {sorted(BASELINES)}, \"shipped\", a policy folder "
+                           f"(a path with /) or \"\"")
     return value
 
 

@@ -1,9 +1,10 @@
 """Demonstrations: episodes of a baseline flown in the training env before training.
 
-A frames-only baseline (``TrainConfig.demo_policy``; in the episodes drawn in calm air
-``demo_policy_calm`` where it is set) flies ``demo_episodes`` episodes of the training env
-(seeds ``demo_seed`` ..., disjoint from the validation and test seeds,
-``alhat_mj.task.seeds``), seeing what the agent sees (``view.AgentObservation``).  Their
+A frames-only baseline or a saved policy (``TrainConfig.demo_policy``; in the episodes drawn in
+calm air ``demo_policy_calm`` where it is set; a policy is a ``PolicyTeacher``) flies
+``demo_episodes`` episodes of the training env (seeds ``demo_seed`` ..., disjoint from the
+validation and test seeds, ``alhat_mj.task.seeds``), seeing what the agent sees
+(``view.AgentObservation``; a policy teacher its every env frame, through its own view).  Their
 transitions go into an n-step buffer of their own, attached to the agent's replay buffer
 (``replay.ShiftAugmentedReplayBuffer.attach_demonstrations``).  The agent still observes the
 frames only: demonstrations are data, not an input.
@@ -17,7 +18,38 @@ from stable_baselines3.common.buffers import NStepReplayBuffer
 from ..baselines import make_baseline
 from .view import make_train_env
 
-__all__ = ["collect_demonstrations", "add_demonstrations"]
+__all__ = ["collect_demonstrations", "add_demonstrations", "PolicyTeacher"]
+
+
+class PolicyTeacher:
+    """A saved SAC policy (``policies.load_policy``) flying demonstrations in the training env:
+    it is fed every env frame of each decision (``view.AgentObservation.frames``), as in its
+    own evaluation, and decides with its own view; its action repeat must be the env's."""
+
+    def __init__(self, name: str, config):
+        from .policies import load_policy
+        self.name = name
+        self.agent = load_policy(None if name == "shipped" else name, config.env)
+        if self.agent.view.action_repeat != config.action_repeat:
+            raise ValueError(f"training parameter demo policy {name!r} decides every "
+                             f"{self.agent.view.action_repeat} env steps, the run every "
+                             f"{config.action_repeat} (action_repeat)")
+
+    def reset(self, env, repeat=None) -> None:
+        self.agent.reset(env.unwrapped)
+
+    def act(self, obs, env) -> np.ndarray:
+        for frames in env.frames:          # the held step(s), then the decision
+            action = self.agent.act(frames)
+        return action
+
+
+def _teacher(name: str, config):
+    """The baseline ``name``, or the saved policy ("shipped" or a folder) as a ``PolicyTeacher``."""
+    from ..baselines import BASELINES
+    if name in BASELINES:
+        return make_baseline(name, seed=config.demo_seed)
+    return PolicyTeacher(name, config)
 
 
 def collect_demonstrations(config, model, progress: bool = True):
@@ -29,9 +61,8 @@ def collect_demonstrations(config, model, progress: bool = True):
     outcomes list still has every episode's).  With ``config.demo_policy_calm`` that baseline
     flies the episodes whose wind field is calm (``WindField.is_calm``, read from the env
     after its reset: which teacher flies is the only thing it decides)."""
-    teacher = make_baseline(config.demo_policy, seed=config.demo_seed)
-    calm_teacher = (make_baseline(config.demo_policy_calm, seed=config.demo_seed)
-                    if config.demo_policy_calm else teacher)
+    teacher = _teacher(config.demo_policy, config)
+    calm_teacher = _teacher(config.demo_policy_calm, config) if config.demo_policy_calm else teacher
     env = make_train_env(config)
     rows, outcomes, pilots = [], [], []
     episodes = range(config.demo_episodes)

@@ -181,7 +181,9 @@ def agent_view(config, space: gym.spaces.Box | None = None) -> AgentView:
 class AgentObservation(gym.Wrapper):
     """``AgentView`` as a wrapper: a step holds the action for ``view.action_repeat`` env steps
     (summing the rewards, stopping at the episode's end), every frame goes into the view's
-    memory, and the agent observes the view of the decision's last frame.  ``repeat`` is read
+    memory, and the agent observes the view of the decision's last frame.  ``frames``: the env
+    frame stacks of the last reset or step (read by a saved policy flying demonstrations,
+    which keeps its own view of every env step).  ``repeat`` is read
     by baselines that count time in decisions (``CircleHeuristicPolicy.reset``)."""
 
     def __init__(self, env: gym.Env, view: AgentView):
@@ -196,6 +198,7 @@ class AgentObservation(gym.Wrapper):
         if task is not None:
             self.view.set_task(task.config)
         self.view.reset(obs)
+        self.frames = [obs]
         return self.view.observation(obs), info
 
     def task_random(self) -> tuple:
@@ -210,9 +213,11 @@ class AgentObservation(gym.Wrapper):
     def step(self, action):
         total = 0.0
         self.view.record(action)
+        self.frames = []
         for _ in range(self.repeat):
             obs, reward, terminated, truncated, info = self.env.step(action)
             self.view.push(obs)
+            self.frames.append(obs)
             total += reward
             if terminated or truncated:
                 break
