@@ -22,6 +22,16 @@ from .heuristics import ImageHeuristicPolicy, height_ratio
 __all__ = ["ImageMotion", "DriftEstimate", "DriftHeuristicPolicy"]
 
 
+def _finite(key: str, value, positive: bool = False) -> float:
+    """``value`` as a float, finite and >= 0 (> 0 with ``positive``), else a ValueError naming
+    ``key``."""
+    value = float(value)
+    if not math.isfinite(value) or value < 0 or (positive and value == 0):
+        raise ValueError(f"{key} must be finite and {'> 0' if positive else '>= 0'}, "
+                         f"got {value!r}")
+    return value
+
+
 class ImageMotion:
     """Displacement of the camera over the ground between two hazard masks of one V x U frame
     geometry, after undoing a known heading change.
@@ -159,11 +169,7 @@ class DriftEstimate:
         if unknown:
             raise TypeError(f"DriftEstimate: unknown argument(s) {unknown}")
         for key, default in {**self.POSITIVE, **self.NON_NEGATIVE}.items():
-            value = float(params.get(key, default))
-            if not math.isfinite(value) or value < 0 or (key in self.POSITIVE and value == 0):
-                bound = "> 0" if key in self.POSITIVE else ">= 0"
-                raise ValueError(f"{key} must be finite and {bound}, got {value!r}")
-            setattr(self, key, value)
+            setattr(self, key, _finite(key, params.get(key, default), key in self.POSITIVE))
         self.reset(None, 0.1)
 
     def reset(self, cfg, period: float) -> None:
@@ -307,10 +313,7 @@ class DriftHeuristicPolicy(ImageHeuristicPolicy):
         steering = dict(hover_wind=hover_wind, hover_band=hover_band, hover_brake=hover_brake,
                         vane_gain=vane_gain, vane_max=vane_max)
         for key, value in steering.items():
-            value = float(value)
-            if not math.isfinite(value) or value < 0:
-                raise ValueError(f"{key} must be finite and >= 0, got {value!r}")
-            setattr(self, key, value)
+            setattr(self, key, _finite(key, value))
         if self.hover_brake > 1.0 or self.vane_max > 1.0:
             raise ValueError(f"hover_brake and vane_max must lie in [0, 1], got "
                              f"{self.hover_brake!r} and {self.vane_max!r}")

@@ -14,6 +14,7 @@ import gymnasium as gym
 import numpy as np
 import torch as th
 
+from ..baselines.base import unwrapped
 from .networks import policy_class, policy_kwargs
 from .replay import ShiftAugmentedReplayBuffer, buffer_kwargs
 from .view import AgentView, agent_view
@@ -69,7 +70,7 @@ class SACAgent:
         estimate, if it has one (``repeat`` is not read: the view counts)."""
         self._count = 0
         self._action = None
-        task = getattr(getattr(env, "unwrapped", env), "task", None) if env is not None else None
+        task = getattr(unwrapped(env), "task", None)
         if task is not None:
             self.view.set_task(task.config)
 

@@ -26,12 +26,12 @@ class PolicyTeacher:
     it is fed every env frame of each decision (``view.AgentObservation.frames``), as in its
     own evaluation, and decides with its own view; its action repeat must be the env's."""
 
-    def __init__(self, name: str, config):
+    def __init__(self, name: str, config, field: str = "demo_policy"):
         from .policies import load_policy
         self.name = name
         self.agent = load_policy(None if name == "shipped" else name, config.env)
         if self.agent.view.action_repeat != config.action_repeat:
-            raise ValueError(f"training parameter demo policy {name!r} decides every "
+            raise ValueError(f"training parameter {field} {name!r} decides every "
                              f"{self.agent.view.action_repeat} env steps, the run every "
                              f"{config.action_repeat} (action_repeat)")
 
@@ -44,12 +44,14 @@ class PolicyTeacher:
         return action
 
 
-def _teacher(name: str, config):
-    """The baseline ``name``, or the saved policy ("shipped" or a folder) as a ``PolicyTeacher``."""
+def _teacher(field: str, config):
+    """The teacher the ``config`` field ``field`` names: a baseline, or a saved policy
+    ("shipped" or a folder) as a ``PolicyTeacher``."""
     from ..baselines import BASELINES
+    name = getattr(config, field)
     if name in BASELINES:
         return make_baseline(name, seed=config.demo_seed)
-    return PolicyTeacher(name, config)
+    return PolicyTeacher(name, config, field)
 
 
 def collect_demonstrations(config, model, progress: bool = True):
@@ -61,8 +63,8 @@ def collect_demonstrations(config, model, progress: bool = True):
     outcomes list still has every episode's).  With ``config.demo_policy_calm`` that baseline
     flies the episodes whose wind field is calm (``WindField.is_calm``, read from the env
     after its reset: which teacher flies is the only thing it decides)."""
-    teacher = _teacher(config.demo_policy, config)
-    calm_teacher = _teacher(config.demo_policy_calm, config) if config.demo_policy_calm else teacher
+    teacher = _teacher("demo_policy", config)
+    calm_teacher = _teacher("demo_policy_calm", config) if config.demo_policy_calm else teacher
     env = make_train_env(config)
     rows, outcomes, pilots = [], [], []
     episodes = range(config.demo_episodes)

@@ -82,15 +82,17 @@ class WindPlanes:
     SCALE = 16.0
     PLANES = 2
 
-    def __init__(self, period: float, task=None):
+    def __init__(self, action_repeat: int, task=None):
         from ..baselines.drift import DriftEstimate
-        self.period = float(period)
+        self.action_repeat = int(action_repeat)
         self.estimate = DriftEstimate()
         self.task = task
         self._fresh = False
 
     def reset(self) -> None:
-        self.estimate.reset(self.task, self.period)
+        """Forget the episode; the decision period is ``task``'s control step x the repeat."""
+        task = self.task or TaskConfig()
+        self.estimate.reset(task, task.control_timestep * self.action_repeat)
         self._fresh = True
 
     def push(self) -> None:
@@ -131,8 +133,7 @@ class AgentView:
         self.action_repeat = int(action_repeat)
         self.wind = None
         if wind_estimate:
-            period = (task or TaskConfig()).control_timestep * self.action_repeat
-            self.wind = WindPlanes(period, task)
+            self.wind = WindPlanes(self.action_repeat, task)
         extra = WindPlanes.PLANES if self.wind else 0
         self.observation_space = gym.spaces.Box(
             0, 255, (extra + c + len(self.history.lags), h // pool, w // pool), np.uint8)
@@ -141,7 +142,6 @@ class AgentView:
         """The task (``TaskConfig``) of the env the view now sees."""
         if self.wind is not None:
             self.wind.task = task
-            self.wind.period = task.control_timestep * self.action_repeat
 
     def reset(self, obs: np.ndarray) -> None:
         self.history.reset(obs)
@@ -174,8 +174,9 @@ def agent_view(config, space: gym.spaces.Box | None = None) -> AgentView:
     """The ``AgentView`` of ``config`` (a ``TrainConfig``) on frames from ``space`` (default:
     the frames of ``config.env``)."""
     space = frame_space(config.env) if space is None else space
+    task = TaskConfig.from_kwargs(**config.env) if config.wind_estimate else None
     return AgentView(space, config.history, config.pool, config.action_repeat,
-                     config.wind_estimate, TaskConfig.from_kwargs(**config.env))
+                     config.wind_estimate, task)
 
 
 class AgentObservation(gym.Wrapper):
