@@ -65,6 +65,11 @@ class SACAgent:
                              f"{tuple(view.frame_space.shape)}")
         return AgentObservation(env, view)
 
+    @property
+    def action_repeat(self) -> int:
+        """Env steps each decision holds."""
+        return self.view.action_repeat
+
     def reset(self, env=None, repeat: int | None = None) -> None:
         """Forget the episode; ``env``'s task (its camera) is given to the view's wind
         estimate, if it has one (``repeat`` is not read: the view counts)."""
@@ -75,17 +80,33 @@ class SACAgent:
             self.view.set_task(task.config)
 
     def act(self, obs, env=None) -> np.ndarray:
+        if self.observe(obs):
+            self.fly(self.decide(obs))
+        return self._action
+
+    def observe(self, obs) -> bool:
+        """Take an env step's frame stack into the view; True where a decision is due (``act``
+        is ``observe``, then ``fly(decide(obs))`` where due; a ``gated.GatedAgent`` calls the
+        three itself, so that its agents' views all record the command actually flown)."""
         obs = np.asarray(obs)
         if self._count == 0:
             self.view.reset(obs)
         else:
             self.view.push(obs)
-        if self._count % self.view.action_repeat == 0:
-            action, _ = self.model.predict(self.view.observation(obs), deterministic=True)
-            self._action = np.clip(np.asarray(action, dtype=np.float32), 0.0, 1.0)
-            self.view.record(self._action)
+        due = self._count % self.view.action_repeat == 0
         self._count += 1
-        return self._action
+        return due
+
+    def decide(self, obs) -> np.ndarray:
+        """The network's brakes in [0, 1]^2 for the view of the latest frame stack ``obs``."""
+        action, _ = self.model.predict(self.view.observation(np.asarray(obs)),
+                                       deterministic=True)
+        return np.clip(np.asarray(action, dtype=np.float32), 0.0, 1.0)
+
+    def fly(self, action) -> None:
+        """Hold ``action`` until the next decision and tell the view it was flown."""
+        self._action = np.asarray(action, dtype=np.float32)
+        self.view.record(self._action)
 
 
 def agent_for(model, config, name: str = "sac", space: gym.spaces.Box | None = None) -> SACAgent:

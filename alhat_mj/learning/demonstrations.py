@@ -30,9 +30,9 @@ class PolicyTeacher:
         from .policies import load_policy
         self.name = name
         self.agent = load_policy(None if name == "shipped" else name, config.env)
-        if self.agent.view.action_repeat != config.action_repeat:
+        if self.agent.action_repeat != config.action_repeat:
             raise ValueError(f"training parameter {field} {name!r} decides every "
-                             f"{self.agent.view.action_repeat} env steps, the run every "
+                             f"{self.agent.action_repeat} env steps, the run every "
                              f"{config.action_repeat} (action_repeat)")
 
     def reset(self, env, repeat=None) -> None:

@@ -25,6 +25,7 @@ from ..baselines import BASELINES, make_baseline
 from ..resources import POLICIES
 from .agent import agent_for, load_model, resolve_device
 from .config import TrainConfig
+from .gated import is_gated, load_gated
 from .policy_file import WEIGHTS_FILE, read_policy, write_policy
 from .view import agent_view, frame_space
 
@@ -55,6 +56,8 @@ def load_policy(name_or_path: str | Path | None = None, env_kwargs: dict | None 
     """
     if name_or_path is not None and str(name_or_path) in BASELINES:
         return make_baseline(str(name_or_path), seed=seed)
+    if name_or_path is not None and is_gated(name_or_path):
+        return load_gated(name_or_path, env_kwargs, device)
     model_file, folder, meta = _locate(name_or_path)
     try:
         config = TrainConfig.from_dict(meta.get("config") or {}, source=f"policy {folder}")

@@ -1,0 +1,143 @@
+"""A gain-scheduled policy: two trained frames-only agents and a frames-only switch between them.
+
+``GatedAgent`` flies its ``calm`` agent until its own wind estimate first reaches ``threshold``
+[m/s], then its ``windy`` agent for the rest of the episode (the switch latches: a windy agent
+that has begun to hover into the wind is not handed back mid-plan).  The estimate is
+``baselines.drift.DriftEstimate`` — the drift heuristic's, read from the ground's motion between
+the latest (pooled) frames of its decisions and the commands flown — the same estimate that a
+``TrainConfig.wind_estimate`` agent sees as its two extra planes, so nothing but the frames and
+the vehicle's own commands reaches the switch: the gated policy is frames-only like its agents.
+Both agents are fed every env frame and told every command flown, whichever of them chose it,
+so the one switched to sees exactly the history it would have had flying alone.
+
+This is gain scheduling on the estimated wind, the classical guidance answer to an operating
+point that changes (here: calm air, where the shipped policy is best, and wind, where a student
+shown its wind estimate is best; ``training/EXPERIMENTS.md``, sessions 14-15).
+
+A gated policy is a folder holding ``gated.json``::
+
+    {"calm": "../sac_default", "windy": "windy", "threshold": 1.0}
+
+(``calm``, ``windy``: policy folders or run models as ``policies.load_policy`` takes them,
+relative to the folder; ``threshold``: the switching wind speed [m/s], finite and >= 0;
+optional ``name``).  ``policies.load_policy`` loads it like any other policy.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from ..baselines.base import unwrapped
+from ..baselines.drift import DriftEstimate
+from .view import pool_frames
+
+__all__ = ["GATE_FILE", "GatedAgent", "load_gated", "is_gated"]
+
+#: the file that makes a folder a gated policy
+GATE_FILE = "gated.json"
+
+
+class GatedAgent:
+    """``calm`` until the wind estimate first reaches ``threshold`` [m/s], then ``windy``
+    (module docstring).  Both are ``agent.SACAgent``s deciding every ``action_repeat`` env
+    steps on frames of the same shape.  After an episode, ``switched_at`` is the decision
+    index at which it switched (None: it flew ``calm`` throughout)."""
+
+    def __init__(self, calm, windy, threshold: float, name: str = "gated"):
+        value = threshold
+        try:
+            threshold = float(threshold)
+        except (TypeError, ValueError):
+            threshold = math.nan
+        if not math.isfinite(threshold) or threshold < 0:
+            raise ValueError(f"gated policy: threshold must be a finite wind speed >= 0 m/s, "
+                             f"got {value!r}")
+        for field, agent in (("calm", calm), ("windy", windy)):
+            if not hasattr(agent, "decide"):
+                raise ValueError(f"gated policy: {field} must be a trained SAC policy, got "
+                                 f"{getattr(agent, 'name', agent)!r}")
+        if calm.action_repeat != windy.action_repeat:
+            raise ValueError(f"gated policy: calm decides every {calm.action_repeat} env steps, "
+                             f"windy every {windy.action_repeat} (action_repeat must match)")
+        if calm.view.frame_space.shape != windy.view.frame_space.shape:
+            raise ValueError(f"gated policy: calm takes frames {calm.view.frame_space.shape}, "
+                             f"windy {windy.view.frame_space.shape}")
+        self.calm, self.windy = calm, windy
+        self.threshold = threshold
+        self.name = name
+        self.pool = windy.view.pool
+        self.estimate = DriftEstimate()
+        self.switched_at: int | None = None
+        self._decisions = 0
+        self._action = None
+
+    @property
+    def action_repeat(self) -> int:
+        return self.calm.action_repeat
+
+    def reset(self, env=None, repeat: int | None = None) -> None:
+        """Forget the episode (``env``: its task's camera and control step are the estimate's)."""
+        self.calm.reset(env)
+        self.windy.reset(env)
+        task = getattr(unwrapped(env), "task", None)
+        cfg = None if task is None else task.config
+        step = 0.1 if cfg is None else cfg.control_timestep
+        self.estimate.reset(cfg, step * self.action_repeat)
+        self.switched_at = None
+        self._decisions = 0
+
+    def act(self, obs, env=None) -> np.ndarray:
+        obs = np.asarray(obs)
+        due = [agent.observe(obs) for agent in (self.calm, self.windy)][0]
+        if due:
+            self.estimate.update(pool_frames(obs[-1:], self.pool)[0])
+            if self.switched_at is None and self.estimate.speed >= self.threshold:
+                self.switched_at = self._decisions
+            expert, idle = ((self.calm, self.windy) if self.switched_at is None
+                            else (self.windy, self.calm))
+            idle.view.observation(obs)      # its view's wind estimate takes the frame too
+            self._action = expert.decide(obs)
+            for agent in (self.calm, self.windy):
+                agent.fly(self._action)
+            self.estimate.record(self._action)
+            self._decisions += 1
+        return self._action
+
+
+def is_gated(folder) -> bool:
+    """Whether ``folder`` is a gated policy's folder (it holds ``gated.json``)."""
+    return (Path(folder) / GATE_FILE).is_file()
+
+
+def load_gated(folder, env_kwargs: dict | None = None, device: str = "cpu") -> GatedAgent:
+    """The ``GatedAgent`` of the gated policy folder ``folder`` (module docstring) for the env
+    of task parameters ``env_kwargs``; a bad ``gated.json`` is a ``PolicyLoadError`` naming
+    the field."""
+    from .policies import PolicyLoadError, load_policy
+    folder = Path(folder)
+    try:
+        spec = json.loads((folder / GATE_FILE).read_text())
+    except (OSError, ValueError) as exc:
+        raise PolicyLoadError(f"policy {folder}: {GATE_FILE} is unreadable ({exc})") from None
+    if not isinstance(spec, dict):
+        raise PolicyLoadError(f"policy {folder}: {GATE_FILE} must hold an object")
+    unknown = sorted(set(spec) - {"calm", "windy", "threshold", "name"})
+    missing = sorted({"calm", "windy", "threshold"} - set(spec))
+    if unknown or missing:
+        raise PolicyLoadError(f"policy {folder}: {GATE_FILE} has unknown field(s) {unknown} / "
+                              f"lacks {missing} (fields: calm, windy, threshold, name)")
+    agents = {}
+    for field in ("calm", "windy"):
+        path = folder / str(spec[field])
+        if is_gated(path):
+            raise PolicyLoadError(f"policy {folder}: {field} {spec[field]!r} is itself gated")
+        agents[field] = load_policy(path, env_kwargs, device=device)
+    try:
+        return GatedAgent(agents["calm"], agents["windy"], spec["threshold"],
+                          name=str(spec.get("name", folder.name)))
+    except (ValueError, TypeError) as exc:
+        raise PolicyLoadError(f"policy {folder}: {exc}") from None
