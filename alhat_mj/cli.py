@@ -309,7 +309,9 @@ def _add_policy_commands(sub) -> None:
                         "honest statistics")
     ev.add_argument("--policy", default=None, metavar="NAME_OR_PATH",
                     help=f"a baseline ({', '.join(BASELINES)}), a shipped policy folder "
-                         "(policy.safetensors + metadata.json), or a training run's folder (its "
+                         "(policy.safetensors + metadata.json), a gated policy's folder "
+                         "(gated.json: two policies and the wind speed that switches them), "
+                         "or a training run's folder (its "
                          "best model) / one of its model_N.zip — SB3 archives are pickled: "
                          "only your own (default: the shipped policy)")
     ev.add_argument("--episodes", type=int, default=100, help="episodes (default 100)")

@@ -104,6 +104,9 @@ class EpisodeRecord:
     #: the episode's mean wind at the reference height [m/s] and its direction [deg]
     wind_speed: float | None = None
     wind_direction: float | None = None
+    #: a gated policy's decision at which it switched to its windy agent (``learning.gated``;
+    #: None: it flew its calm agent throughout, or the policy is not gated)
+    switched_at: int | None = None
 
 
 @dataclass
@@ -237,16 +240,8 @@ def evaluate(policy, episodes: int = 20, seed: int = 0, env=None, env_kwargs: di
                 steps += 1
                 if terminated or truncated:
                     break
-            outcome = info.get("outcome") or "time_limit"
-            td = info.get("touchdown_position")
-            cl = info.get("touchdown_clearance")
-            result.records.append(EpisodeRecord(
-                seed=seed + i, outcome=str(outcome),
-                touchdown_position=None if td is None else (float(td[0]), float(td[1])),
-                touchdown_clearance=None if cl is None else float(cl),
-                episode_return=total, length=steps,
-                clipped_actions=int(info.get("clipped_actions", 0)),
-                wind_speed=info.get("wind_speed"), wind_direction=info.get("wind_direction")))
+            result.records.append(_record(seed + i, info, total, steps,
+                                          getattr(policy, "switched_at", None)))
             if bar is not None:
                 bar.update(1)
                 bar.set_postfix(safe=f"{result.rate('safe_landing'):.2f}")
@@ -256,6 +251,19 @@ def evaluate(policy, episodes: int = 20, seed: int = 0, env=None, env_kwargs: di
         if own:
             env.close()
     return result
+
+
+def _record(seed: int, info: dict, total: float, steps: int, switched_at) -> EpisodeRecord:
+    """The ``EpisodeRecord`` of an episode that ended with the env's ``info``."""
+    td = info.get("touchdown_position")
+    cl = info.get("touchdown_clearance")
+    return EpisodeRecord(
+        seed=seed, outcome=str(info.get("outcome") or "time_limit"),
+        touchdown_position=None if td is None else (float(td[0]), float(td[1])),
+        touchdown_clearance=None if cl is None else float(cl),
+        episode_return=total, length=steps, clipped_actions=int(info.get("clipped_actions", 0)),
+        wind_speed=info.get("wind_speed"), wind_direction=info.get("wind_direction"),
+        switched_at=None if switched_at is None else int(switched_at))
 
 
 def _pct(x: float) -> str:

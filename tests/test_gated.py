@@ -1,0 +1,142 @@
+"""The gated policy (``learning.gated``): the calm agent until the frames-only wind estimate
+reaches the threshold, then the windy agent; loading a ``gated.json`` folder and its errors."""
+
+import json
+
+import numpy as np
+import pytest
+
+from alhat_mj.cli import main
+from alhat_mj.evaluation import evaluate
+from alhat_mj.learning import TrainConfig, train
+from alhat_mj.learning.gated import GatedAgent
+from alhat_mj.learning.policies import PolicyLoadError, load_policy, ship_policy
+
+ENV = {"observation_backend": "analytic", "image_size": [32, 32]}
+WINDY = {**ENV, "wind": [0.0, 3.0, 0.0]}
+
+
+@pytest.fixture(scope="module")
+def agents(tmp_path_factory):
+    """Two tiny shipped policies on 32 x 32 frames: a plain one and one that sees its own wind
+    estimate (the gated policy's usual pair)."""
+    root = tmp_path_factory.mktemp("gated")
+    folders = {}
+    for name, extra in (("calm", {}), ("windy", {"wind_estimate": True})):
+        cfg = TrainConfig(total_steps=40, learning_starts=20, buffer_size=200, batch_size=16,
+                          eval_every=40, eval_episodes=1, checkpoint_every=40, env=ENV,
+                          torch_threads=1, demo_policy="", bc_weight=0.0, history=(),
+                          seed=len(folders), **extra)
+        train(cfg, root / f"run_{name}", progress=False)
+        folders[name] = ship_policy(root / f"run_{name}", root / name)
+    return root, folders
+
+
+def _gate(root, threshold, **extra):
+    folder = root / f"gate_{threshold}"
+    folder.mkdir(exist_ok=True)
+    spec = {"calm": "../calm", "windy": "../windy", "threshold": threshold, **extra}
+    (folder / "gated.json").write_text(json.dumps(spec))
+    return folder
+
+
+def _records(policy, seed=7, env_kwargs=WINDY):
+    return [(r.outcome, r.length, r.episode_return, r.touchdown_position)
+            for r in evaluate(policy, episodes=1, seed=seed, env_kwargs=env_kwargs,
+                              progress=False).records]
+
+
+def test_a_gate_never_reached_is_the_calm_agent_and_zero_is_the_windy_one(agents):
+    """Threshold above any estimate: the calm agent's own episode; threshold 0: the windy
+    agent's own episode from the first decision (its view saw the same frames and commands)."""
+    root, folders = agents
+    calm, windy = load_policy(folders["calm"], WINDY), load_policy(folders["windy"], WINDY)
+    high = load_policy(_gate(root, 1e6), WINDY)
+    assert isinstance(high, GatedAgent) and high.name == "gate_1000000.0"
+    assert _records(high) == _records(calm)
+    assert high.switched_at is None
+    zero = load_policy(_gate(root, 0.0), WINDY)
+    assert _records(zero) == _records(windy)
+    assert zero.switched_at == 0
+    # the evaluation records say when a gated policy switched
+    assert [r.switched_at for r in evaluate(zero, 2, seed=7, env_kwargs=WINDY).records] == [0, 0]
+    assert evaluate(high, 1, seed=7, env_kwargs=WINDY).records[0].switched_at is None
+
+
+def _commands(policy, seed=7, env_kwargs=WINDY):
+    """The commands ``policy`` flies at its decisions in one episode of the plain env."""
+    import gymnasium as gym
+
+    from alhat_mj import ENV_ID
+    env = gym.make(ENV_ID, **env_kwargs)
+    obs, _ = env.reset(seed=seed)
+    policy.reset(env.unwrapped)
+    commands, done, k = [], False, 0
+    while not done:
+        action = policy.act(obs)
+        if k % policy.action_repeat == 0:
+            commands.append(np.array(action))
+        obs, _, terminated, truncated, _ = env.step(action)
+        done, k = terminated or truncated, k + 1
+    env.close()
+    return np.asarray(commands)
+
+
+def test_the_gate_switches_once_on_the_frames_only_estimate(agents):
+    """In a steady 3 m/s wind the estimate rises from zero and the gate switches once, after
+    the first decision: until then the commands are the calm agent's own, from then on the
+    windy agent's; the switch reads the same estimate as the windy agent's planes (both fed
+    only the frames and the commands flown)."""
+    root, folders = agents
+    gate = load_policy(_gate(root, 0.5), WINDY)
+    flown = _commands(gate)
+    k = gate.switched_at
+    assert k is not None and 0 < k < len(flown)
+    assert gate.estimate.speed >= 0.5
+    np.testing.assert_array_equal(gate.estimate.wind, gate.windy.view.wind.estimate.wind)
+    calm = _commands(load_policy(folders["calm"], WINDY))
+    np.testing.assert_array_equal(flown[:k], calm[:k])
+    assert not np.array_equal(flown[k:k + 5], calm[k:k + 5])
+
+
+@pytest.mark.parametrize("spec, match", [
+    ({"threshold": -1.0}, "threshold must be a finite wind speed >= 0 m/s, got -1.0"),
+    ({"threshold": "fast"}, "threshold must be a finite wind speed >= 0 m/s, got 'fast'"),
+    ({"threshold": float("nan")}, "threshold must be a finite"),
+    ({"speed": 1.0}, r"unknown field\(s\) \['speed'\]"),
+    ({"threshold": None, "windy": "../nowhere"}, "nowhere"),
+])
+def test_bad_gates_are_refused_naming_the_field(agents, spec, match):
+    root, _ = agents
+    folder = root / "bad"
+    folder.mkdir(exist_ok=True)
+    full = {"calm": "../calm", "windy": "../windy", "threshold": 1.0, **spec}
+    if full["threshold"] is None:
+        full["threshold"] = 1.0
+    (folder / "gated.json").write_text(json.dumps(full))
+    with pytest.raises(PolicyLoadError, match=match):
+        load_policy(folder, ENV)
+
+
+def test_a_gate_must_pair_two_agents_of_one_kind(agents, tmp_path):
+    root, folders = agents
+    (tmp_path / "gated.json").write_text(json.dumps(
+        {"calm": str(_gate(root, 1.0)), "windy": str(folders["windy"]), "threshold": 1.0}))
+    with pytest.raises(PolicyLoadError, match="calm .* is itself gated"):
+        load_policy(tmp_path, ENV)
+    calm, windy = load_policy(folders["calm"], ENV), load_policy(folders["windy"], ENV)
+    with pytest.raises(ValueError, match="windy must be a trained SAC policy"):
+        GatedAgent(calm, load_policy("straight"), 1.0)
+    windy.view.action_repeat = 4
+    with pytest.raises(ValueError, match="action_repeat must match"):
+        GatedAgent(calm, windy, 1.0)
+
+
+def test_alhat_evaluate_takes_a_gated_folder(agents, tmp_path, capsys):
+    root, _ = agents
+    out = tmp_path / "gate.json"
+    assert main(["evaluate", "--policy", str(_gate(root, 1.0)), "--episodes", "1", "--seed", "3",
+                 "--backend", "analytic", "--set", "image_size=[32,32]", "--condition", "windy",
+                 "--json", str(out), "--no-progress"]) == 0
+    saved = json.loads(out.read_text())
+    assert saved["episodes"] == 1 and saved["policy"] == "gate_1.0"
