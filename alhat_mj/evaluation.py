@@ -104,9 +104,9 @@ class EpisodeRecord:
     #: the episode's mean wind at the reference height [m/s] and its direction [deg]
     wind_speed: float | None = None
     wind_direction: float | None = None
-    #: a gated policy's decision at which it switched to its windy agent (``learning.gated``;
-    #: None: it flew its calm agent throughout, or the policy is not gated)
-    switched_at: int | None = None
+    #: what the policy reports of the episode (its ``episode_info()``, e.g. a gated policy's
+    #: switch, ``learning.gated``); None for policies that report nothing
+    policy_info: dict | None = None
 
 
 @dataclass
@@ -240,8 +240,9 @@ def evaluate(policy, episodes: int = 20, seed: int = 0, env=None, env_kwargs: di
                 steps += 1
                 if terminated or truncated:
                     break
+            report = getattr(policy, "episode_info", None)
             result.records.append(_record(seed + i, info, total, steps,
-                                          getattr(policy, "switched_at", None)))
+                                          None if report is None else report()))
             if bar is not None:
                 bar.update(1)
                 bar.set_postfix(safe=f"{result.rate('safe_landing'):.2f}")
@@ -253,7 +254,7 @@ def evaluate(policy, episodes: int = 20, seed: int = 0, env=None, env_kwargs: di
     return result
 
 
-def _record(seed: int, info: dict, total: float, steps: int, switched_at) -> EpisodeRecord:
+def _record(seed: int, info: dict, total: float, steps: int, policy_info) -> EpisodeRecord:
     """The ``EpisodeRecord`` of an episode that ended with the env's ``info``."""
     td = info.get("touchdown_position")
     cl = info.get("touchdown_clearance")
@@ -263,7 +264,7 @@ def _record(seed: int, info: dict, total: float, steps: int, switched_at) -> Epi
         touchdown_clearance=None if cl is None else float(cl),
         episode_return=total, length=steps, clipped_actions=int(info.get("clipped_actions", 0)),
         wind_speed=info.get("wind_speed"), wind_direction=info.get("wind_direction"),
-        switched_at=None if switched_at is None else int(switched_at))
+        policy_info=policy_info)
 
 
 def _pct(x: float) -> str:

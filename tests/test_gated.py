@@ -59,8 +59,10 @@ def test_a_gate_never_reached_is_the_calm_agent_and_zero_is_the_windy_one(agents
     assert _records(zero) == _records(windy)
     assert zero.switched_at == 0
     # the evaluation records say when a gated policy switched
-    assert [r.switched_at for r in evaluate(zero, 2, seed=7, env_kwargs=WINDY).records] == [0, 0]
-    assert evaluate(high, 1, seed=7, env_kwargs=WINDY).records[0].switched_at is None
+    info = [r.policy_info for r in evaluate(zero, 2, seed=7, env_kwargs=WINDY).records]
+    assert [i["switched_at"] for i in info] == [0, 0] and all(i["peak_estimate"] > 0 for i in info)
+    assert evaluate(high, 1, seed=7, env_kwargs=WINDY).records[0].policy_info["switched_at"] is None
+    assert evaluate(calm, 1, seed=7, env_kwargs=WINDY).records[0].policy_info is None
 
 
 def _commands(policy, seed=7, env_kwargs=WINDY):

@@ -45,7 +45,8 @@ class GatedAgent:
     """``calm`` until the wind estimate first reaches ``threshold`` [m/s], then ``windy``
     (module docstring).  Both are ``agent.SACAgent``s deciding every ``action_repeat`` env
     steps on frames of the same shape.  After an episode, ``switched_at`` is the decision
-    index at which it switched (None: it flew ``calm`` throughout)."""
+    index at which it switched (None: it flew ``calm`` throughout) and ``peak`` the highest
+    estimated wind speed [m/s] of the episode (``episode_info`` reports both)."""
 
     def __init__(self, calm, windy, threshold: float, name: str = "gated"):
         value = threshold
@@ -72,6 +73,7 @@ class GatedAgent:
         self.pool = windy.view.pool
         self.estimate = DriftEstimate()
         self.switched_at: int | None = None
+        self.peak = 0.0
         self._decisions = 0
         self._action = None
 
@@ -88,6 +90,7 @@ class GatedAgent:
         step = 0.1 if cfg is None else cfg.control_timestep
         self.estimate.reset(cfg, step * self.action_repeat)
         self.switched_at = None
+        self.peak = 0.0
         self._decisions = 0
 
     def act(self, obs, env=None) -> np.ndarray:
@@ -95,6 +98,7 @@ class GatedAgent:
         due = [agent.observe(obs) for agent in (self.calm, self.windy)][0]
         if due:
             self.estimate.update(pool_frames(obs[-1:], self.pool)[0])
+            self.peak = max(self.peak, self.estimate.speed)
             if self.switched_at is None and self.estimate.speed >= self.threshold:
                 self.switched_at = self._decisions
             expert, idle = ((self.calm, self.windy) if self.switched_at is None
@@ -106,6 +110,11 @@ class GatedAgent:
             self.estimate.record(self._action)
             self._decisions += 1
         return self._action
+
+
+    def episode_info(self) -> dict:
+        """The episode's switch (decision index or None) and peak wind estimate [m/s]."""
+        return {"switched_at": self.switched_at, "peak_estimate": round(self.peak, 4)}
 
 
 def is_gated(folder) -> bool:
