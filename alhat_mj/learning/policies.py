@@ -153,7 +153,8 @@ def run_metadata(run: str | Path, which: str = "best_model.zip",
                 validation=validation,
                 trained_decisions=state.get("num_timesteps"), wall_s=state.get("wall_s"),
                 peak_rss_mb=state.get("peak_rss_mb"), recipe=recipe,
-                demonstrations=state.get("demonstrations"), resumed=state.get("resumed", []))
+                demonstrations=state.get("demonstrations"), resumed=state.get("resumed", []),
+                init_policy=state.get("init_policy"))
 
 
 def ship_policy(run: str | Path, dest: str | Path = SHIPPED_POLICY,
