@@ -231,7 +231,7 @@ def training_bench(decisions: int = 400, gradient_steps: int = 60,
                    config_path: str | None = None) -> dict:
     """A recipe's gradient steps per second and env steps per second while training
     (decisions after the warm-up, each with its share of gradient steps), one process.
-    ``config_path``: a TOML recipe; None: the shipped recipe (the ``TrainConfig`` defaults)."""
+    ``config_path``: a TOML recipe; None: the base recipe (the ``TrainConfig`` defaults)."""
     from pathlib import Path
 
     from .learning import TrainConfig, build_model, make_train_env

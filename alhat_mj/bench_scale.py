@@ -67,7 +67,7 @@ def evaluation_bench(episodes: int = 48, workers: int = 2) -> dict:
 
 def collection_bench(steps: int = 300, n_envs=(1, 2),
                      backends=("analytic", "camera")) -> dict:
-    """Transitions per second of the shipped recipe's training env for each ``n_envs`` and
+    """Transitions per second of the base recipe's training env for each ``n_envs`` and
     observation backend (``steps`` vector steps of random brakes after a reset; process
     start-up excluded)."""
     import numpy as np
@@ -143,7 +143,7 @@ def format_scale(result: dict) -> list[str]:
                       f"{e['ray_records_identical']})"]
     if "collection" in result:
         c = result["collection"]
-        lines.append("training-env collection (shipped recipe's env, random brakes)")
+        lines.append("training-env collection (base recipe's env, random brakes)")
         for backend, rates in c["transitions_per_s"].items():
             for n, rate in rates.items():
                 lines.append(f"  {backend:8s} n_envs {n}        {rate:8.0f} transitions/s "

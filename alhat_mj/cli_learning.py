@@ -58,7 +58,7 @@ def _add_train(sub) -> None:
     tr = sub.add_parser("train", help="train SAC from the frame stacks (checkpoints, --resume)")
     tr.add_argument("--config", default=None,
                     help="TOML recipe (a path, or a shipped recipe's name, e.g. windy): the "
-                         "fields that differ from the shipped recipe (default: the shipped one)")
+                         "fields that differ from the base recipe (default: the base recipe)")
     tr.add_argument("--out", default="runs/default", help="run folder (default runs/default)")
     tr.add_argument("--steps", type=int, default=None,
                     help="total agent decisions (overrides the config)")
@@ -77,7 +77,7 @@ def _add_sweep(sub) -> None:
     sw = sub.add_parser("sweep", help="a recipe over several seeds (and field values) as Ray "
                         "Tune trials, aggregated across seeds (resumable)")
     sw.add_argument("--config", default=None, help="TOML recipe (path or shipped name; default "
-                    "the shipped recipe)")
+                    "the base recipe)")
     sw.add_argument("--seeds", default="0-2", help="training seeds, e.g. 0-4 or 0,3,7 "
                     "(default 0-2)")
     sw.add_argument("--set", action="append", default=[], metavar="KEY=V1,V2",
@@ -100,7 +100,7 @@ def _add_sweep(sub) -> None:
                     help="trials at once (default: as many as the CPUs allow)")
     sw.add_argument("--keep-checkpoints", action="store_true",
                     help="keep finished trials' checkpoints (model + replay buffer, ~3 GB each "
-                         "for the shipped recipe; default: deleted once a trial is tested)")
+                         "for the base recipe; default: deleted once a trial is tested)")
     sw.add_argument("--no-progress", action="store_true", help="no per-trial lines")
     sw.set_defaults(func=cmd_sweep)
 

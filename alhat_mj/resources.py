@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-__all__ = ["data_path", "MODELS", "POLICIES", "RECIPES", "recipe_path"]
+__all__ = ["data_path", "MODELS", "POLICIES", "RECIPES", "recipe_path", "policy_path"]
 
 _PACKAGE = Path(__file__).resolve().parent
 
@@ -30,7 +30,7 @@ RECIPES = data_path("training", "configs")
 
 
 def recipe_path(name_or_path: str | Path) -> Path:
-    """A recipe file: an existing path as given, else the shipped recipe of that name
+    """A recipe file: an existing path as given, else the base recipe of that name
     (``"windy"`` or ``"windy.toml"`` -> ``RECIPES / "windy.toml"``); a ValueError lists the
     shipped ones when neither exists."""
     path = Path(name_or_path)
@@ -41,3 +41,13 @@ def recipe_path(name_or_path: str | Path) -> Path:
         return shipped
     known = ", ".join(sorted(p.stem for p in RECIPES.glob("*.toml")))
     raise ValueError(f"config file {name_or_path} does not exist (shipped recipes: {known})")
+
+
+def policy_path(name_or_path: str | Path) -> Path:
+    """A policy folder or file: an existing path as given, else the committed policy of that
+    name (``"sac_calm"`` -> ``POLICIES / "sac_calm"``) where there is one, else the path as
+    given (whose absence the caller reports)."""
+    path = Path(name_or_path)
+    if not path.exists() and len(path.parts) == 1 and (POLICIES / path.name).is_dir():
+        return POLICIES / path.name
+    return path

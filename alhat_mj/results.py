@@ -36,11 +36,12 @@ def _read_curve(curve_csv: Path) -> list[dict]:
 
 
 def plot_curve(curve_csv: Path, out: Path, others: dict[str, Path] | None = None,
-               windy=()) -> Path:
+               windy=(), in_wind: bool = False) -> Path:
     """Validation safe-landing rate (with its 95% Wilson interval) against env steps; the
     curves ``others`` (label -> CSV) are drawn beside it, without their intervals.  The labels
     in ``windy`` (recipes trained and validated in wind, on other episodes) get a panel of their
-    own; each panel's legend sits below it, so that no curve is hidden."""
+    own; each panel's legend sits below it, so that no curve is hidden.  ``in_wind``: the
+    curve of ``curve_csv`` was trained in wind (it is drawn in that panel, else in calm air's)."""
     import itertools
 
     import matplotlib
@@ -58,9 +59,11 @@ def plot_curve(curve_csv: Path, out: Path, others: dict[str, Path] | None = None
     fig, axes = plt.subplots(1, len(groups), figsize=(6.5 * len(groups), 5.5), squeeze=False)
     titles = ["calm air", "trained in wind (their own validation episodes)"]
     styles = itertools.cycle(itertools.product(".sv^", ["--", ":"]))
+    own = 1 if in_wind and len(groups) > 1 else 0
     for k, (ax, group) in enumerate(zip(axes[0], groups)):
-        ax.fill_between(x, lo, hi, alpha=0.25, label="95% Wilson interval")
-        ax.plot(x, y, "o-", label="shipped policy's run" if others else "SAC, validation seeds")
+        if k == own:
+            ax.fill_between(x, lo, hi, alpha=0.25, label="95% Wilson interval")
+            ax.plot(x, y, "o-", label="shipped policy's run" if others else "SAC, validation seeds")
         for label, path in group.items():
             o = _read_curve(path)
             marker, line = next(styles)
@@ -199,9 +202,12 @@ def run_results(policy_dir: Path | None, episodes: int = TEST.count, seed: int =
     recipes = ""
     curve = Path(policy_dir) / "curve.csv"
     if curve.is_file():
-        others = recipe_curves()
+        stem = Path(meta.get("recipe") or "default").stem
+        others = {k: v for k, v in recipe_curves().items() if k != stem}   # not twice
+        config = _as_shipped(meta.get("config", {}))
         plot_curve(curve, out / "curve.png", {name: c for name, (c, _) in others.items()},
-                   windy=trained_in_wind(others))
+                   windy=trained_in_wind(others),
+                   in_wind=bool(trained_in_wind({stem: (curve, config)})))
         lines += [
             "",
             f"Training curve: `{_relative(out / 'curve.png')}`, data "
@@ -209,11 +215,18 @@ def run_results(policy_dir: Path | None, episodes: int = TEST.count, seed: int =
             "",
             f"![training curve]({_relative(out / 'curve.png')})",
         ]
-        shipped = f"{Path(meta.get('recipe') or 'default').stem}, shipped"
-        recipes = compare_recipes({shipped: (curve, meta.get("config", {})), **others}) + "\n"
+        recipes = compare_recipes({f"{stem}, shipped": (curve, config), **others}) + "\n"
     text = "\n".join(lines) + "\n"
     (out / "results.md").write_text(text + (f"\n{recipes}" if recipes else ""))
     return text, recipes
+
+
+def _as_shipped(config: dict) -> dict:
+    """The shipped policy's config for its label: a "shipped" it started from or was taught by
+    was the policy shipped before it."""
+    before = "the policy shipped before it"
+    return {k: (before if k in ("init_policy", "demo_policy", "demo_policy_calm")
+                and v == "shipped" else v) for k, v in config.items()}
 
 
 def _cached_baselines(path: Path | None, episodes: int, seed: int, config: dict) -> dict:

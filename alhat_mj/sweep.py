@@ -137,7 +137,7 @@ def run_trial(config: dict, folder: Path, test: dict, report=None,
     """Train (or resume, or skip if finished) the run of ``config`` in ``folder``, then test its
     best model (``test``: episodes, seed, backend); returns the trial's figures.  ``report``
     gets every validation row.  A finished trial's checkpoints (model + replay buffer: ~3 GB
-    for the shipped recipe) are deleted unless ``keep_checkpoints``; its validated models,
+    for the base recipe) are deleted unless ``keep_checkpoints``; its validated models,
     curve and state stay."""
     from .learning import TrainConfig, train
     from .parallel import evaluate_named

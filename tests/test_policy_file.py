@@ -30,7 +30,7 @@ def test_the_shipped_policy_is_a_policy_file_and_loads_without_pickle(monkeypatc
     assert not (SHIPPED_POLICY / "model.zip").exists()
     meta = json.loads((SHIPPED_POLICY / "metadata.json").read_text())
     assert meta["weights"]["sha256"] == sha256(SHIPPED_POLICY / WEIGHTS_FILE)
-    assert meta["observation"]["shape"] == [8, 32, 32]
+    assert meta["observation"]["shape"] == [10, 32, 32]       # 8 frames + 2 wind planes
 
     def refuse(*args, **kwargs):
         raise AssertionError("loading the shipped policy unpickled something")
@@ -38,12 +38,12 @@ def test_the_shipped_policy_is_a_policy_file_and_loads_without_pickle(monkeypatc
     monkeypatch.setattr(pickle, "loads", refuse)
     monkeypatch.setattr(pickle, "load", refuse)
     agent = load_policy(None)
-    assert agent.model.observation_space.shape == (8, 32, 32)
+    assert agent.model.observation_space.shape == (10, 32, 32)    # 8 frames + 2 wind planes
 
 
 def test_the_shipped_policy_reproduces_its_recorded_test_episodes():
-    """The records of ``results.json`` (written from the SB3 archive before the conversion):
-    the same outcomes and lengths, touchdown points within 0.25 m.  Not to the micrometre:
+    """The records of ``results.json`` (``alhat results``, camera backend): the same outcomes
+    and lengths, touchdown points within 0.25 m.  Not to the micrometre:
     float rounding differs between CPUs (torch's and MuJoCo's vector kernels), and a closed
     loop of ~300 decisions amplifies it — on an AMD EPYC the 20 episodes kept every outcome and
     length and moved touchdown points by up to 0.078 m from the machine that recorded them."""

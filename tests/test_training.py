@@ -15,12 +15,12 @@ from alhat_mj.learning.view import pool_frames
 
 ENV = {"observation_backend": "analytic", "image_size": [32, 32]}
 BC_TEST_WEIGHT = 50.0
-#: plain SAC from the 4-frame stack: the shipped recipe without demonstrations and memory
+#: plain SAC from the 4-frame stack: the base recipe without demonstrations and memory
 PLAIN = dict(demo_policy="", bc_weight=0.0, history=())
 
 
 def _tiny(**changes) -> TrainConfig:
-    """A 40-decision run of the shipped recipe on 32 x 32 frames, validated once."""
+    """A 40-decision run of the base recipe on 32 x 32 frames, validated once."""
     return TrainConfig(**{**dict(total_steps=40, learning_starts=20, buffer_size=200,
                                  batch_size=16, eval_every=40, eval_episodes=1,
                                  checkpoint_every=40, env=ENV, torch_threads=1), **changes})
@@ -391,9 +391,9 @@ def test_wind_estimate_run_trains_ships_and_acts_like_in_training(tmp_path):
         init_from_policy(build_model(plain, make_train_env(plain)), plain)
 
 
-def test_init_policy_widens_the_shipped_network_for_the_wind_planes():
-    """``init_policy = "shipped"`` with ``wind_estimate``: the first convolutions gain zero
-    weights for the two planes, so the new network's actions are the shipped policy's whatever
+def test_init_policy_widens_the_calm_air_network_for_the_wind_planes():
+    """``init_policy = "sac_calm"`` (no planes) with ``wind_estimate``: the first convolutions
+    gain zero weights for the two planes, so the new network's actions are that policy's whatever
     the planes hold; a tensor of another shape is refused."""
     import torch as th
 
@@ -401,10 +401,10 @@ def test_init_policy_widens_the_shipped_network_for_the_wind_planes():
     from alhat_mj.learning.policies import _widen_for_wind_planes, init_from_policy
     from alhat_mj.learning.view import make_train_env
     cfg = TrainConfig(env={"observation_backend": "analytic"}, torch_threads=1,
-                      wind_estimate=True, init_policy="shipped")
+                      wind_estimate=True, init_policy="sac_calm")
     model = build_model(cfg, make_train_env(cfg))
     assert init_from_policy(model, cfg)["widened"]
-    shipped = load_policy(None).model
+    shipped = load_policy("sac_calm").model
     rng = np.random.default_rng(0)
     for _ in range(5):
         frames = rng.integers(0, 256, (8, 32, 32), dtype=np.uint8)
@@ -452,16 +452,25 @@ def test_wind_estimate_reads_only_frames_and_commands():
     assert moved
 
 
-# -- the configuration: defaults are the shipped recipe, recipes are overrides -------------------
-def test_defaults_are_the_shipped_recipe_and_every_recipe_loads():
+# -- the configuration: defaults are the base recipe, recipes are overrides -------------------
+def test_defaults_are_the_base_recipe_and_every_recipe_loads():
+    """The base recipe (the defaults) is the calm-air policy's; the shipped policy's config is
+    its recipe file's, the "shipped" it started from then being the calm-air policy now (the
+    same weights: the SHA-256 its run recorded)."""
     import pathlib
 
-    shipped = json.loads(pathlib.Path("policies/sac_default/metadata.json").read_text())
-    # fields added since the policy was shipped are absent from its metadata: their defaults
+    from alhat_mj.learning.policy_file import sha256
+    calm = json.loads(pathlib.Path("policies/sac_calm/metadata.json").read_text())
+    # fields added since the policy was trained are absent from its metadata: their defaults
     # must be "off", which from_dict fills in
-    assert TrainConfig.from_dict(shipped["config"]) == TrainConfig()
-    assert set(shipped["config"]) <= set(TrainConfig().to_dict())
+    assert TrainConfig.from_dict(calm["config"]) == TrainConfig()
+    assert set(calm["config"]) <= set(TrainConfig().to_dict())
     assert TrainConfig.from_file("training/configs/default.toml") == TrainConfig()
+    shipped = json.loads(pathlib.Path("policies/sac_default/metadata.json").read_text())
+    then = {k: ("sac_calm" if v == "shipped" else v) for k, v in shipped["config"].items()}
+    assert TrainConfig.from_dict(then) == TrainConfig.from_file(shipped["recipe"])
+    assert shipped["init_policy"]["sha256"] == sha256(
+        pathlib.Path("policies/sac_calm/policy.safetensors"))
     recipes = sorted(pathlib.Path("training/configs").glob("*.toml"))
     assert len(recipes) >= 5
     for path in recipes:
@@ -505,12 +514,15 @@ def test_each_field_rule_names_the_field_and_value(changes, match):
 def test_the_shipped_policy_loads_through_the_agent_view():
     """The loaded agent's view is the one ``agent_view`` builds from the shipped config, and
     its space is the model's."""
-    from alhat_mj.learning import agent_view
-
+    from alhat_mj.learning import SHIPPED_POLICY, agent_view
     agent = load_policy(None)
-    want = agent_view(TrainConfig()).observation_space
+    meta = json.loads((SHIPPED_POLICY / "metadata.json").read_text())
+    want = agent_view(TrainConfig.from_dict(meta["config"])).observation_space
     assert agent.view.observation_space == want == agent.model.observation_space
-    assert want.shape == (8, 32, 32)
+    assert want.shape == (10, 32, 32) and agent.view.wind is not None   # + its wind estimate
+    calm = load_policy("sac_calm")
+    assert calm.view.observation_space == agent_view(TrainConfig()).observation_space
+    assert calm.view.observation_space.shape == (8, 32, 32) and calm.view.wind is None
 
 
 def test_n_envs_collects_from_parallel_env_processes_and_resumes(tmp_path):
@@ -567,51 +579,54 @@ def test_device_and_n_envs_are_validated():
             resolve_device("cuda")
 
 
-def _shipped_tensors():
+def _calm_tensors():
     from safetensors.torch import load_file
 
-    from alhat_mj.learning import SHIPPED_POLICY
-    return load_file(str(SHIPPED_POLICY / "policy.safetensors"))
+    from alhat_mj.resources import POLICIES
+    return load_file(str(POLICIES / "sac_calm" / "policy.safetensors"))
 
 
-def test_init_policy_starts_from_the_shipped_weights(tmp_path):
-    """A run with init_policy = "shipped" starts from every tensor of the shipped policy (no
+def test_init_policy_starts_from_a_committed_policys_weights(tmp_path):
+    """A run with init_policy = "sac_calm" (a committed policy, by name) starts from every
+    tensor of that policy (no
     gradient step is taken before learning_starts, so its final model still holds them) and
     records where they came from."""
     cfg = TrainConfig(total_steps=30, learning_starts=50, buffer_size=100, batch_size=16,
                       eval_every=30, eval_episodes=1, checkpoint_every=30, torch_threads=1,
                       env={"observation_backend": "analytic"}, demo_policy="", bc_weight=0.0,
-                      init_policy="shipped")
+                      init_policy="sac_calm")
     model = train(cfg, tmp_path, progress=False)
-    shipped = _shipped_tensors()
+    shipped = _calm_tensors()
     trained = model.policy.state_dict()
     assert set(trained) == set(shipped)
     for key, value in shipped.items():
         assert np.array_equal(trained[key].cpu().numpy(), value.numpy()), key
-    from alhat_mj.learning import SHIPPED_POLICY
+    from alhat_mj.resources import POLICIES
     state = json.loads((tmp_path / "state.json").read_text())
-    assert json.loads((tmp_path / "config.json").read_text())["init_policy"] == "shipped"
-    shipped_meta = json.loads((SHIPPED_POLICY / "metadata.json").read_text())
+    assert json.loads((tmp_path / "config.json").read_text())["init_policy"] == "sac_calm"
+    shipped_meta = json.loads((POLICIES / "sac_calm" / "metadata.json").read_text())
     assert state["init_policy"]["sha256"] == shipped_meta["weights"]["sha256"]
 
 
-def test_fresh_run_differs_from_the_shipped_weights():
+def test_fresh_run_differs_from_the_committed_weights():
     """The check above can fail: fresh networks do not hold the shipped weights."""
     from alhat_mj.learning import build_model
     from alhat_mj.learning.view import make_train_env
     cfg = TrainConfig(env={"observation_backend": "analytic"}, torch_threads=1)
     model = build_model(cfg, make_train_env(cfg))
-    shipped = _shipped_tensors()
+    shipped = _calm_tensors()
     key = next(k for k in shipped if k.startswith("actor.mu"))
     assert not np.array_equal(model.policy.state_dict()[key].cpu().numpy(), shipped[key].numpy())
 
 
 @pytest.mark.parametrize("changes, match", [
     (dict(init_policy="no/such/folder"), "init_policy 'no/such/folder'.*not a policy folder"),
-    (dict(init_policy="shipped", channels=(8, 16, 16)), "init_policy 'shipped'.*channels"),
-    (dict(init_policy="shipped", history=()), "init_policy 'shipped'.*history"),
-    (dict(init_policy="shipped", env={"observation_backend": "analytic",
-                                      "image_size": [32, 32]}), "init_policy 'shipped'.*layout"),
+    (dict(init_policy="sac_calm", channels=(8, 16, 16)), "init_policy 'sac_calm'.*channels"),
+    (dict(init_policy="sac_calm", history=()), "init_policy 'sac_calm'.*history"),
+    (dict(init_policy="sac_calm", env={"observation_backend": "analytic",
+                                       "image_size": [32, 32]}), "init_policy 'sac_calm'.*layout"),
+    # the shipped policy sees its wind estimate: a run without the planes cannot start from it
+    (dict(init_policy="shipped"), "init_policy 'shipped'.*wind_estimate"),
 ])
 def test_init_policy_refuses_what_does_not_fit(changes, match, tmp_path):
     from alhat_mj.learning import build_model

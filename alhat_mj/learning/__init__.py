@@ -1,12 +1,13 @@
 """SAC from stacked frames (paper sections III.C and IV) with stable-baselines3.
 
-The recipe (``config.TrainConfig``: its defaults are the shipped recipe):
+The recipe (``config.TrainConfig``: its defaults are the base recipe):
 
 * observation (``view``): the env's uint8 (4, 64, 64) frame stack, with the agent's memory of
   earlier frames (``history``) in front of it, average-pooled by ``pool`` (2 -> 32 x 32); each
   decision held for ``action_repeat`` env steps; no vehicle state, as in the paper; with
-  ``wind_estimate`` (not in the shipped recipe) also the agent's own frames-only wind estimate
-  as two constant planes (``view.WindPlanes``);
+  ``wind_estimate`` (not in the base recipe; in the shipped policy's,
+  ``training/configs/windy_shipped_teacher.toml``) also the agent's own frames-only wind
+  estimate as two constant planes (``view.WindPlanes``);
 * networks (``networks``): 3 convolutions -> LayerNorm + tanh bottleneck -> MLP heads, actor and
   critics each with their own encoder (``drq = false``) or the DrQ arrangement;
 * replay (``replay``): random-shift augmentation, n-step returns, demonstrations in a buffer of
@@ -16,8 +17,9 @@ The recipe (``config.TrainConfig``: its defaults are the shipped recipe):
   (``policies.init_from_policy``);
 * the loop (``train``) with its monitors (``monitors``: progress, validation + best model,
   checkpoints) and ``--resume``;
-* the trained model as a policy (``agent.SACAgent``) and loading / shipping policies
-  (``policies``).
+* the trained model as a policy (``agent.SACAgent``), loading / shipping policies
+  (``policies``) and gated policies (``gated``: one policy until the frames-only wind estimate
+  reaches a threshold, then another).
 """
 
 from .agent import SACAgent, agent_for, build_model

@@ -1,7 +1,10 @@
-"""The training configuration: ``TrainConfig``, whose defaults are the shipped recipe.
+"""The training configuration: ``TrainConfig``, whose defaults are the base recipe.
 
 A recipe file (``training/configs/*.toml``) holds only the fields that differ from these
-defaults; ``training/configs/default.toml`` (the shipped recipe) holds none.  Every field is
+defaults; ``training/configs/default.toml`` (the base recipe) holds none.  The base recipe
+trained the calm-air policy ``policies/sac_calm``; the shipped policy's recipe
+(``training/configs/windy_shipped_teacher.toml``, its ``metadata.json`` names it) starts from
+that one and is itself such an override.  Every field is
 checked on construction by the table ``_FIELD_CHECKS`` (one rule per field) and the cross-field
 rules of ``_cross_checks``; a bad value is a ``ValueError`` naming the field and the value.
 The recipe itself (what each field does) is described in ``alhat_mj.learning`` and
@@ -33,7 +36,7 @@ _ARCHIVE_TAG = "archive/experiments-before-layout"
 
 @dataclass(frozen=True)
 class TrainConfig:
-    """Hyperparameters of a training run; the defaults are the shipped recipe.
+    """Hyperparameters of a training run; the defaults are the base recipe.
 
     Every field, with its unit or meaning:
 
@@ -79,7 +82,8 @@ class TrainConfig:
     eval_seed         first validation seed
     checkpoint_every  decisions between checkpoints (model, replay buffer, loop state)
     demo_policy       what flies the demonstrations: a frames-only baseline, "shipped" (the
-                      shipped policy) or a saved policy's folder ("" = none)
+                      shipped policy), a committed policy's name (a folder of ``policies/``,
+                      e.g. "sac_calm") or a saved policy's folder ("" = none)
     demo_policy_calm  the same for the demonstration episodes drawn in calm air (no wind of any
                       kind: e.g. the calm_fraction episodes of a windy mixture) instead of
                       demo_policy ("" = demo_policy flies them all).  Which air an episode
@@ -94,8 +98,9 @@ class TrainConfig:
     bc_weight         weight of the behaviour-cloning term on the demonstration rows (0 = none;
                       0.4 is TD3+BC's alpha = 2.5)
     init_policy       start from a saved policy's weights (actor, critics and target critics of a
-                      policy folder in the safetensors format, e.g. ``policies/sac_default``;
-                      "shipped" = the shipped policy; "" = fresh networks): fine-tuning.  Its
+                      policy folder in the safetensors format, e.g. ``policies/sac_default``,
+                      or a committed policy's name, e.g. "sac_calm"; "shipped" = the shipped
+                      policy; "" = fresh networks): fine-tuning.  Its
                       network and observation layout must be this config's; the temperature,
                       the optimisers and the replay buffer start afresh
     """
@@ -239,11 +244,14 @@ def _table(name, value):
 
 def _demo_policy(name, value):
     from ..baselines import BASELINES
+    from ..resources import POLICIES
+
     # a policy folder is looked for when the demonstrations are flown (as init_policy's)
+    committed = sorted(p.name for p in POLICIES.iterdir() if p.is_dir())
     if not isinstance(value, str) or not (value in ("", "shipped") or value in BASELINES
-                                          or "/" in value):
-        _fail(name, value, f"one of {sorted(BASELINES)}, \"shipped\", a policy folder "
-                           f"(a path with /) or \"\"")
+                                          or "/" in value or value in committed):
+        _fail(name, value, f"one of {sorted(BASELINES)}, \"shipped\", a committed policy "
+                           f"({', '.join(committed)}), a policy folder (a path with /) or \"\"")
     return value
 
 

@@ -5,7 +5,7 @@ paper's Fig. 4 "convolutions with pooling" made strided for speed, ``docs/platfo
 "Gymnasium and stable-baselines3"), flattened, then Linear -> LayerNorm -> tanh to
 ``features_dim``; MLP heads ``net_arch`` for actor and critics end in the two brake outputs.
 With ``drq`` (``DrQSACPolicy``) the encoder belongs to the critic and is trained by the critic
-loss only, the actor sees detached features; otherwise (the shipped recipe) actor and critics
+loss only, the actor sees detached features; otherwise (the base recipe) actor and critics
 each train their own encoder (SB3's ``CnnPolicy`` with ``share_features_extractor=False``).
 """
 
