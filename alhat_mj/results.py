@@ -199,26 +199,34 @@ def run_results(policy_dir: Path | None, episodes: int = TEST.count, seed: int =
     meta = json.loads(meta_file.read_text()) if meta_file.is_file() else {}
     if meta:
         lines += ["", _shipped_text(meta, meta_file)]
-    recipes = ""
-    curve = Path(policy_dir) / "curve.csv"
-    if curve.is_file():
-        stem = Path(meta.get("recipe") or "default").stem
-        others = {k: v for k, v in recipe_curves().items() if k != stem}   # not twice
-        config = _as_shipped(meta.get("config", {}))
-        plot_curve(curve, out / "curve.png", {name: c for name, (c, _) in others.items()},
-                   windy=trained_in_wind(others),
-                   in_wind=bool(trained_in_wind({stem: (curve, config)})))
-        lines += [
-            "",
-            f"Training curve: `{_relative(out / 'curve.png')}`, data "
-            f"`{_relative(curve)}`; other recipes compared in `training/EXPERIMENTS.md`.",
-            "",
-            f"![training curve]({_relative(out / 'curve.png')})",
-        ]
-        recipes = compare_recipes({f"{stem}, shipped": (curve, config), **others}) + "\n"
+    curve_lines, recipes = _curve_section(Path(policy_dir), out, meta)
+    lines += curve_lines
     text = "\n".join(lines) + "\n"
     (out / "results.md").write_text(text + (f"\n{recipes}" if recipes else ""))
     return text, recipes
+
+
+def _curve_section(policy_dir: Path, out: Path, meta: dict) -> tuple[list[str], str]:
+    """The training-curve plot (``curve.png`` in ``out``) of the policy in ``policy_dir`` beside
+    the archived recipes: (the README lines, the recipe comparison table); nothing without a
+    ``curve.csv``."""
+    curve = policy_dir / "curve.csv"
+    if not curve.is_file():
+        return [], ""
+    stem = Path(meta.get("recipe") or "default").stem
+    others = {k: v for k, v in recipe_curves().items() if k != stem}   # not twice
+    config = _as_shipped(meta.get("config", {}))
+    plot_curve(curve, out / "curve.png", {name: c for name, (c, _) in others.items()},
+               windy=trained_in_wind(others),
+               in_wind=bool(trained_in_wind({stem: (curve, config)})))
+    lines = [
+        "",
+        f"Training curve: `{_relative(out / 'curve.png')}`, data "
+        f"`{_relative(curve)}`; other recipes compared in `training/EXPERIMENTS.md`.",
+        "",
+        f"![training curve]({_relative(out / 'curve.png')})",
+    ]
+    return lines, compare_recipes({f"{stem}, shipped": (curve, config), **others}) + "\n"
 
 
 def _as_shipped(config: dict) -> dict:
