@@ -142,6 +142,7 @@ def _draw_map(ax, rec: EpisodeRecording, title: str | None = None, legend: bool 
         ax.plot(*td, "x", color="red", mew=3, ms=11, zorder=7, label="touchdown (hazard)")
     else:
         ax.plot(*xy[-1], "s", color="gray", mec="k", ms=7, zorder=7, label=f"end ({rec.outcome})")
+    _draw_wind(ax, rec, W)
     m = 0.03 * W
     ax.set_xlim(-W - m, W + m)
     ax.set_ylim(-W - m, W + m)
@@ -160,6 +161,23 @@ def _draw_map(ax, rec: EpisodeRecording, title: str | None = None, legend: bool 
         ax.legend(
             loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=3, fontsize=7, frameon=False
         )
+
+
+def _draw_wind(ax, rec: EpisodeRecording, half_extent: float) -> None:
+    """An arrow in the map's upper-left corner the way the episode's mean wind blows (task
+    info ``wind_speed`` [m/s] at the reference height, ``wind_direction`` [deg] counter-clockwise
+    from world +x, towards; ``physics.wind``), 10 m of arrow per m/s; nothing in calm air."""
+    speed, direction = rec.info.get("wind_speed"), rec.info.get("wind_direction")
+    if not speed or direction is None:
+        return
+    a = math.radians(float(direction))
+    length = 10.0 * float(speed)
+    x0, y0 = -0.78 * half_extent, 0.78 * half_extent
+    ax.annotate("", xy=(x0 + length * math.cos(a), y0 + length * math.sin(a)), xytext=(x0, y0),
+                arrowprops=dict(arrowstyle="-|>", color="navy", lw=2), zorder=8)
+    ax.text(x0, y0 - 0.1 * half_extent, f"wind {float(speed):.1f} m/s", color="navy",
+            fontsize=8, ha="center", zorder=8,
+            bbox=dict(fc="white", ec="none", alpha=0.7, pad=1))
 
 
 def _draw_3d(ax, rec: EpisodeRecording) -> None:

@@ -174,3 +174,25 @@ def test_recipe_comparison_from_archived_curves(tmp_path):
     )
     with pytest.raises(ValueError, match="no curve.csv"):
         archive_curve(tmp_path, "x", tmp_path / "curves")
+
+
+def test_the_episode_map_shows_the_mean_wind():
+    """An arrow the way the mean wind blows (10 m per m/s) with its speed, none in calm air."""
+    import math
+    from types import SimpleNamespace
+
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from alhat_mj.plots import _draw_wind
+    fig, ax = plt.subplots()
+    _draw_wind(ax, SimpleNamespace(info={"wind_speed": 3.0, "wind_direction": 90.0}), 250.0)
+    (arrow,) = [c for c in ax.get_children() if type(c).__name__ == "Annotation"]
+    (x0, y0), (x1, y1) = arrow.xyann, arrow.xy
+    assert math.isclose(x1 - x0, 0.0, abs_tol=1e-9) and math.isclose(y1 - y0, 30.0)
+    assert [t.get_text() for t in ax.texts if t is not arrow] == ["wind 3.0 m/s"]
+    calm, ax2 = plt.subplots()
+    _draw_wind(ax2, SimpleNamespace(info={"wind_speed": 0.0, "wind_direction": 0.0}), 250.0)
+    assert not ax2.texts
+    plt.close("all")
