@@ -30,7 +30,7 @@ RECIPES = data_path("training", "configs")
 
 
 def recipe_path(name_or_path: str | Path) -> Path:
-    """A recipe file: an existing path as given, else the base recipe of that name
+    """A recipe file: an existing path as given, else the packaged recipe of that name
     (``"windy"`` or ``"windy.toml"`` -> ``RECIPES / "windy.toml"``); a ValueError lists the
     shipped ones when neither exists."""
     path = Path(name_or_path)
