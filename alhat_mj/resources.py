@@ -11,7 +11,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-__all__ = ["data_path", "MODELS", "POLICIES", "RECIPES", "recipe_path", "policy_path"]
+__all__ = ["data_path", "MODELS", "POLICIES", "RECIPES", "SHIPPED_NAME", "recipe_path",
+           "policy_path"]
 
 _PACKAGE = Path(__file__).resolve().parent
 
@@ -27,6 +28,8 @@ def data_path(*parts: str) -> Path:
 MODELS = data_path("models")
 POLICIES = data_path("policies")
 RECIPES = data_path("training", "configs")
+#: the folder of ``POLICIES`` that holds the shipped policy
+SHIPPED_NAME = "sac_default"
 
 
 def recipe_path(name_or_path: str | Path) -> Path:
@@ -44,9 +47,12 @@ def recipe_path(name_or_path: str | Path) -> Path:
 
 
 def policy_path(name_or_path: str | Path) -> Path:
-    """A policy folder or file: an existing path as given, else the committed policy of that
-    name (``"sac_calm"`` -> ``POLICIES / "sac_calm"``) where there is one, else the path as
-    given (whose absence the caller reports)."""
+    """A policy folder or file: ``"shipped"`` -> the shipped policy's folder; an existing path
+    as given, else the committed policy of that name (``"sac_calm"`` -> ``POLICIES /
+    "sac_calm"``) where there is one, else the path as given (whose absence the caller
+    reports)."""
+    if str(name_or_path) == "shipped":
+        return POLICIES / SHIPPED_NAME
     path = Path(name_or_path)
     if not path.exists() and len(path.parts) == 1 and (POLICIES / path.name).is_dir():
         return POLICIES / path.name

@@ -247,11 +247,13 @@ def _demo_policy(name, value):
     from ..resources import POLICIES
 
     # a policy folder is looked for when the demonstrations are flown (as init_policy's)
-    committed = sorted(p.name for p in POLICIES.iterdir() if p.is_dir())
+    def committed():
+        return sorted(p.name for p in POLICIES.iterdir() if p.is_dir())
+
     if not isinstance(value, str) or not (value in ("", "shipped") or value in BASELINES
-                                          or "/" in value or value in committed):
+                                          or "/" in value or value in committed()):
         _fail(name, value, f"one of {sorted(BASELINES)}, \"shipped\", a committed policy "
-                           f"({', '.join(committed)}), a policy folder (a path with /) or \"\"")
+                           f"({', '.join(committed())}), a policy folder (a path with /) or \"\"")
     return value
 
 

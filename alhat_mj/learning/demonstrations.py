@@ -29,7 +29,7 @@ class PolicyTeacher:
     def __init__(self, name: str, config, field: str = "demo_policy"):
         from .policies import load_policy
         self.name = name
-        self.agent = load_policy(None if name == "shipped" else name, config.env)
+        self.agent = load_policy(name, config.env)
         if self.agent.action_repeat != config.action_repeat:
             raise ValueError(f"training parameter {field} {name!r} decides every "
                              f"{self.agent.action_repeat} env steps, the run every "

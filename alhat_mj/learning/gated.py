@@ -33,6 +33,7 @@ import numpy as np
 
 from ..baselines.base import unwrapped
 from ..baselines.drift import DriftEstimate
+from ..task.config import TaskConfig
 from .view import pool_frames
 
 __all__ = ["GATE_FILE", "GatedAgent", "load_gated", "is_gated"]
@@ -86,9 +87,8 @@ class GatedAgent:
         self.calm.reset(env)
         self.windy.reset(env)
         task = getattr(unwrapped(env), "task", None)
-        cfg = None if task is None else task.config
-        step = 0.1 if cfg is None else cfg.control_timestep
-        self.estimate.reset(cfg, step * self.action_repeat)
+        cfg = TaskConfig() if task is None else task.config
+        self.estimate.reset(cfg, cfg.control_timestep * self.action_repeat)
         self.switched_at = None
         self.peak = 0.0
         self._decisions = 0
@@ -103,14 +103,14 @@ class GatedAgent:
                 self.switched_at = self._decisions
             expert, idle = ((self.calm, self.windy) if self.switched_at is None
                             else (self.windy, self.calm))
-            idle.view.observation(obs)      # its view's wind estimate takes the frame too
+            if idle.view.wind is not None:  # its view's wind estimate takes the frame too
+                idle.view.observation(obs)
             self._action = expert.decide(obs)
             for agent in (self.calm, self.windy):
                 agent.fly(self._action)
             self.estimate.record(self._action)
             self._decisions += 1
         return self._action
-
 
     def episode_info(self) -> dict:
         """The episode's switch (decision index or None) and peak wind estimate [m/s]."""

@@ -22,7 +22,7 @@ import zipfile
 from pathlib import Path
 
 from ..baselines import BASELINES, make_baseline
-from ..resources import POLICIES, policy_path
+from ..resources import POLICIES, SHIPPED_NAME, policy_path
 from .agent import agent_for, load_model, resolve_device
 from .config import TrainConfig
 from .gated import is_gated, load_gated
@@ -33,7 +33,7 @@ __all__ = ["PolicyLoadError", "SHIPPED_POLICY", "DEFAULT_RECIPE", "load_policy",
            "ship_policy", "convert_policy", "init_from_policy"]
 
 #: the shipped trained policy (committed)
-SHIPPED_POLICY = POLICIES / "sac_default"
+SHIPPED_POLICY = POLICIES / SHIPPED_NAME
 #: the base recipe (the ``TrainConfig`` defaults): ``ship_policy``'s default recipe
 DEFAULT_RECIPE = "training/configs/default.toml"
 
@@ -56,8 +56,8 @@ def load_policy(name_or_path: str | Path | None = None, env_kwargs: dict | None 
     """
     if name_or_path is not None and str(name_or_path) in BASELINES:
         return make_baseline(str(name_or_path), seed=seed)
-    if name_or_path is not None and is_gated(policy_path(name_or_path)):
-        return load_gated(policy_path(name_or_path), env_kwargs, device)
+    if name_or_path is not None and is_gated(gate := policy_path(name_or_path)):
+        return load_gated(gate, env_kwargs, device)
     model_file, folder, meta = _locate(name_or_path)
     try:
         config = TrainConfig.from_dict(meta.get("config") or {}, source=f"policy {folder}")
@@ -202,7 +202,7 @@ def init_from_policy(model, config: TrainConfig) -> dict:
     as the saved one until training moves them.  Returns what was loaded (folder, SHA-256, the
     config's training recipe, whether it was widened) for the run's state."""
     name = config.init_policy
-    folder = SHIPPED_POLICY if name == "shipped" else policy_path(name)
+    folder = policy_path(name)
     where = f"training parameter init_policy {name!r}"
     if not ((folder / WEIGHTS_FILE).is_file() and (folder / "metadata.json").is_file()):
         raise ValueError(f"{where}: {folder} is not a policy folder ({WEIGHTS_FILE} and "
