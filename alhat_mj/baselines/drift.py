@@ -138,6 +138,19 @@ class DriftEstimate:
     per unit turn command, measured along full-brake turns).  Samples above ``max_wind`` are
     dropped, the others blended in with weight period / ``tau``, starting from zero wind.
 
+    Three refinements, off by default (the drift heuristic's and the session-15 shipped
+    policy's estimate is the plain one above): ``correlate_values`` matches the frames' values
+    (the pooled frames' grey edges carry sub-pixel position) instead of their hazard masks;
+    ``arc_air`` takes the air displacement over the baseline along the headings the commands
+    predict, sum_j R(delta_j) v_air(u_j, s_j) period with delta_j the commanded heading change
+    from decision j's midpoint to now, instead of the last second's mean command straight
+    ahead (right for a turning vehicle, whose air velocity turns with it); ``running_start``
+    blends the n-th sample with weight max(period / tau, 1 / n), a running mean until it
+    reaches the time constant, instead of from zero.  Measured on recorded flights of the
+    shipped policy (``training/diagnostics/estimate_variants.py``): with ``baseline`` 1.2 s and
+    ``rotation_steps`` 4 these cut |estimate - true wind| from a median of 2.36 to 2.10 m/s in
+    the windy condition and from 1.12 to 1.06 m/s in calm air (``STEADY``).
+
     Use: ``reset(task_config, period)`` at an episode's start; at each decision ``update(frame)``
     (the latest frame, uint8 (V, U)) returns (the hazard mask, h), then ``record(action)`` the
     brakes flown until the next decision.  ``wind`` is None until the first accepted sample.
@@ -147,6 +160,8 @@ class DriftEstimate:
         tau             time constant of the wind estimate's blending [s]
         min_quality     correlation a match needs [-]
         rotation_step   spacing of the heading changes tried around the commanded one [deg]
+        rotation_steps  how many of them each side (k in -n..n) [-]
+        correlate_values, arc_air, running_start   the refinements above (bool)
         min_height      no wind samples below this height [m]
         max_wind        wind samples above this speed are dropped [m/s]
         airspeed, sym_slowdown, turn_slowdown, slip, turn_rate, sink, sym_sink, turn_sink
@@ -163,13 +178,33 @@ class DriftEstimate:
     NON_NEGATIVE = dict(min_quality=0.5, rotation_step=1.5, min_height=30.0,
                         sym_slowdown=1.05, turn_slowdown=0.15, slip=1.75, sym_sink=0.66,
                         turn_sink=0.64)
+    #: the switches (bool) and the integer argument, with their defaults
+    SWITCHES = dict(correlate_values=False, arc_air=False, running_start=False)
+    COUNTS = dict(rotation_steps=2)
+    #: the refined estimate (class docstring), as a ``TrainConfig.wind_estimate_params`` table
+    STEADY = dict(baseline=1.2, rotation_steps=4, correlate_values=True, arc_air=True,
+                  running_start=True)
+
+    @classmethod
+    def parameters(cls) -> dict:
+        """Every argument with its default."""
+        return {**cls.POSITIVE, **cls.NON_NEGATIVE, **cls.SWITCHES, **cls.COUNTS}
 
     def __init__(self, **params):
-        unknown = sorted(set(params) - set(self.POSITIVE) - set(self.NON_NEGATIVE))
+        unknown = sorted(set(params) - set(self.parameters()))
         if unknown:
             raise TypeError(f"DriftEstimate: unknown argument(s) {unknown}")
         for key, default in {**self.POSITIVE, **self.NON_NEGATIVE}.items():
             setattr(self, key, _finite(key, params.get(key, default), key in self.POSITIVE))
+        for key, default in self.SWITCHES.items():
+            value = params.get(key, default)
+            if not isinstance(value, (bool, np.bool_)):
+                raise ValueError(f"{key} must be true or false, got {value!r}")
+            setattr(self, key, bool(value))
+        value = params.get("rotation_steps", self.COUNTS["rotation_steps"])
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:
+            raise ValueError(f"rotation_steps must be an integer >= 0, got {value!r}")
+        self.rotation_steps = int(value)
         self.reset(None, 0.1)
 
     def reset(self, cfg, period: float) -> None:
@@ -185,6 +220,8 @@ class DriftEstimate:
         self.memory = max(self.lag, int(round(1.0 / self.period)))
         self._motion: ImageMotion | None = None
         self._masks: list[np.ndarray] = []
+        self._values: list[np.ndarray] = []
+        self._samples = 0
         self._turns: list[float] = []
         self._symmetric: list[float] = []
         self._lost = 0.0
@@ -206,6 +243,8 @@ class DriftEstimate:
         """Take the decision's latest frame: (its hazard mask, the height estimate [m])."""
         frame = np.asarray(frame)
         hazard = frame > 1
+        if self.correlate_values:
+            self._values = [*self._values[-self.lag:], frame.astype(float)]
         self._hazard_seen = bool(hazard.any())
         h = self._update_height(frame)
         self._turn_estimate()
@@ -251,25 +290,49 @@ class DriftEstimate:
             self._motion = ImageMotion(hazard.shape)
         commanded = (math.radians(self.turn_rate) * self.period
                      * sum(self._turns[-self.lag:]))
-        best = max((self._motion.displacement(earlier, hazard,
+        before, now = ((self._values[0], self._values[-1]) if self.correlate_values
+                       else (earlier, hazard))
+        steps = range(-self.rotation_steps, self.rotation_steps + 1)
+        best = max((self._motion.displacement(before, now,
                                               commanded + math.radians(self.rotation_step) * k)
-                    for k in (-2, -1, 0, 1, 2)), key=lambda m: m[2])
+                    for k in steps), key=lambda m: m[2])
         ahead, right, quality = best
         if quality < self.min_quality:
             return
         scale = h / (focal_length(hazard.shape[0], self.fovy) * self.lag * self.period)
-        u = float(np.mean(self._turns[-self.memory:]))
-        s = float(np.mean(self._symmetric[-self.memory:]))
-        air = np.array([self.airspeed - self.sym_slowdown * s - self.turn_slowdown * abs(u),
-                        self.slip * u])
-        sample = np.array([ahead, right]) * scale - air
+        sample = np.array([ahead, right]) * scale - self._air_velocity()
         if math.hypot(*sample) > self.max_wind:
             return
         # blended in from zero, the first sample too: a single match can be metres per second
         # off (taking it whole made the policy hover in 80 of 100 calm tuning episodes)
+        self._samples += 1
         weight = min(1.0, self.period / self.tau)
+        if self.running_start:
+            weight = max(weight, 1.0 / self._samples)
         previous = np.zeros(2) if self.wind is None else self.wind
         self.wind = (1 - weight) * previous + weight * sample
+
+    def _air(self, u: float, s: float) -> np.ndarray:
+        """The modelled air velocity (ahead, right) [m/s] of turn command u and symmetric
+        brake s, in the heading frame of the moment it is flown (class docstring)."""
+        return np.array([self.airspeed - self.sym_slowdown * s - self.turn_slowdown * abs(u),
+                         self.slip * u])
+
+    def _air_velocity(self) -> np.ndarray:
+        """The modelled mean air velocity over the baseline, in the heading frame now."""
+        if not self.arc_air:
+            return self._air(float(np.mean(self._turns[-self.memory:])),
+                             float(np.mean(self._symmetric[-self.memory:])))
+        rate = math.radians(self.turn_rate) * self.period
+        turns, symmetric = self._turns[-self.lag:], self._symmetric[-self.lag:]
+        total, after = np.zeros(2), 0.0
+        for u, s in zip(reversed(turns), reversed(symmetric)):
+            delta = rate * (after + 0.5 * u)     # heading change since this command's midpoint
+            ahead, right = self._air(u, s)
+            c, sn = math.cos(delta), math.sin(delta)
+            total += (c * ahead - sn * right, sn * ahead + c * right)
+            after += u
+        return total / len(turns)
 
 
 class DriftHeuristicPolicy(ImageHeuristicPolicy):
@@ -306,8 +369,7 @@ class DriftHeuristicPolicy(ImageHeuristicPolicy):
     def __init__(self, seed: int = 0, *, hover_wind: float = 2.0, hover_band: float = 0.5,
                  hover_brake: float = 1.0, vane_gain: float = 1.0, vane_max: float = 0.6,
                  **others):
-        estimate = {k: others.pop(k) for k in list(others)
-                    if k in DriftEstimate.POSITIVE or k in DriftEstimate.NON_NEGATIVE}
+        estimate = {k: others.pop(k) for k in list(others) if k in DriftEstimate.parameters()}
         super().__init__(seed, **others)
         self.estimate = DriftEstimate(**estimate)
         steering = dict(hover_wind=hover_wind, hover_band=hover_band, hover_brake=hover_brake,

@@ -52,6 +52,9 @@ class TrainConfig:
                       of its frames (``view.WindPlanes``: the drift heuristic's estimate from
                       the ground's motion between its own frames and its own commands — a
                       function of what a frames-only vehicle has, no wind or state is read)
+    wind_estimate_params  keyword arguments of that estimate (``DriftEstimate``; {} = the drift
+                      heuristic's own, as the session-15 policy; ``DriftEstimate.STEADY`` =
+                      the refined one: longer baseline, frame values, turning air velocity)
     buffer_size       replay buffer transitions
     batch_size        transitions per gradient step
     learning_rate     Adam step size of actor, critics and temperature
@@ -112,6 +115,7 @@ class TrainConfig:
     pool: int = 2
     history: tuple[int, ...] = (10, 30, 60, 100)
     wind_estimate: bool = False
+    wind_estimate_params: dict = field(default_factory=dict)
     buffer_size: int = 100_000
     batch_size: int = 128
     learning_rate: float = 3e-4
@@ -242,6 +246,18 @@ def _table(name, value):
     return value
 
 
+def _estimate_params(name, value):
+    if not isinstance(value, dict):
+        raise ValueError(f"training parameter {name} must be a table of DriftEstimate "
+                         f"arguments, got {value!r}")
+    from ..baselines.drift import DriftEstimate
+    try:
+        DriftEstimate(**value)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"training parameter {name}: {exc}") from None
+    return dict(value)
+
+
 def _demo_policy(name, value):
     from ..baselines import BASELINES
     from ..resources import POLICIES
@@ -296,6 +312,7 @@ _FIELD_CHECKS: dict[str, Callable] = {
     "drq": _boolean,
     "demo_safe_only": _boolean,
     "wind_estimate": _boolean,
+    "wind_estimate_params": _estimate_params,
     "env": _table,
     "demo_policy": _demo_policy,
     "demo_policy_calm": _demo_policy,
@@ -328,6 +345,8 @@ def _cross_checks(c: TrainConfig):
         (not seeds.TEST.overlaps(c.demo_seed, demos),
          f"demo_seed {c.demo_seed} (with demo_episodes {c.demo_episodes}) overlaps the "
          f"{seeds.TEST}"),
+        (not c.wind_estimate_params or c.wind_estimate,
+         f"wind_estimate_params {c.wind_estimate_params!r} needs wind_estimate = true"),
         (not seeds.SeedRange("validation", c.eval_seed, c.eval_episodes).overlaps(
             c.demo_seed, demos),
          f"demo_seed {c.demo_seed} (with demo_episodes {c.demo_episodes}) overlaps the "

@@ -30,6 +30,7 @@ from .policy_file import WEIGHTS_FILE, read_policy, write_policy
 from .view import agent_view, frame_space
 
 __all__ = ["PolicyLoadError", "SHIPPED_POLICY", "DEFAULT_RECIPE", "load_policy", "run_metadata",
+           "policy_with_estimate",
            "ship_policy", "convert_policy", "init_from_policy"]
 
 #: the shipped trained policy (committed)
@@ -168,6 +169,26 @@ def ship_policy(run: str | Path, dest: str | Path = SHIPPED_POLICY,
     write_policy(model.policy, config, frame_space(config.env), dest, meta)
     if (run / "curve.csv").is_file():
         shutil.copyfile(run / "curve.csv", dest / "curve.csv")
+    return dest
+
+
+def policy_with_estimate(source: str | Path, dest: str | Path, params: dict) -> Path:
+    """Write into ``dest`` the policy ``source`` (a folder or a committed policy's name) with
+    the same weights and another wind estimate (``TrainConfig.wind_estimate_params``
+    ``params``): the network is unchanged, its two wind planes are computed otherwise.  The
+    metadata records where it came from (``estimate_from``: folder and weights' SHA-256)."""
+    folder, dest = policy_path(str(source)), Path(dest)
+    meta = json.loads((folder / "metadata.json").read_text())
+    saved = TrainConfig.from_dict(meta.get("config") or {}, source=f"policy {folder}")
+    if not saved.wind_estimate:
+        raise ValueError(f"policy {folder} has no wind planes (wind_estimate false): "
+                         f"wind_estimate_params {params!r} would change nothing")
+    config = TrainConfig.from_dict({**saved.to_dict(), "wind_estimate_params": dict(params)},
+                                   source="wind_estimate_params")
+    policy = read_policy(folder, meta, saved, frame_space(saved.env))
+    origin = dict(folder=str(folder), sha256=meta["weights"]["sha256"])
+    write_policy(policy, config, frame_space(config.env), dest,
+                 dict(meta, estimate_from=origin))
     return dest
 
 

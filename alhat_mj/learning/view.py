@@ -76,16 +76,16 @@ class WindPlanes:
     latest pooled frame, then told the command flown (``record``).  Plane values
     ``clip(128 + SCALE w, 0, 255)`` rounded, w = (ahead, right) [m/s] in the heading frame
     (0 before the estimate's first sample): +-7.9 m/s fit, the estimate drops samples above
-    8 m/s."""
+    8 m/s.  ``params``: the estimate's arguments (``TrainConfig.wind_estimate_params``)."""
 
     #: plane value per m/s of estimated wind
     SCALE = 16.0
     PLANES = 2
 
-    def __init__(self, action_repeat: int, task=None):
+    def __init__(self, action_repeat: int, task=None, params: dict | None = None):
         from ..baselines.drift import DriftEstimate
         self.action_repeat = int(action_repeat)
-        self.estimate = DriftEstimate()
+        self.estimate = DriftEstimate(**(params or {}))
         self.task = task
         self._fresh = False
 
@@ -120,10 +120,11 @@ class AgentView:
     ``WindPlanes`` in front of those), ``record(action)`` with the command the decision flies
     (read only by the wind estimate).  ``observation_space``: the agent's; ``frame_space``: the
     env's it takes.  ``task``: the ``TaskConfig`` whose camera the estimate reads (None: the
-    default's; ``set_task`` changes it)."""
+    default's; ``set_task`` changes it); ``estimate_params``: the wind estimate's arguments."""
 
     def __init__(self, frame_space: gym.spaces.Box, history=(), pool: int = 1,
-                 action_repeat: int = 1, wind_estimate: bool = False, task=None):
+                 action_repeat: int = 1, wind_estimate: bool = False, task=None,
+                 estimate_params: dict | None = None):
         c, h, w = frame_space.shape
         if h % pool or w % pool:
             raise ValueError(f"pool factor {pool} must divide the image size {h} x {w}")
@@ -133,7 +134,7 @@ class AgentView:
         self.action_repeat = int(action_repeat)
         self.wind = None
         if wind_estimate:
-            self.wind = WindPlanes(self.action_repeat, task)
+            self.wind = WindPlanes(self.action_repeat, task, estimate_params)
         extra = WindPlanes.PLANES if self.wind else 0
         self.observation_space = gym.spaces.Box(
             0, 255, (extra + c + len(self.history.lags), h // pool, w // pool), np.uint8)
@@ -176,7 +177,7 @@ def agent_view(config, space: gym.spaces.Box | None = None) -> AgentView:
     space = frame_space(config.env) if space is None else space
     task = TaskConfig.from_kwargs(**config.env) if config.wind_estimate else None
     return AgentView(space, config.history, config.pool, config.action_repeat,
-                     config.wind_estimate, task)
+                     config.wind_estimate, task, config.wind_estimate_params)
 
 
 class AgentObservation(gym.Wrapper):
