@@ -11,7 +11,7 @@ import pytest
 
 import alhat_mj  # noqa: F401  (registers the env id)
 from alhat_mj.baselines import DriftHeuristicPolicy, make_baseline
-from alhat_mj.baselines.drift import ImageMotion
+from alhat_mj.baselines.drift import DriftEstimate, ImageMotion
 from alhat_mj.task.envs import ENV_ID
 
 
@@ -128,18 +128,20 @@ def test_it_reads_the_decision_period_and_forgets_the_episode():
     assert policy.wind is None and not policy.hovering
 
 
-def test_an_agent_view_with_wind_estimate_shows_the_heuristics_own_estimate():
+@pytest.mark.parametrize("params", [{}, DriftEstimate.STEADY], ids=["plain", "steady"])
+def test_an_agent_view_with_wind_estimate_shows_the_heuristics_own_estimate(params):
     """``TrainConfig.wind_estimate``: the two planes in front of the agent's frames hold the
     estimate the drift heuristic steers by (the same ``DriftEstimate`` on the same pooled frames
-    and commands), to the planes' resolution of 1/16 m/s, at every decision of a windy flight."""
+    and commands), to the planes' resolution of 1/16 m/s, at every decision of a windy flight;
+    with ``wind_estimate_params`` the estimate of those arguments."""
     from alhat_mj.learning import TrainConfig
     from alhat_mj.learning.view import WindPlanes, make_train_env
 
-    cfg = TrainConfig(wind_estimate=True,
+    cfg = TrainConfig(wind_estimate=True, wind_estimate_params=dict(params),
                       env=dict(observation_backend="analytic", wind=(0.0, 4.0, 0.0)))
     env = make_train_env(cfg)
     obs, _ = env.reset(seed=3)
-    pilot = DriftHeuristicPolicy()
+    pilot = DriftHeuristicPolicy(**params)
     pilot.reset(env)
     largest = 0.0
     for _ in range(100):
