@@ -12,9 +12,9 @@ one) flies the same episodes, camera backend, with its two planes holding
 
 It prints the safe landings and writes the outcomes (``--json``) for a paired comparison of two
 runs on the same seeds (``--compare A.json B.json``: exact McNemar).  Session 16 (the session-15
-shipped policy): windy, seeds 14500-14599: own 71, steady 79, truth 81 of 100 (steady against own
-14 against 6, p = 0.12; truth against own 15 against 5, p = 0.041); calm, seeds 14600-14699: 96,
-94, 96.
+shipped policy): windy, seeds 14500-14599: own 71, truth 81 of 100 (15 against 5, p = 0.041);
+calm, seeds 14600-14699: own 96, truth 96.  (The scratch run before this script flew STEADY
+without the running start: 79 windy, 94 calm.)
 """
 
 import argparse
