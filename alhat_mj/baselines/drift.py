@@ -148,8 +148,8 @@ class DriftEstimate:
     blends the n-th sample with weight max(period / tau, 1 / n), a running mean until it
     reaches the time constant, instead of from zero.  Measured on recorded flights of the
     shipped policy (``training/diagnostics/estimate_variants.py``): with ``baseline`` 1.2 s and
-    ``rotation_steps`` 4 these cut |estimate - true wind| from a median of 2.36 to 2.10 m/s in
-    the windy condition and from 1.12 to 1.06 m/s in calm air (``STEADY``).
+    ``rotation_steps`` 4 these cut |estimate - true wind| from a median of 2.39 to 2.06 m/s in
+    the windy condition and from 1.09 to 1.00 m/s in calm air (``STEADY``).
 
     Use: ``reset(task_config, period)`` at an episode's start; at each decision ``update(frame)``
     (the latest frame, uint8 (V, U)) returns (the hazard mask, h), then ``record(action)`` the

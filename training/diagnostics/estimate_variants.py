@@ -11,8 +11,9 @@ flew are kept, and every variant is run on them afterwards (an estimate reads no
     python training/diagnostics/estimate_variants.py --condition calm --seed 14460 --episodes 40
 
 Session 16 (these two commands, the shipped policy of session 15): |estimate - wind now| median
-(90th percentile) windy: plain 2.36 (5.06) m/s, STEADY 2.10 (4.43); calm: plain 1.12 (2.43),
-STEADY 1.06 (2.10); the windy condition's turbulence puts the wind now a median 2.4 m/s from the
+(90th percentile) windy: plain 2.39 (4.89) m/s, STEADY 2.06 (4.50), each refinement alone 2.24-2.39;
+calm: plain 1.09 (2.41), STEADY 1.00 (2.11), the running start alone 1.29 (it takes early noisy
+samples whole); the windy condition's turbulence puts the wind now a median 2.42 m/s from the
 episode's mean wind, so the mean wind is not the target.
 """
 
