@@ -13,7 +13,8 @@ import numpy as np
 from .rendering import EpisodeRecording
 from .task.hazards import HazardField
 
-__all__ = ["plot_glide_tracks", "plot_episode", "plot_episodes", "plot_sweep_curves"]
+__all__ = ["plot_glide_tracks", "plot_episode", "plot_episodes", "plot_sweep_curves",
+           "wind_bins", "plot_wind_bins"]
 
 
 def plot_glide_tracks(tracks: dict, schedule, out: Path) -> Path:
@@ -338,6 +339,65 @@ def plot_sweep_curves(curves: dict, path) -> Path:
     ax.set_ylim(0, 100)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, loc="lower right")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def wind_bins(records, top: float, width: float = 1.0) -> list[dict]:
+    """Safe landings of evaluation ``records`` (dicts with ``outcome`` and ``wind_speed``, the
+    episode's mean wind [m/s] at the reference height) in bins [k w, (k + 1) w) up to ``top``
+    (the last bin closed): per bin its centre, episodes, safe rate and 95 % Wilson interval.
+    Records without a wind speed are left out."""
+    from .evaluation import wilson_interval
+
+    if not width > 0 or not top > 0:
+        raise ValueError(f"wind_bins: width and top must be > 0, got {width!r} and {top!r}")
+    edges = np.arange(0.0, top + 1e-9, width)
+    speeds = np.array([r["wind_speed"] for r in records if r.get("wind_speed") is not None])
+    safe = np.array([r["outcome"] == "safe_landing" for r in records
+                     if r.get("wind_speed") is not None])
+    rows = []
+    for k, low in enumerate(edges[:-1]):
+        high = edges[k + 1]
+        inside = (speeds >= low) & ((speeds < high) | (k == len(edges) - 2) & (speeds <= high))
+        n, hits = int(inside.sum()), int(safe[inside].sum())
+        if n:
+            lo, hi = wilson_interval(hits, n)
+            rows.append(dict(centre=0.5 * (low + high), episodes=n, safe=hits / n, low=lo,
+                             high=hi))
+    return rows
+
+
+def plot_wind_bins(panels: dict, path, width: float = 1.0) -> Path:
+    """Safe landings against the episode's mean wind speed: one panel per condition,
+    ``panels`` mapping its title to (top wind speed [m/s], {policy: evaluation records}); a
+    line per policy through its bins' rates (``wind_bins``), the shipped policy's ("sac") with
+    its 95 % Wilson band."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    path = Path(path)
+    fig, axes = plt.subplots(1, len(panels), figsize=(5.2 * len(panels), 4.2), squeeze=False)
+    for ax, (title, (top, policies)) in zip(axes[0], panels.items()):
+        for k, (name, records) in enumerate(policies.items()):
+            rows = wind_bins(records, top, width)
+            x = [r["centre"] for r in rows]
+            main = name == "sac"
+            ax.plot(x, [100 * r["safe"] for r in rows], marker="o", ms=3.5 if main else 2.5,
+                    lw=2.2 if main else 1.0, color="k" if main else f"C{k}", label=name)
+            if main:
+                ax.fill_between(x, [100 * r["low"] for r in rows],
+                                [100 * r["high"] for r in rows], color="k", alpha=0.12)
+        ax.set_title(title, fontsize=10)
+        ax.set_xlabel("episode's mean wind speed [m/s] (bins of 1 m/s)")
+        ax.set_ylim(0, 100)
+        ax.grid(alpha=0.3)
+    axes[0][0].set_ylabel("safe landings [%]")
+    axes[0][-1].legend(fontsize=7, loc="lower left", ncol=2)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)

@@ -5,7 +5,8 @@ windy condition (``alhat_mj.task.CONDITIONS``) — on the same test episodes.
 A cell is one ``evaluate`` of a policy in a condition (deterministic actions, seeds
 ``seed`` ... ``seed + episodes - 1``, so every cell meets the same hazard fields and starts;
 the conditions differ only in the air and the coefficients).  ``robustness.json`` in the output
-folder keeps every finished cell, written atomically after each, so an interrupted run
+folder keeps every finished cell (``robustness_wind.png``: the breezy and windy cells as safe
+landings against each episode's mean wind speed), written atomically after each, so an interrupted run
 continues where it stopped; calm cells are taken from the policy folder's ``results.json``
 (``alhat results``) when it holds the same episodes.
 """
@@ -18,7 +19,7 @@ from pathlib import Path
 from .atomic import atomic_write_text
 from .task.seeds import TEST
 
-__all__ = ["CONDITIONS", "run_robustness", "format_robustness"]
+__all__ = ["CONDITIONS", "run_robustness", "format_robustness", "plot_robustness_wind"]
 
 #: the table's columns: label -> task parameters (on top of the observation backend)
 CONDITIONS = {
@@ -62,7 +63,29 @@ def run_robustness(policy_dir: Path, episodes: int = TEST.count, seed: int = TES
     text = format_robustness(results, [labels.get(n, n) for n in names], episodes, seed,
                              backend)
     (out / "robustness.md").write_text(text)
+    plot_robustness_wind(cells, [labels.get(n, n) for n in names], out / "robustness_wind.png")
     return text
+
+
+def _wind_tops() -> dict:
+    """The table's conditions with a random mean wind -> the top of their range [m/s]."""
+    from .task.config import CONDITIONS as NAMED
+    return {label: NAMED[task["condition"]]["wind_speed"][1] for label, task in CONDITIONS.items()
+            if "condition" in task and NAMED[task["condition"]]["wind_speed"][1] > 0}
+
+
+def plot_robustness_wind(cells: dict, names, path: Path) -> Path:
+    """The robustness cells of the windy conditions as safe landings against each episode's
+    mean wind speed (``plots.plot_wind_bins``): where in the wind range each policy fails."""
+    from .plots import plot_wind_bins
+    panels = {}
+    for label, top in _wind_tops().items():
+        policies = {n: cells[_key(label, n)]["records"] for n in names
+                    if _key(label, n) in cells}
+        if policies:
+            n = len(next(iter(policies.values())))
+            panels[f"{label} (mean wind 0-{top:g} m/s), {n} test episodes"] = (top, policies)
+    return plot_wind_bins(panels, path) if panels else path
 
 
 def _key(condition: str, policy: str) -> str:

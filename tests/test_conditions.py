@@ -141,6 +141,26 @@ def test_robustness_table_resumes_from_its_json(tmp_path):
     again = run_robustness(None, episodes=1, seed=3, out=tmp_path, backend="analytic",
                            policies=["straight"], progress=False)
     assert "0.0 [0.0, 79.3] · 0.0 / 0.0 |" in again.splitlines()[-1]    # the kept cell
+    assert (tmp_path / "robustness_wind.png").stat().st_size > 10_000   # the wind-bin plot
+
+
+def test_wind_bins_count_rates_and_intervals_per_mean_wind():
+    """``plots.wind_bins``: records binned by mean wind (the last bin closed at the top), the
+    rate and Wilson interval of each bin, bins without episodes left out, records without a
+    wind speed ignored; a bad width is named."""
+    from alhat_mj.evaluation import wilson_interval
+    from alhat_mj.plots import wind_bins
+    safe, bad = "safe_landing", "hazard_landing"
+    records = [dict(outcome=safe, wind_speed=0.2), dict(outcome=bad, wind_speed=0.9),
+               dict(outcome=safe, wind_speed=1.0), dict(outcome=safe, wind_speed=3.0),
+               dict(outcome=bad, wind_speed=2.5), dict(outcome=safe)]
+    rows = wind_bins(records, top=3.0)
+    assert [(r["centre"], r["episodes"]) for r in rows] == [(0.5, 2), (1.5, 1), (2.5, 2)]
+    assert [r["safe"] for r in rows] == [0.5, 1.0, 0.5]
+    assert (rows[0]["low"], rows[0]["high"]) == pytest.approx(wilson_interval(1, 2))
+    assert [r["centre"] for r in wind_bins(records[:3], top=3.0)] == [0.5, 1.5]
+    with pytest.raises(ValueError, match="width"):
+        wind_bins(records, top=3.0, width=0.0)
 
 
 def test_results_record_the_task_and_reuse_only_matching_baselines(tmp_path):
