@@ -140,6 +140,11 @@ def compare_recipes(recipes: dict[str, tuple[Path, dict]]) -> str:
             demo += f", frames of {', '.join(f'{k * dt:g}' for k in config['history'])} s ago kept"
         if config.get("wind_estimate"):
             demo += ", own wind estimate seen"
+            params = config.get("wind_estimate_params") or {}
+            if params:
+                from .baselines.drift import DriftEstimate
+                demo += (" (refined: STEADY)" if params == DriftEstimate.STEADY else
+                         " (" + ", ".join(f"{k} {v}" for k, v in params.items()) + ")")
         if config.get("last_action"):
             demo += ", last command seen"
         if config.get("critic_state"):

@@ -6,9 +6,9 @@ A cell is one ``evaluate`` of a policy in a condition (deterministic actions, se
 ``seed`` ... ``seed + episodes - 1``, so every cell meets the same hazard fields and starts;
 the conditions differ only in the air and the coefficients).  ``robustness.json`` in the output
 folder keeps every finished cell (``robustness_wind.png``: the breezy and windy cells as safe
-landings against each episode's mean wind speed), written atomically after each, so an interrupted run
-continues where it stopped; calm cells are taken from the policy folder's ``results.json``
-(``alhat results``) when it holds the same episodes.
+landings against each episode's mean wind speed), written atomically after each, so an
+interrupted run continues where it stopped; calm cells are taken from the policy folder's
+``results.json`` (``alhat results``) when it holds the same episodes.
 """
 
 from __future__ import annotations

@@ -24,9 +24,16 @@ The recipe (``config.TrainConfig``: its defaults are the base recipe):
 
 from .agent import SACAgent, agent_for, build_model
 from .config import TrainConfig
-from .policies import SHIPPED_POLICY, PolicyLoadError, load_policy, ship_policy
+from .policies import (
+           SHIPPED_POLICY,
+           PolicyLoadError,
+           load_policy,
+           policy_with_estimate,
+           ship_policy,
+)
 from .train import train
 from .view import agent_view, make_train_env
 
 __all__ = ["TrainConfig", "train", "SACAgent", "agent_for", "build_model", "agent_view",
-           "make_train_env", "load_policy", "ship_policy", "PolicyLoadError", "SHIPPED_POLICY"]
+           "make_train_env", "load_policy", "ship_policy", "policy_with_estimate",
+           "PolicyLoadError", "SHIPPED_POLICY"]
