@@ -7,14 +7,16 @@ one) flies the same episodes, camera backend, with its two planes holding
 * ``truth``: the simulator's wind at the confluence point now, in the heading frame (a bound:
   no vehicle has it).
 
-    python training/diagnostics/planes_truth.py --condition windy --seed 14500 \
-        --episodes 100 --planes truth --json truth.json
+    python training/diagnostics/planes_truth.py --condition windy --seed 16100 \
+        --episodes 200 --planes truth --json truth.json
 
 It prints the safe landings and writes the outcomes (``--json``) for a paired comparison of two
 runs on the same seeds (``--compare A.json B.json``: exact McNemar).  Session 16 (the session-15
-shipped policy): windy, seeds 14500-14599: own 71, truth 81 of 100 (15 against 5, p = 0.041);
-calm, seeds 14600-14699: own 96, truth 96.  (The scratch run before this script flew STEADY
-without the running start: 79 windy, 94 calm.)
+shipped policy): windy, seeds 16100-16299 (the command above and ``--planes own``): own 150,
+truth 159 of 200 (33 against 24, p = 0.29) — a perfect estimate is worth about 4.5 points to
+these weights.  The 100-episode exploration before it (scratch, seeds 14500-14599) had own 71,
+truth 81 (p = 0.041) and calm air (14600-14699) 96 and 96; it flew STEADY without the running
+start: 79 windy, 94 calm.
 """
 
 import argparse
