@@ -19,7 +19,15 @@ from ..task.observation import focal_length
 from .base import task_and_period
 from .heuristics import ImageHeuristicPolicy, height_ratio
 
-__all__ = ["ImageMotion", "DriftEstimate", "DriftHeuristicPolicy"]
+__all__ = ["heading_frame", "ImageMotion", "DriftEstimate", "DriftHeuristicPolicy"]
+
+
+def heading_frame(vector, heading) -> np.ndarray:
+    """A world-frame horizontal vector (x, y) [any unit] in the heading frame the estimate's
+    wind is given in: (ahead, right), ``heading`` the unit horizontal heading (hx, hy) (e.g.
+    ``Physics.heading()``)."""
+    hx, hy = heading
+    return np.array([vector[0] * hx + vector[1] * hy, vector[0] * hy - vector[1] * hx])
 
 
 def _finite(key: str, value, positive: bool = False) -> float:
@@ -79,7 +87,8 @@ class ImageMotion:
     def displacement(self, earlier: np.ndarray, later: np.ndarray,
                      angle: float = 0.0) -> tuple[float, float, float]:
         """(ahead [px], right [px], quality) the camera moved from ``earlier`` to ``later``
-        (bool masks of ``shape``), the heading having changed by ``angle`` [rad]."""
+        (masks of ``shape``, bool, or any real-valued images of it, e.g. frames), the heading
+        having changed by ``angle`` [rad]."""
         if earlier.shape != self.shape or later.shape != self.shape:
             raise ValueError(f"masks of shape {earlier.shape} and {later.shape}, "
                              f"expected {self.shape}")
@@ -219,8 +228,7 @@ class DriftEstimate:
         self.lag = max(1, int(round(self.baseline / self.period)))
         self.memory = max(self.lag, int(round(1.0 / self.period)))
         self._motion: ImageMotion | None = None
-        self._masks: list[np.ndarray] = []
-        self._values: list[np.ndarray] = []
+        self._frames: list[np.ndarray] = []     # the latest lag + 1 decisions' frames
         self._samples = 0
         self._turns: list[float] = []
         self._symmetric: list[float] = []
@@ -243,12 +251,10 @@ class DriftEstimate:
         """Take the decision's latest frame: (its hazard mask, the height estimate [m])."""
         frame = np.asarray(frame)
         hazard = frame > 1
-        if self.correlate_values:
-            self._values = [*self._values[-self.lag:], frame.astype(float)]
         self._hazard_seen = bool(hazard.any())
         h = self._update_height(frame)
         self._turn_estimate()
-        self._sample_wind(hazard, h)
+        self._sample_wind(frame, hazard, h)
         return hazard, h
 
     def record(self, action) -> None:
@@ -279,18 +285,19 @@ class DriftEstimate:
         ahead, right = self.wind
         self.wind = np.array([c * ahead - s * right, s * ahead + c * right])
 
-    def _sample_wind(self, hazard: np.ndarray, h: float) -> None:
-        self._masks = [*self._masks[-self.lag:], hazard]
-        if len(self._masks) <= self.lag or h < self.min_height:
+    def _sample_wind(self, frame: np.ndarray, hazard: np.ndarray, h: float) -> None:
+        self._frames = [*self._frames[-self.lag:], frame.copy()]   # a caller may reuse it
+        if len(self._frames) <= self.lag or h < self.min_height:
             return
-        earlier = self._masks[0]
+        earlier = self._frames[0] > 1
         if not (0.01 <= earlier.mean() <= 0.99 and 0.01 <= hazard.mean() <= 0.99):
             return
         if self._motion is None or self._motion.shape != hazard.shape:
             self._motion = ImageMotion(hazard.shape)
         commanded = (math.radians(self.turn_rate) * self.period
                      * sum(self._turns[-self.lag:]))
-        before, now = ((self._values[0], self._values[-1]) if self.correlate_values
+        # ImageMotion correlates either as floats: the masks, or the frames' values
+        before, now = ((self._frames[0], frame) if self.correlate_values
                        else (earlier, hazard))
         steps = range(-self.rotation_steps, self.rotation_steps + 1)
         best = max((self._motion.displacement(before, now,

@@ -250,11 +250,12 @@ def _estimate_params(name, value):
     if not isinstance(value, dict):
         raise ValueError(f"training parameter {name} must be a table of DriftEstimate "
                          f"arguments, got {value!r}")
-    from ..baselines.drift import DriftEstimate
-    try:
-        DriftEstimate(**value)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"training parameter {name}: {exc}") from None
+    if value:                         # {} is the default estimate: nothing to check
+        from ..baselines.drift import DriftEstimate
+        try:
+            DriftEstimate(**value)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"training parameter {name}: {exc}") from None
     return dict(value)
 
 
