@@ -101,6 +101,19 @@ def test_steady_wind_is_estimated_and_the_canopy_turns_into_it():
     assert math.degrees(abs(math.atan2(right, -ahead))) < 45.0
 
 
+def test_the_steady_estimate_tracks_a_steady_wind():
+    """The ``STEADY`` estimate in a 4 m/s side wind (no turbulence): over the second 10 s of
+    flight within 1.5 m/s of the true wind on average, the plain estimate's bound
+    (above; in this one hovering flight the plain one is closer, 0.64 against
+    1.06 m/s: the refinements were chosen on the shipped policy's flights in turbulence)."""
+    policy = DriftHeuristicPolicy(**DriftEstimate.STEADY)
+    assert policy.estimate.baseline == 1.2 and policy.estimate.arc_air
+    est, true = _fly(policy, 20.0, wind=(0.0, 4.0, 0.0))
+    late = slice(len(est) // 2, None)
+    assert len(est) > 50
+    assert np.mean(np.linalg.norm(est[late] - true[late], axis=1)) < 1.5
+
+
 def test_calm_air_reads_as_calm_and_it_flies_the_image_heuristic():
     policy = DriftHeuristicPolicy()
     est, _ = _fly(policy, 15.0)

@@ -1,53 +1,17 @@
 """The refinements of the frames-only wind estimate (``DriftEstimate``: ``correlate_values``,
 ``arc_air``, ``running_start``, ``rotation_steps``; the ``STEADY`` preset), the training
 parameter that picks them (``TrainConfig.wind_estimate_params``) and a policy re-fitted with
-another estimate (``learning.policy_with_estimate``)."""
+another estimate (``learning.policy_with_estimate``).  The ``STEADY`` estimate in flight:
+``test_drift_heuristic``."""
 
 import json
 import math
 
-import gymnasium as gym
 import numpy as np
 import pytest
 
-import alhat_mj  # noqa: F401  (registers the env id)
-from alhat_mj.baselines import DriftHeuristicPolicy
 from alhat_mj.baselines.drift import DriftEstimate
 from alhat_mj.learning import TrainConfig
-from alhat_mj.task.envs import ENV_ID
-
-
-def _fly(policy, seconds, wind):
-    """(estimates, true winds) in the heading frame at every step with an estimate."""
-    env = gym.make(ENV_ID, observation_backend="analytic", wind=wind)
-    base = env.unwrapped
-    obs, _ = env.reset(seed=3)
-    policy.reset(base)
-    estimates, truths = [], []
-    for _ in range(int(round(seconds / base.task.config.control_timestep))):
-        obs, _, terminated, truncated, _ = env.step(policy.act(obs, base))
-        if policy.wind is not None:
-            hx, hy = base.physics.heading()
-            w = np.asarray(wind[:2])
-            estimates.append(np.array(policy.wind))
-            truths.append(np.array([w @ (hx, hy), w @ (hy, -hx)]))
-        if terminated or truncated:
-            break
-    env.close()
-    return np.array(estimates), np.array(truths)
-
-
-def test_the_steady_estimate_tracks_a_steady_wind():
-    """The ``STEADY`` estimate in a 4 m/s side wind (no turbulence): over the second 10 s of
-    flight within 1.5 m/s of the true wind on average, the plain estimate's bound
-    (test_drift_heuristic; in this one hovering flight the plain one is closer, 0.64 against
-    1.06 m/s: the refinements were chosen on the shipped policy's flights in turbulence)."""
-    policy = DriftHeuristicPolicy(**DriftEstimate.STEADY)
-    assert policy.estimate.baseline == 1.2 and policy.estimate.arc_air
-    est, true = _fly(policy, 20.0, (0.0, 4.0, 0.0))
-    late = slice(len(est) // 2, None)
-    assert len(est) > 50
-    assert np.mean(np.linalg.norm(est[late] - true[late], axis=1)) < 1.5
 
 
 def _with_commands(turns, symmetric, **params):

@@ -18,6 +18,7 @@ import gymnasium as gym
 import numpy as np
 
 import alhat_mj
+from alhat_mj.baselines.drift import heading_frame
 from alhat_mj.learning.policies import load_policy
 
 
@@ -35,9 +36,7 @@ def fly(condition: str, seed: int, episodes: int, policy=None):
             action = agent.act(obs)
             c = physics.confluence_position()
             if k % agent.action_repeat == 0 and estimate.wind is not None and c[2] >= 30:
-                hx, hy = physics.heading()
-                w = physics.flight.wind_at(c)
-                true = np.array([w[0] * hx + w[1] * hy, w[0] * hy - w[1] * hx])
+                true = heading_frame(physics.flight.wind_at(c), physics.heading())
                 errors.append(np.asarray(estimate.wind) - true)
                 heights.append(estimate.height / c[2] - 1)
                 speeds.append((np.linalg.norm(estimate.wind), np.linalg.norm(true)))

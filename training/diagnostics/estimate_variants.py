@@ -24,7 +24,7 @@ import numpy as np
 from tqdm import tqdm
 
 import alhat_mj
-from alhat_mj.baselines.drift import DriftEstimate
+from alhat_mj.baselines.drift import DriftEstimate, heading_frame
 from alhat_mj.learning.policies import load_policy
 from alhat_mj.learning.view import pool_frames
 
@@ -37,11 +37,6 @@ VARIANTS = {
     "arc_air": dict(arc_air=True),
     "running_start": dict(running_start=True),
 }
-
-
-def heading_frame(w, heading) -> np.ndarray:
-    hx, hy = heading
-    return np.array([w[0] * hx + w[1] * hy, w[0] * hy - w[1] * hx])
 
 
 def record(condition: str, seed: int, episodes: int, policy=None) -> list[dict]:

@@ -10,9 +10,10 @@ one) flies the same episodes, camera backend, with its two planes holding
     python training/diagnostics/planes_truth.py --condition windy --seed 16100 \
         --episodes 200 --planes truth --json truth.json
 
-It prints the safe landings and writes the outcomes (``--json``) for a paired comparison of two
-runs on the same seeds (``--compare A.json B.json``: exact McNemar).  Session 16 (the session-15
-shipped policy): windy, seeds 16100-16299 (the command above and ``--planes own``): own 150,
+The episodes are flown by ``alhat_mj.evaluation.evaluate``; ``--json`` writes its result as
+``alhat evaluate --json`` does, so two runs on the same seeds pair with ``alhat compare A.json
+B.json`` (exact McNemar).  Session 16 (the session-15 shipped policy): windy, seeds
+16100-16299 (the command above and ``--planes own``, then ``alhat compare``): own 150,
 truth 159 of 200 (33 against 24, p = 0.29) — a perfect estimate is worth about 4.5 points to
 these weights.  The 100-episode exploration before it (scratch, seeds 14500-14599) had own 71,
 truth 81 (p = 0.041) and calm air (14600-14699) 96 and 96; it flew STEADY without the running
@@ -20,63 +21,48 @@ start: 79 windy, 94 calm.
 """
 
 import argparse
-import json
 
-import gymnasium as gym
-import numpy as np
-from tqdm import tqdm
-
-import alhat_mj
-from alhat_mj.baselines.drift import DriftEstimate
-from alhat_mj.evaluation import mcnemar_exact
+from alhat_mj.baselines.drift import DriftEstimate, heading_frame
+from alhat_mj.evaluation import evaluate
 from alhat_mj.learning.policies import load_policy
 
 
-def _true_wind_planes(agent, physics) -> None:
-    """Make the agent's view show the true wind now: after each estimate update the estimate's
-    wind is overwritten with it."""
-    estimate = agent.view.wind.estimate
-    update = estimate.update
+class TruePlanes:
+    """A policy with wind planes whose estimate is overwritten, after each update, with the
+    simulator's wind at the confluence point now in the heading frame (``reset`` and ``act``
+    as ``evaluate`` calls them; everything else is the wrapped agent's)."""
 
-    def truth(frame):
-        result = update(frame)
-        c, (hx, hy) = physics.confluence_position(), physics.heading()
-        w = physics.flight.wind_at(c)
-        estimate.wind = np.array([w[0] * hx + w[1] * hy, w[0] * hy - w[1] * hx])
-        return result
+    def __init__(self, agent):
+        self.agent, self.name = agent, f"{agent.name} (true wind planes)"
 
-    estimate.update = truth
+    def reset(self, env=None, repeat=None) -> None:
+        self.agent.reset(env, repeat)
+        physics, estimate = env.physics, self.agent.view.wind.estimate
+        update = type(estimate).update
+
+        def truth(frame):
+            result = update(estimate, frame)
+            c = physics.confluence_position()
+            estimate.wind = heading_frame(physics.flight.wind_at(c), physics.heading())
+            return result
+
+        estimate.update = truth
+
+    def act(self, obs, env=None):
+        return self.agent.act(obs, env)
 
 
-def fly(condition: str, seed: int, episodes: int, planes: str, policy=None) -> list[str]:
+def fly(condition: str, seed: int, episodes: int, planes: str, policy=None):
+    """The ``EvaluationResult`` of the policy with ``planes`` (module docstring)."""
     kw = {"condition": condition}
-    agent, env = load_policy(policy, kw), gym.make(alhat_mj.ENV_ID, **kw)
-    if agent.view.wind is None:
+    agent = load_policy(policy, kw)
+    if getattr(agent, "view", None) is None or agent.view.wind is None:
         raise ValueError(f"policy {policy or 'shipped'} has no wind planes")
     if planes == "steady":
         agent.view.wind.estimate = DriftEstimate(**DriftEstimate.STEADY)
-    outcomes = []
-    for i in tqdm(range(episodes), desc=f"{planes} planes ({condition})", unit="episode"):
-        obs, _ = env.reset(seed=seed + i)
-        agent.reset(env.unwrapped)
-        if planes == "truth":
-            _true_wind_planes(agent, env.unwrapped.physics)
-        done = False
-        while not done:
-            obs, _, terminated, truncated, info = env.step(agent.act(obs))
-            done = terminated or truncated
-        outcomes.append(info["outcome"])
-    env.close()
-    return outcomes
-
-
-def compare(a: str, b: str) -> None:
-    x, y = (json.loads(open(p).read()) for p in (a, b))
-    only_a = sum(p == "safe_landing" != q for p, q in zip(x, y))
-    only_b = sum(q == "safe_landing" != p for p, q in zip(x, y))
-    p = mcnemar_exact(only_a, only_b)
-    print(f"{a}: {x.count('safe_landing')}, {b}: {y.count('safe_landing')} safe of {len(x)}; "
-          f"only A {only_a}, only B {only_b}, exact McNemar p = {p:.3g}")
+    elif planes == "truth":
+        agent = TruePlanes(agent)
+    return evaluate(agent, episodes, seed, env_kwargs=kw, progress=True)
 
 
 def main():
@@ -86,18 +72,14 @@ def main():
     parser.add_argument("--episodes", type=int, default=100)
     parser.add_argument("--planes", choices=("own", "steady", "truth"), default="own")
     parser.add_argument("--policy", default=None, help="default: the shipped policy")
-    parser.add_argument("--json", default=None, help="write the outcomes here")
-    parser.add_argument("--compare", nargs=2, metavar=("A", "B"),
-                        help="compare two --json files of the same seeds instead of flying")
+    parser.add_argument("--json", default=None,
+                        help="write the result here (an `alhat evaluate --json` file)")
     args = parser.parse_args()
-    if args.compare:
-        return compare(*args.compare)
-    outcomes = fly(args.condition, args.seed, args.episodes, args.planes, args.policy)
-    print(f"{args.planes} planes, {args.condition}: {outcomes.count('safe_landing')} of "
-          f"{len(outcomes)} safe")
+    result = fly(args.condition, args.seed, args.episodes, args.planes, args.policy)
+    safe = sum(r.outcome == "safe_landing" for r in result.records)
+    print(f"{args.planes} planes, {args.condition}: {safe} of {len(result.records)} safe")
     if args.json:
-        with open(args.json, "w") as f:
-            json.dump(outcomes, f)
+        result.save_json(args.json)
 
 
 if __name__ == "__main__":
