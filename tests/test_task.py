@@ -14,6 +14,7 @@ from alhat_mj.physics.params import ParafoilParams
 from alhat_mj.task.config import TaskConfig
 from alhat_mj.task.hazards import HazardField
 from alhat_mj.task.observation import AnalyticCamera, MujocoCamera
+from alhat_mj.task.reward import margin_penalty
 from alhat_mj.task.scene import build_task_model, hazard_geom_range, place_hazards
 
 SMALL = dict(image_size=(32, 32))
@@ -133,6 +134,32 @@ def test_touchdown_in_hazard_gets_r_fail():
     assert info["outcome"] == "safe_landing" and ts.reward == pytest.approx(info["shaping"])
 
 
+def test_touchdown_margin_charges_close_safe_landings():
+    """touchdown_margin d: a safe touchdown at clearance c < d gets r_fail (1 - c / d) on top
+    of its step reward; d = 0 (the default) and c >= d get none; the outcome stays safe."""
+    for margin, expect_penalty in ((0.0, False), (10.0, True), (4.0, False)):
+        env = suite.load("parafoil", "alhat_analytic", task_kwargs=dict(
+            random=0, n_hazards=1, touchdown_margin=margin))
+        env.reset()
+        phys, task = env.physics, env.task
+        c = phys.confluence_position()
+        task.hazards = HazardField(np.array([[c[0] + 36.0, c[1]]]), np.array([[30.0, 30.0]]),
+                                   np.zeros(1))
+        qpos = phys.data.qpos.copy()
+        qpos[2] = 0.45
+        phys.flight.set_state(qpos, phys.data.qvel.copy(), phys.data.act.copy())
+        ts = env.step(np.zeros(2))
+        info = task.info
+        assert info["outcome"] == "safe_landing" and ts.last()
+        clearance = info["touchdown_clearance"]
+        assert 4.0 < clearance < 8.0
+        penalty = -1000.0 * (1.0 - clearance / margin) if expect_penalty else 0.0
+        assert info["penalty"] == pytest.approx(penalty)
+        assert ts.reward == pytest.approx(info["shaping"] + penalty)
+    assert margin_penalty(0.0, 10.0, -1000.0) == -1000.0
+    assert margin_penalty(10.0, 10.0, -1000.0) == 0.0
+
+
 def test_roll_past_threshold_gets_r_fail_over_10():
     env = suite.load("parafoil", "alhat_analytic", task_kwargs=dict(random=0, r_fail=-500.0))
     env.reset()
@@ -213,6 +240,8 @@ def test_actions_clipped_and_counted_non_finite_refused():
         (dict(wind=(1.0, math.nan, 0.0)), "wind"),
         (dict(spawn_half_extent=300.0), "spawn_half_extent"),
         (dict(r_fail=10.0), "r_fail"),
+        (dict(touchdown_margin=-1.0), "touchdown_margin"),
+        (dict(touchdown_margin=math.inf), "touchdown_margin"),
         (dict(warp_speed=9), "warp_speed"),
     ],
 )

@@ -52,6 +52,11 @@ class TaskConfig:
                          eps, L, k of the logistic reward, eq. 21 (Table 1: 0.15, 10, 7.5)
     r_fail               penalty of eq. 22 (Table 1: -1000); flipping or leaving the world
                          costs r_fail / 10
+    touchdown_margin     d [m], a training shaping beyond the paper (0: off, eq. 22 as it is): a
+                         safe touchdown closer than d to the nearest hazard boundary (clearance
+                         c in [0, d)) is charged r_fail (1 - c / d) on top of its step reward —
+                         r_fail at the edge, as a hazard landing, falling linearly to 0 at d.
+                         Outcomes are unchanged (a safe landing stays safe)
     frame_stack          n_o frames stacked on the channel axis (eq. 17: 4)
     control_timestep     agent step [s] (0.1: about 400 steps from 150 m); must be a whole
                          number of physics steps
@@ -104,6 +109,7 @@ class TaskConfig:
     logistic_scale: float = 10.0
     logistic_slope: float = 7.5
     r_fail: float = -1000.0
+    touchdown_margin: float = 0.0
     frame_stack: int = 4
     control_timestep: float = 0.1
     physics_timestep: float = 0.02
@@ -265,7 +271,7 @@ _FIELD_CHECKS = {
         "world_half_extent", "fovy", "logistic_scale", "logistic_slope", "control_timestep",
         "physics_timestep", "spawn_half_extent", "flip_threshold", "time_limit")},
     **{name: _real(lambda v: v >= 0, "must be >= 0") for name in (
-        "epsilon", "heading_noise", "velocity_noise", "attitude_noise")},
+        "epsilon", "heading_noise", "velocity_noise", "attitude_noise", "touchdown_margin")},
     "aero_randomization": _real(lambda v: 0 <= v < 1, "must be >= 0 and below 1"),
     "calm_fraction": _real(lambda v: 0 <= v <= 1, "must be in [0, 1]"),
     "r_fail": _real(lambda v: v < 0, "must be negative"),

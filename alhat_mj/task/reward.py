@@ -8,6 +8,9 @@
 * ``HazardMeasure`` — the same r_bar for one weight W, its normalisation computed once (the
   env's per-step form; equal to ``hazard_measure`` to rounding, tested).
 * ``logistic`` — f of eq. 21: -L (1 / (1 + exp(-k (z - eps))) - 0.5).
+* ``margin_penalty`` — not in the paper: a training shaping that charges a safe touchdown close
+  to a hazard boundary, r_fail (1 - c / d) for a clearance c in [0, d), continuing eq. 22's
+  r_fail at the edge down to 0 at the margin d.
 """
 
 from __future__ import annotations
@@ -18,7 +21,7 @@ import numpy as np
 
 from ..physics import native
 
-__all__ = ["MASKS", "mask", "gate", "hazard_measure", "HazardMeasure", "logistic"]
+__all__ = ["MASKS", "mask", "gate", "hazard_measure", "HazardMeasure", "logistic", "margin_penalty"]
 
 MASKS = ("pyramid", "forward")
 
@@ -83,3 +86,12 @@ class HazardMeasure:
 def logistic(z: float, eps: float, scale: float, slope: float) -> float:
     """Eq. 21: f(z, eps; L, k) = -L (1 / (1 + exp(-k (z - eps))) - 0.5)."""
     return -scale * (1.0 / (1.0 + math.exp(-slope * (z - eps))) - 0.5)
+
+
+def margin_penalty(clearance: float, margin: float, r_fail: float) -> float:
+    """The penalty [-] of a safe touchdown at ``clearance`` c [m] (>= 0, the distance to the
+    nearest hazard boundary) with margin d [m]: r_fail (1 - c / d) for c < d, else 0 (and 0
+    when d = 0: the paper's eq. 22 alone)."""
+    if margin <= 0.0 or clearance >= margin:
+        return 0.0
+    return float(r_fail) * (1.0 - max(float(clearance), 0.0) / float(margin))

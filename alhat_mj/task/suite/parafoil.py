@@ -6,7 +6,8 @@ dm_control's ``pixels.Wrapper`` adds for its own renders), the last n_o eq. 16 f
 channel axis (eq. 17).  Action: (left, right) brake commands in [0, 1] (clipped; non-finite
 values raise ``ValueError``).  Reward: eq. 20 (logistic of the weighted hazard measure r_bar of
 the latest frame), replaced per eq. 22 by r_fail for a touchdown in a hazard and by r_fail/10
-for a flip or for leaving the world.
+for a flip or for leaving the world; with ``touchdown_margin`` d > 0 (a training shaping, off by
+default) a safe touchdown at clearance c < d adds r_fail (1 - c / d) (``margin_penalty``).
 
 Leaving the world is terminal with the flip penalty: like a flip it is a failure of the steering
 rather than a landing, and it must cost more than any run of shaping rewards (at most
@@ -37,7 +38,7 @@ from ...physics.params import ParafoilParams
 from ..config import OBSERVATION_KEY, TaskConfig
 from ..hazards import HazardField
 from ..observation import AnalyticCamera, FrameStack, MujocoCamera, frame_from_mask, heading_vector
-from ..reward import HazardMeasure, logistic, mask
+from ..reward import HazardMeasure, logistic, margin_penalty, mask
 from ..scene import (
     build_task_model,
     hazard_geom_range,
@@ -250,6 +251,7 @@ class HazardLanding(base.Task):
                 outcome, shaping, penalty = "hazard_landing", 0.0, cfg.r_fail
             else:
                 outcome = "safe_landing"
+                penalty = margin_penalty(clearance, cfg.touchdown_margin, cfg.r_fail)
         elif max(abs(roll), abs(pitch)) > math.radians(cfg.flip_threshold):
             outcome, shaping, penalty = "flipped", 0.0, cfg.r_fail / 10.0
         elif max(abs(c[0]), abs(c[1])) > cfg.world_half_extent:
