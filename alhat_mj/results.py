@@ -127,6 +127,8 @@ def compare_recipes(recipes: dict[str, tuple[Path, dict]]) -> str:
             demo += f", trained {config['env']['condition']}"
             if config["env"].get("calm_fraction"):
                 demo += f" with {100 * config['env']['calm_fraction']:g} % of episodes calm"
+        if (config.get("env") or {}).get("touchdown_margin"):
+            demo += f", touchdown margin {config['env']['touchdown_margin']:g} m"
         if config.get("bc_weight"):
             demo += f", BC weight {config['bc_weight']}"
         if config.get("init_policy"):

@@ -172,6 +172,12 @@ def test_recipe_comparison_from_archived_curves(tmp_path):
     assert "| seeded (action repeat 2, seed 3) | 7 |" in compare_recipes(
         recipe_curves(tmp_path / "curves")
     )
+    (run / "config.json").write_text(
+        '{"action_repeat": 2, "eval_episodes": 7, "env": {"touchdown_margin": 10.0}}')
+    archive_curve(run, "margin", tmp_path / "curves")
+    assert "| margin (action repeat 2, touchdown margin 10 m) | 7 |" in compare_recipes(
+        recipe_curves(tmp_path / "curves")
+    )
     with pytest.raises(ValueError, match="no curve.csv"):
         archive_curve(tmp_path, "x", tmp_path / "curves")
 
