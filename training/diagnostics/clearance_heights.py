@@ -22,9 +22,9 @@ import json
 
 import numpy as np
 
-from alhat_mj.baselines import BASELINES, make_baseline
+from alhat_mj.cli import _add_task_options, _task_kwargs
 from alhat_mj.evaluation import evaluate
-from alhat_mj.learning.policies import load_policy
+from alhat_mj.results import policy_named
 
 HEIGHTS = (40, 30, 20, 10, 5, 2)
 
@@ -48,9 +48,7 @@ class Track:
 
 def clearance_at_heights(policy: str, env_kwargs: dict, seed: int, episodes: int) -> list[dict]:
     """One row per episode: its outcome and the clearance at each of ``HEIGHTS``."""
-    agent = (make_baseline(policy) if policy in BASELINES
-             else load_policy(None if policy == "shipped" else policy, env_kwargs))
-    recorder = Track(agent)
+    recorder = Track(policy_named(policy, env_kwargs))
     result = evaluate(recorder, episodes, seed, env_kwargs=env_kwargs, progress=True)
     rows = []
     for record, track in zip(result.records, recorder.tracks):
@@ -80,19 +78,13 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--policy", default="shipped",
                         help="a baseline, 'shipped', a policy name or folder")
-    parser.add_argument("--condition", default="windy")
-    parser.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
-                        help="a task parameter (JSON value), repeatable")
-    parser.add_argument("--backend", default="analytic", choices=("analytic", "camera"))
+    _add_task_options(parser)            # --condition, --set, --backend, as alhat evaluate's
+    parser.set_defaults(condition="windy", backend="analytic")
     parser.add_argument("--seed", type=int, default=16500)
     parser.add_argument("--episodes", type=int, default=60)
     parser.add_argument("--json", default=None, help="write the per-episode rows here")
     args = parser.parse_args()
-    env_kwargs = {"condition": args.condition, "observation_backend": args.backend}
-    for item in args.set:
-        name, _, value = item.partition("=")
-        env_kwargs[name] = json.loads(value)
-    rows = clearance_at_heights(args.policy, env_kwargs, args.seed, args.episodes)
+    rows = clearance_at_heights(args.policy, _task_kwargs(args), args.seed, args.episodes)
     print(report(rows))
     if args.json:
         with open(args.json, "w") as f:
