@@ -118,6 +118,18 @@ def test_wrong_observation_shape_refused(run, tmp_path):
         load_policy(dest, {})  # the default env gives (4, 64, 64)
 
 
+def test_other_camera_angle_refused(run, tmp_path):
+    dest = ship_policy(run[1], tmp_path / "policy")
+    wide = {**ENV, "fovy": 120.0}
+    with pytest.raises(PolicyLoadError, match=r"trained with a 60 deg camera, the env has "
+                                              r"fovy=120 \(pass the task parameter fovy=60\)"):
+        load_policy(dest, wide)
+    with pytest.raises(PolicyLoadError, match="fovy=120"):
+        load_policy(run[1] / "model_60.zip", wide)       # a run's model: the same check
+    assert load_policy(dest, wide, any_camera=True).act is not None   # a teacher, on purpose
+    assert load_policy(dest, {**ENV, "fovy": 60.0}).act is not None
+
+
 def test_loading_errors_are_one_line(run, tmp_path, capsys):
     with pytest.raises(PolicyLoadError, match="neither a baseline"):
         load_policy(tmp_path / "nothing")

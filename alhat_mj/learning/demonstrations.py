@@ -24,12 +24,14 @@ __all__ = ["collect_demonstrations", "add_demonstrations", "PolicyTeacher"]
 class PolicyTeacher:
     """A saved SAC policy (``policies.load_policy``) flying demonstrations in the training env:
     it is fed every env frame of each decision (``view.AgentObservation.frames``), as in its
-    own evaluation, and decides with its own view; its action repeat must be the env's."""
+    own evaluation, and decides with its own view; its action repeat must be the env's.  It
+    flies the training env's camera even where it was trained with another angle of view
+    (``load_policy``'s ``any_camera``: a recipe's choice, such as windy_wide.toml's)."""
 
     def __init__(self, name: str, config, field: str = "demo_policy"):
         from .policies import load_policy
         self.name = name
-        self.agent = load_policy(name, config.env)
+        self.agent = load_policy(name, config.env, any_camera=True)
         if self.agent.action_repeat != config.action_repeat:
             raise ValueError(f"training parameter {field} {name!r} decides every "
                              f"{self.agent.action_repeat} env steps, the run every "

@@ -23,6 +23,7 @@ from pathlib import Path
 
 from ..baselines import BASELINES, make_baseline
 from ..resources import POLICIES, SHIPPED_NAME, policy_path
+from ..task.config import TaskConfig
 from .agent import agent_for, load_model, resolve_device
 from .config import TrainConfig
 from .gated import is_gated, load_gated
@@ -44,7 +45,7 @@ class PolicyLoadError(ValueError):
 
 
 def load_policy(name_or_path: str | Path | None = None, env_kwargs: dict | None = None,
-                seed: int = 0, device: str = "cpu"):
+                seed: int = 0, device: str = "cpu", any_camera: bool = False):
     """A policy object (``name``, ``reset(env)``, ``act(obs, env)``).
 
     ``name_or_path``: a baseline name (``alhat_mj.baselines.BASELINES``), a shipped policy
@@ -53,7 +54,11 @@ def load_policy(name_or_path: str | Path | None = None, env_kwargs: dict | None 
     models (``model_N.zip``, ``final_model.zip``, ...; metadata from the run's config and
     state, as ``ship_policy`` would write them), or None for the shipped policy.
     ``env_kwargs`` are the task parameters of the env it will act in.  ``device``: where the
-    network acts ("cpu", the fastest for one frame stack at a time; "cuda", "auto").
+    network acts ("cpu", the fastest for one frame stack at a time; "cuda", "auto").  A saved
+    policy flown with a camera angle of view (``fovy``) other than the one it was trained with
+    is refused (a 60 deg policy sees hazards at half their size through a 120 deg camera and
+    lands worse, EXPERIMENTS.md, session 18) unless ``any_camera`` (a teacher flown so on
+    purpose).
     """
     if name_or_path is not None and str(name_or_path) in BASELINES:
         return make_baseline(str(name_or_path), seed=seed)
@@ -69,6 +74,8 @@ def load_policy(name_or_path: str | Path | None = None, env_kwargs: dict | None 
         if name in meta and meta[name] != getattr(config, name):
             raise PolicyLoadError(f"policy {folder}: metadata {name} {meta[name]!r} contradicts "
                                   f"its config's {getattr(config, name)!r}")
+    if not any_camera:
+        _check_camera(folder, meta, env_kwargs)
     space = frame_space(env_kwargs)
     if space.shape != expected:
         raise PolicyLoadError(f"policy {folder} was trained for observations of shape "
@@ -80,6 +87,22 @@ def load_policy(name_or_path: str | Path | None = None, env_kwargs: dict | None 
                               f"{tuple(model.observation_space.shape)} but its metadata "
                               f"implies {want}")
     return agent_for(model, config, name=meta.get("name", folder.name), space=space)
+
+
+def trained_fovy(meta: dict) -> float:
+    """The camera angle of view [deg] of the env a saved policy's metadata says it was trained
+    in (the task default, Table 1's 60 deg, where its env parameters do not set it)."""
+    return float((meta.get("env_kwargs") or {}).get("fovy", TaskConfig.fovy))
+
+
+def _check_camera(folder: Path, meta: dict, env_kwargs: dict | None) -> None:
+    """Refuse to fly a policy with a camera angle other than its training one."""
+    trained = trained_fovy(meta)
+    acting = TaskConfig.from_kwargs(**(env_kwargs or {})).fovy
+    if acting != trained:
+        raise PolicyLoadError(f"policy {folder} was trained with a {trained:g} deg camera, the "
+                              f"env has fovy={acting:g} (pass the task parameter "
+                              f"fovy={trained:g})")
 
 
 def _read_network(model_file: Path, folder: Path, meta: dict, config: TrainConfig, space,
