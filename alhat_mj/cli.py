@@ -132,12 +132,12 @@ def _positive(**values):
 
 def cmd_evaluate(args) -> int:
     from .evaluation import check_writable, format_table
-    from .results import policy_named
+    from .results import policy_named, policy_task
 
     _positive(episodes=args.episodes, workers=args.workers)
     if args.json:
         check_writable(args.json)
-    env_kwargs = _task_kwargs(args)
+    env_kwargs = policy_task(args.policy, _task_kwargs(args))
     from .parallel import evaluate_named
     if args.workers > 1 or args.address:
         policy_named(args.policy, env_kwargs)     # a bad name fails here, before workers start

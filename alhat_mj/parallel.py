@@ -127,8 +127,11 @@ def evaluate_named(name, episodes: int, seed: int, env_kwargs: dict | None = Non
     (``workers`` 1, no cluster address), else split over ``workers`` Ray tasks (on the cluster
     at ``address`` or ``RAY_ADDRESS``, or a local Ray instance) or, without Ray or with
     ``engine="processes"``, over local processes (``evaluate_parallel``).  Every way gives the
-    records of the serial run."""
+    records of the serial run.  The policy flies the camera it was trained with where
+    ``env_kwargs`` set no ``fovy`` (``results.policy_task``)."""
     from .distributed import address_from_env, evaluate_ray
+    from .results import policy_task
+    env_kwargs = policy_task(name, env_kwargs)
     address = address_from_env(address)
     if workers == 1 and address is None:
         from .evaluation import evaluate

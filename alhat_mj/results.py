@@ -18,7 +18,7 @@ from pathlib import Path
 from .task.seeds import TEST
 
 __all__ = ["run_results", "plot_curve", "archive_curve", "recipe_curves", "trained_in_wind",
-           "compare_recipes", "render_episode", "demo", "policy_named"]
+           "compare_recipes", "render_episode", "demo", "policy_named", "policy_task"]
 
 BASELINE_ORDER = ("straight", "random", "vector-field", "vector-field-seen",
                   "vector-field-seen-ground", "image-heuristic", "circle-heuristic",
@@ -257,6 +257,17 @@ def _cached_baselines(path: Path | None, episodes: int, seed: int, config: dict)
             and {**default, **(e.get("task") or {})} == config}
 
 
+def policy_task(name, env_kwargs: dict | None = None) -> dict:
+    """``env_kwargs`` with the camera the policy ``name`` was trained with where they set none
+    (``learning.policies.policy_camera``; a baseline: unchanged, without importing torch)."""
+    from .baselines import BASELINES
+    env_kwargs = dict(env_kwargs or {})
+    if name is not None and str(name) in BASELINES:
+        return env_kwargs
+    from .learning.policies import policy_camera
+    return {**policy_camera(name), **env_kwargs}
+
+
 def policy_named(name, env_kwargs: dict | None = None, seed: int = 0):
     """A baseline by name (without importing the learning, so without torch), else
     ``learning.policies.load_policy`` (a saved policy, a run; None: the shipped policy)."""
@@ -366,7 +377,7 @@ def render_episode(
     from .task import ENV_ID
 
     video = check_video_path(video)
-    env_kwargs = dict(env_kwargs or {})
+    env_kwargs = policy_task(policy_name, env_kwargs)
     policy = policy_named(policy_name, env_kwargs)
     env = gym.make(ENV_ID, render_mode="rgb_array", render_size=tuple(size), **env_kwargs)
     try:

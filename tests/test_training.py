@@ -130,6 +130,25 @@ def test_other_camera_angle_refused(run, tmp_path):
     assert load_policy(dest, {**ENV, "fovy": 60.0}).act is not None
 
 
+def test_policy_flies_its_own_camera_by_default(run, tmp_path):
+    from alhat_mj.learning.policies import policy_camera
+    from alhat_mj.parallel import evaluate_named
+    from alhat_mj.results import policy_task
+
+    dest = ship_policy(run[1], tmp_path / "policy")
+    assert policy_camera(dest) == {} and policy_task("straight", ENV) == ENV
+    meta = json.loads((dest / "metadata.json").read_text())
+    meta["env_kwargs"] = {**meta["env_kwargs"], "fovy": 90.0}     # as if trained at 90 deg
+    (dest / "metadata.json").write_text(json.dumps(meta))
+    assert policy_camera(dest) == {"fovy": 90.0}
+    assert policy_task(dest, ENV) == {**ENV, "fovy": 90.0}
+    assert policy_task(dest, {**ENV, "fovy": 60.0})["fovy"] == 60.0    # the caller's wins
+    result = evaluate_named(dest, 1, 7, ENV, progress=False)
+    assert result.task["fovy"] == 90.0
+    with pytest.raises(PolicyLoadError, match="trained with a 90 deg camera"):
+        load_policy(dest, ENV)
+
+
 def test_loading_errors_are_one_line(run, tmp_path, capsys):
     with pytest.raises(PolicyLoadError, match="neither a baseline"):
         load_policy(tmp_path / "nothing")

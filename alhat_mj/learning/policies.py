@@ -31,6 +31,7 @@ from .policy_file import WEIGHTS_FILE, read_policy, write_policy
 from .view import agent_view, frame_space
 
 __all__ = ["PolicyLoadError", "SHIPPED_POLICY", "DEFAULT_RECIPE", "load_policy", "run_metadata",
+           "policy_camera", "trained_fovy",
            "policy_with_estimate",
            "ship_policy", "convert_policy", "init_from_policy"]
 
@@ -93,6 +94,23 @@ def trained_fovy(meta: dict) -> float:
     """The camera angle of view [deg] of the env a saved policy's metadata says it was trained
     in (the task default, Table 1's 60 deg, where its env parameters do not set it)."""
     return float((meta.get("env_kwargs") or {}).get("fovy", TaskConfig.fovy))
+
+
+def policy_camera(name_or_path=None) -> dict:
+    """The camera task parameters a policy is flown with where the caller sets none:
+    ``{"fovy": angle}`` for a saved policy trained with an angle of view other than the task's
+    default, else ``{}`` (a baseline, a gated policy, a 60 deg policy).  ``evaluate_named``
+    and ``render_episode`` put it under the caller's own task parameters, so a policy is
+    flown with the camera it was trained with unless the caller says otherwise (and
+    ``load_policy`` then refuses it)."""
+    if name_or_path is not None and (str(name_or_path) in BASELINES
+                                     or is_gated(policy_path(name_or_path))):
+        return {}
+    try:
+        fovy = trained_fovy(_locate(name_or_path)[2])
+    except (PolicyLoadError, OSError, ValueError):
+        return {}                   # load_policy reports what is wrong with it
+    return {} if fovy == TaskConfig.fovy else {"fovy": fovy}
 
 
 def _check_camera(folder: Path, meta: dict, env_kwargs: dict | None) -> None:
