@@ -133,3 +133,30 @@ def test_resume_continues_the_random_stream_and_ends_the_interrupted_episode(tmp
         train(cfg.replace(total_steps=50), out, resume=True, progress=False)
     # the resume to 100 above extended the run's config; the refused one left it alone
     assert json.loads((out / "config.json").read_text())["total_steps"] == 100
+
+
+def test_a_full_disk_costs_the_checkpoint_not_the_run(tmp_path, monkeypatch, capsys):
+    import errno
+
+    from stable_baselines3 import SAC
+
+    save = SAC.save_replay_buffer
+
+    def full_at_120(self, path):
+        if self.num_timesteps == 120:
+            with open(path, "wb") as f:
+                f.write(b"part of a buffer")
+            raise OSError(errno.ENOSPC, "No space left on device")
+        save(self, path)
+
+    monkeypatch.setattr(SAC, "save_replay_buffer", full_at_120)
+    out = tmp_path / "run"
+    train(TrainConfig(**CONFIG), out, progress=False)
+    state = json.loads((out / "state.json").read_text())
+    assert state["num_timesteps"] == 180                        # the run went on to its end
+    assert [f["decisions"] for f in state["checkpoint_failures"]] == [120]
+    assert "checkpoint at 120 decisions was not written" in capsys.readouterr().err
+    names = sorted(p.name for p in (out / "checkpoints").iterdir())
+    assert names == ["step_180", "step_60"]                     # nothing half-written left
+    assert (out / "final_model.zip").is_file() and (out / "model_120.zip").is_file()
+    assert latest_checkpoint(out, report=lambda line: None)[0].parent.name == "step_180"

@@ -9,7 +9,9 @@ than the previous one are deleted — the previous stays until the next is compl
 ``latest_checkpoint`` picks the newest complete one whose files match their hashes (a folder
 named ``step_<N>`` exists only complete; the pointer says which one the run last finished, for
 people and tools), so a kill at any point, or a damaged file, costs at most the work since the
-previous checkpoint.
+previous checkpoint.  A checkpoint that cannot be written for want of disk space leaves nothing
+behind; the run goes on (``monitors.CheckpointMonitor`` warns, and records it in the state), so
+a full disk costs the checkpoint, not the training since the previous one.
 
 The model and the replay buffer are stable-baselines3 files (pickled): they are the run's own
 files, trusted input like any SB3 checkpoint — do not resume a run folder someone sent you.
@@ -21,6 +23,7 @@ lock goes with the process that holds it, however it ends.
 
 from __future__ import annotations
 
+import errno
 import fcntl
 import json
 import os
@@ -30,12 +33,15 @@ from pathlib import Path
 from ..atomic import atomic_write_text, fsync_file
 from .policy_file import sha256
 
-__all__ = ["save_checkpoint", "latest_checkpoint", "restore_env_random", "env_random", "RunLock",
-           "atomic_write_text", "remove_stale_temporaries", "CHECKPOINTS", "POINTER"]
+__all__ = ["save_checkpoint", "DISK_FULL", "latest_checkpoint", "restore_env_random",
+           "env_random", "RunLock", "atomic_write_text", "remove_stale_temporaries", "CHECKPOINTS",
+           "POINTER"]
 
 #: the folder of a run's checkpoints, and the pointer to the newest
 CHECKPOINTS, POINTER = "checkpoints", "checkpoint.json"
 _FILES = ("model.zip", "replay_buffer.pkl")
+#: the errnos of a write that failed for want of space (no space left, quota exceeded)
+DISK_FULL = (errno.ENOSPC, errno.EDQUOT)
 _KEEP = 2
 
 
@@ -54,12 +60,17 @@ def save_checkpoint(model, out: Path, state: dict) -> Path:
     final, tmp = root / f"step_{n}", root / f".step_{n}.{os.getpid()}.tmp"
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir()
-    model.save(tmp / "model.zip")
-    model.save_replay_buffer(tmp / "replay_buffer.pkl")
-    files = {name: sha256(tmp / name) for name in _FILES}
-    (tmp / "state.json").write_text(json.dumps(dict(state, files=files), indent=1, default=str))
-    for name in (*_FILES, "state.json"):
-        fsync_file(tmp / name)
+    try:
+        model.save(tmp / "model.zip")
+        model.save_replay_buffer(tmp / "replay_buffer.pkl")
+        files = {name: sha256(tmp / name) for name in _FILES}
+        (tmp / "state.json").write_text(json.dumps(dict(state, files=files), indent=1,
+                                                   default=str))
+        for name in (*_FILES, "state.json"):
+            fsync_file(tmp / name)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)      # a full disk keeps no half checkpoint
+        raise
     if final.exists():                     # saved again at the same step (the end of a run)
         old = root / f".old_step_{n}.{os.getpid()}"
         os.replace(final, old)

@@ -17,13 +17,14 @@ from __future__ import annotations
 
 import csv
 import shutil
+import sys
 import time
 from pathlib import Path
 
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 
 from ..atomic import atomic_write
-from .checkpoints import save_checkpoint
+from .checkpoints import DISK_FULL, save_checkpoint
 
 __all__ = ["ProgressMonitor", "ValidationMonitor", "CheckpointMonitor", "training_monitors",
            "write_curve"]
@@ -122,11 +123,15 @@ class ValidationMonitor(BaseCallback):
 class CheckpointMonitor(BaseCallback):
     """``save_checkpoint`` every ``every`` decisions, at the end of the rollout that reached
     them: SB3 calls ``on_step`` before it stores the step's transition, so a checkpoint taken
-    there would lack it (a resumed run lost one transition per checkpoint)."""
+    there would lack it (a resumed run lost one transition per checkpoint).  A checkpoint that
+    fails for want of disk space (``checkpoints.DISK_FULL``) is reported through ``report``
+    and listed in ``state["checkpoint_failures"]``, and the run goes on: its validations and
+    the next checkpoint still save what they can (any other error stops the run)."""
 
-    def __init__(self, every: int, out: Path, state: dict):
+    def __init__(self, every: int, out: Path, state: dict, report=None):
         super().__init__()
         self.every, self.out, self.state = every, Path(out), state
+        self.report = report or (lambda line: print(line, file=sys.stderr))
         self.due = False
 
     def _on_step(self) -> bool:
@@ -135,9 +140,20 @@ class CheckpointMonitor(BaseCallback):
         return True
 
     def _on_rollout_end(self) -> None:
-        if self.due:
+        if not self.due:
+            return
+        self.due = False
+        try:
             save_checkpoint(self.model, self.out, self.state)
-            self.due = False
+        except OSError as exc:
+            if exc.errno not in DISK_FULL:
+                raise
+            n = int(self.model.num_timesteps)
+            self.state.setdefault("checkpoint_failures", []).append(
+                dict(decisions=n, error=str(exc)))
+            self.report(f"warning: the checkpoint at {n} decisions was not written ({exc}); "
+                        f"training goes on, --resume would start from the previous one — "
+                        f"free disk space in {self.out}")
 
 
 def training_monitors(config, out: Path, state: dict, progress: bool,
@@ -146,9 +162,11 @@ def training_monitors(config, out: Path, state: dict, progress: bool,
     the validation of the same step); ``on_validation`` gets each validation's curve row."""
     bar = ProgressMonitor(config.total_steps, state, bar=progress)
     report = (lambda line: bar.bar.write(line) if bar.bar is not None else None)
+    warn = (lambda line: bar.bar.write(line) if bar.bar is not None
+            else print(line, file=sys.stderr))          # a warning shows without a bar too
     return CallbackList([bar, ValidationMonitor(config, out, state, report=report,
                                                      listener=on_validation),
-                         CheckpointMonitor(config.checkpoint_every, out, state)])
+                         CheckpointMonitor(config.checkpoint_every, out, state, report=warn)])
 
 
 def write_curve(rows: list[dict], path: Path) -> None:

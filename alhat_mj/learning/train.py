@@ -183,8 +183,8 @@ def _train(config: TrainConfig, out: Path, resume: bool, progress: bool, on_vali
         state["wall_s"] = state.get("wall_s", 0.0) + time.time() - t0
     state["peak_rss_mb"] = max(state.get("peak_rss_mb", 0.0),
                                resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0)
+    atomic_write(out / "final_model.zip", model.save)      # first: small, and what a user needs
     save_checkpoint(model, out, state)
-    atomic_write(out / "final_model.zip", model.save)
     if config.n_envs > 1:
         env.close()
     return model
