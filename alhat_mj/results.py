@@ -403,8 +403,9 @@ def demo(
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    policy = policy_named(None)
-    result = evaluate(policy, episodes=episodes, seed=seed, progress=True)
+    env_kwargs = policy_task(None)                # the shipped policy's own camera
+    policy = policy_named(None, env_kwargs)
+    result = evaluate(policy, episodes=episodes, seed=seed, env_kwargs=env_kwargs, progress=True)
     lines = [
         f"Shipped policy on {episodes} episodes (seeds {seed}-{seed + episodes - 1}):",
         "",
@@ -416,9 +417,9 @@ def demo(
             None, seed + k, out / f"demo_seed{seed + k}.mp4", out / f"demo_seed{seed + k}.png"
         )
         lines.append(f"seed {seed + k}: {rec.outcome_text()} -> {video}")
-    env = gym.make(ENV_ID)
+    env = gym.make(ENV_ID, **env_kwargs)
     recs = [
-        record_episode(env, policy_named(None), seed + k, video=False)
+        record_episode(env, policy, seed + k, video=False)
         for k in range(min(6, episodes))
     ]
     env.close()
