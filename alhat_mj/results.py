@@ -18,7 +18,8 @@ from pathlib import Path
 from .task.seeds import TEST
 
 __all__ = ["run_results", "plot_curve", "archive_curve", "recipe_curves", "trained_in_wind",
-           "compare_recipes", "render_episode", "demo", "policy_named", "policy_task"]
+           "compare_recipes", "render_episode", "demo", "policy_named", "policy_task",
+           "camera_note"]
 
 BASELINE_ORDER = ("straight", "random", "vector-field", "vector-field-seen",
                   "vector-field-seen-ground", "image-heuristic", "circle-heuristic",
@@ -202,6 +203,9 @@ def run_results(policy_dir: Path | None, episodes: int = TEST.count, seed: int =
         "",
         _differences({r.policy: r for r in results}, results[-1]),
     ]
+    note = camera_note({r.policy: (r.task or {}).get("fovy") for r in results})
+    if note:
+        lines += ["", note]
     meta_file = Path(policy_dir) / "metadata.json"
     meta = json.loads(meta_file.read_text()) if meta_file.is_file() else {}
     if meta:
@@ -296,6 +300,20 @@ def _evaluate_all(names, episodes: int, seed: int, out: Path, progress: bool, en
         (out / "results.json").write_text(json.dumps([r.to_dict() for r in results], indent=1))
     (out / "results.json").write_text(json.dumps([r.to_dict() for r in results], indent=1))
     return results
+
+
+def camera_note(fovy_by_name: dict) -> str:
+    """The sentence under a table whose policies fly different cameras (``fovy_by_name``: each
+    row's angle of view [deg], from its results' task), "" where all fly the same: a saved
+    policy flies the camera it was trained with (``policy_task``)."""
+    from .task import TaskConfig
+    default = TaskConfig.fovy
+    other = {n: f for n, f in fovy_by_name.items() if f is not None and f != default}
+    if not other:
+        return ""
+    rows = ", ".join(f"`{n}` a {f:g}°" for n, f in other.items())
+    return (f"Cameras: {rows} angle of view (`fovy`, the one it was trained with); the other "
+            f"rows the task's {default:g}° (paper Table 1).")
 
 
 def _differences(by: dict, sac) -> str:

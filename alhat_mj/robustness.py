@@ -134,4 +134,7 @@ def format_robustness(results: dict, names, episodes: int, seed: int, backend: s
             row.append(f"{100 * s['safe_landing']:.1f} [{100 * low:.1f}, {100 * high:.1f}] "
                        f"· {100 * s['hazard_landing']:.1f} / {100 * s['out_of_bounds']:.1f}")
         lines.append(f"| {name} | " + " | ".join(row) + " |")
-    return "\n".join(lines) + "\n"
+    from .results import camera_note
+    note = camera_note({name: (r.task or {}).get("fovy") for k, r in results.items()
+                        for name in names if k.endswith(f" | {name}")})
+    return "\n".join(lines + (["", note] if note else [])) + "\n"

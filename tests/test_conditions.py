@@ -144,6 +144,22 @@ def test_robustness_table_resumes_from_its_json(tmp_path):
     assert (tmp_path / "robustness_wind.png").stat().st_size > 10_000   # the wind-bin plot
 
 
+def test_tables_say_which_rows_fly_another_camera():
+    from alhat_mj.parallel import evaluate_named
+    from alhat_mj.results import camera_note
+    from alhat_mj.robustness import format_robustness
+    env = dict(observation_backend="analytic", image_size=(32, 32), n_hazards=5)
+    narrow = evaluate_named("straight", 1, 3, env, progress=False)
+    wide = evaluate_named("straight", 1, 3, dict(env, fovy=120.0), progress=False)
+    assert camera_note({"straight": 60.0, "other": None}) == ""
+    text = format_robustness({"calm | straight": narrow, "calm | wide": wide},
+                             ["straight", "wide"], 1, 3, "analytic")
+    note = text.strip().splitlines()[-1]
+    assert note.startswith("Cameras: `wide` a 120° angle of view") and "`straight`" not in note
+    assert "Cameras" not in format_robustness({"calm | straight": narrow}, ["straight"], 1, 3,
+                                              "analytic")
+
+
 def test_wind_bins_count_rates_and_intervals_per_mean_wind():
     """``plots.wind_bins``: records binned by mean wind (the last bin closed at the top), the
     rate and Wilson interval of each bin, bins without episodes left out, records without a
