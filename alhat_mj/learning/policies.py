@@ -31,7 +31,7 @@ from .policy_file import WEIGHTS_FILE, read_policy, write_policy
 from .view import agent_view, frame_space
 
 __all__ = ["PolicyLoadError", "SHIPPED_POLICY", "DEFAULT_RECIPE", "load_policy", "run_metadata",
-           "policy_camera", "trained_fovy",
+           "policy_camera", "trained_camera", "CAMERA_FIELDS",
            "policy_with_estimate",
            "ship_policy", "convert_policy", "init_from_policy"]
 
@@ -56,10 +56,10 @@ def load_policy(name_or_path: str | Path | None = None, env_kwargs: dict | None 
     state, as ``ship_policy`` would write them), or None for the shipped policy.
     ``env_kwargs`` are the task parameters of the env it will act in.  ``device``: where the
     network acts ("cpu", the fastest for one frame stack at a time; "cuda", "auto").  A saved
-    policy flown with a camera angle of view (``fovy``) other than the one it was trained with
-    is refused (a 60 deg policy sees hazards at half their size through a 120 deg camera and
-    lands worse, EXPERIMENTS.md, session 18) unless ``any_camera`` (a teacher flown so on
-    purpose).
+    policy flown with a camera (``CAMERA_FIELDS``: angle of view ``fovy``, ``edge_visible``)
+    other than the one it was trained with is refused (a 60 deg policy sees hazards at half
+    their size through a 120 deg camera and lands worse, EXPERIMENTS.md, session 18) unless
+    ``any_camera`` (a teacher flown so on purpose).
     """
     if name_or_path is not None and str(name_or_path) in BASELINES:
         return make_baseline(str(name_or_path), seed=seed)
@@ -90,37 +90,47 @@ def load_policy(name_or_path: str | Path | None = None, env_kwargs: dict | None 
     return agent_for(model, config, name=meta.get("name", folder.name), space=space)
 
 
-def trained_fovy(meta: dict) -> float:
-    """The camera angle of view [deg] of the env a saved policy's metadata says it was trained
-    in (the task default, Table 1's 60 deg, where its env parameters do not set it)."""
-    return float((meta.get("env_kwargs") or {}).get("fovy", TaskConfig.fovy))
+#: the task parameters that shape what the camera shows without changing the frames' shape: a
+#: saved policy is flown with its training values of them (``policy_camera``, ``load_policy``)
+CAMERA_FIELDS = ("fovy", "edge_visible")
+
+
+def trained_camera(meta: dict) -> dict:
+    """The ``CAMERA_FIELDS`` of the env a saved policy's metadata says it was trained in (the
+    task defaults — Table 1's 60 deg, no visible edge — where its env parameters set none)."""
+    env = meta.get("env_kwargs") or {}
+    return {k: env.get(k, getattr(TaskConfig, k)) for k in CAMERA_FIELDS}
 
 
 def policy_camera(name_or_path=None) -> dict:
-    """The camera task parameters a policy is flown with where the caller sets none:
-    ``{"fovy": angle}`` for a saved policy trained with an angle of view other than the task's
-    default, else ``{}`` (a baseline, a gated policy, a 60 deg policy).  ``evaluate_named``
-    and ``render_episode`` put it under the caller's own task parameters, so a policy is
-    flown with the camera it was trained with unless the caller says otherwise (and
-    ``load_policy`` then refuses it)."""
+    """The camera task parameters a policy is flown with where the caller sets none: those of
+    ``trained_camera`` that differ from the task's defaults (``{"fovy": 120.0}``), ``{}`` for
+    a baseline, a gated policy or a policy of the default camera.  ``evaluate_named`` and
+    ``render_episode`` put it under the caller's own task parameters, so a policy is flown with
+    the camera it was trained with unless the caller says otherwise (and ``load_policy`` then
+    refuses it)."""
     if name_or_path is not None and (str(name_or_path) in BASELINES
                                      or is_gated(policy_path(name_or_path))):
         return {}
     try:
-        fovy = trained_fovy(_locate(name_or_path)[2])
+        camera = trained_camera(_locate(name_or_path)[2])
     except (PolicyLoadError, OSError, ValueError):
         return {}                   # load_policy reports what is wrong with it
-    return {} if fovy == TaskConfig.fovy else {"fovy": fovy}
+    return {k: v for k, v in camera.items() if v != getattr(TaskConfig, k)}
 
 
 def _check_camera(folder: Path, meta: dict, env_kwargs: dict | None) -> None:
-    """Refuse to fly a policy with a camera angle other than its training one."""
-    trained = trained_fovy(meta)
-    acting = TaskConfig.from_kwargs(**(env_kwargs or {})).fovy
-    if acting != trained:
-        raise PolicyLoadError(f"policy {folder} was trained with a {trained:g} deg camera, the "
-                              f"env has fovy={acting:g} (pass the task parameter "
-                              f"fovy={trained:g})")
+    """Refuse to fly a policy with a camera other than its training one."""
+    def text(value):                       # as --set takes it
+        return str(value).lower() if isinstance(value, bool) else f"{value:g}"
+    acting = TaskConfig.from_kwargs(**(env_kwargs or {}))
+    for name, trained in trained_camera(meta).items():
+        if getattr(acting, name) != trained:
+            what = (f"a {trained:g} deg camera" if name == "fovy"
+                    else f"{name}={text(trained)}")
+            raise PolicyLoadError(f"policy {folder} was trained with {what}, the env has "
+                                  f"{name}={text(getattr(acting, name))} (pass the task "
+                                  f"parameter {name}={text(trained)})")
 
 
 def _read_network(model_file: Path, folder: Path, meta: dict, config: TrainConfig, space,

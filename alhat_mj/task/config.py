@@ -57,6 +57,11 @@ class TaskConfig:
                          c in [0, d)) is charged r_fail (1 - c / d) on top of its step reward —
                          r_fail at the edge, as a hazard landing, falling linearly to 0 at d.
                          Outcomes are unchanged (a safe landing stays safe)
+    edge_visible         beyond the paper (False: its frames): the ground beyond the world
+                         edge (|x| or |y| > W) shows in the frames as hazard, and counts in eq.
+                         18's measure, as a field bounded by ground that cannot be landed on;
+                         without it that ground looks clear, and a wide camera (fovy) shows
+                         more of it (session 18).  Leaving the world stays out_of_bounds
     frame_stack          n_o frames stacked on the channel axis (eq. 17: 4)
     control_timestep     agent step [s] (0.1: about 400 steps from 150 m); must be a whole
                          number of physics steps
@@ -110,6 +115,7 @@ class TaskConfig:
     logistic_slope: float = 7.5
     r_fail: float = -1000.0
     touchdown_margin: float = 0.0
+    edge_visible: bool = False
     frame_stack: int = 4
     control_timestep: float = 0.1
     physics_timestep: float = 0.02
@@ -237,6 +243,11 @@ def _choice(options, why):
     return check
 
 
+def _flag(name, value):
+    if not isinstance(value, bool):
+        _fail(name, value, "must be true or false")
+
+
 def _image_size(name, value):
     try:
         rows, cols = value
@@ -288,4 +299,5 @@ _FIELD_CHECKS = {
     "wind_shear_exponent": _real(lambda v: 0 <= v <= 1, "must be in [0, 1]"),
     "wind_reference_height": _real(lambda v: v > 0, "must be > 0 [m]"),
     "turbulence_w20": _real(lambda v: v >= 0, "must be >= 0 [m/s]"),
+    "edge_visible": _flag,
 }

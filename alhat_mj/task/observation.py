@@ -32,7 +32,7 @@ from .hazards import HazardField
 _GEOM = int(mujoco.mjtObj.mjOBJ_GEOM)   # a plain int: comparing arrays with the enum is slow
 
 __all__ = ["ground_points", "ground_footprint", "footprint_reach", "footprint_candidates",
-           "frame_from_mask",
+           "frame_from_mask", "outside_world",
            "frame_value",
            "AnalyticCamera", "MujocoCamera", "FrameStack", "heading_vector"]
 
@@ -86,6 +86,18 @@ def ground_points(size: tuple[int, int], fovy_deg: float, position, heading) -> 
     px = x + ju[None, :] * rx + iv[:, None] * ax
     py = y + ju[None, :] * ry + iv[:, None] * ay
     return np.stack([px, py], axis=-1)
+
+
+def outside_world(size: tuple[int, int], fovy_deg: float, position, heading,
+                  half_extent: float) -> np.ndarray | None:
+    """(V, U) bool: the pixels whose ground point lies beyond the world edge (|x| or |y| >
+    ``half_extent`` [m]), the ``edge_visible`` hazard; None (nothing to add, nothing computed)
+    when the frame's footprint from ``position`` (x, y, h) [m] cannot reach the edge."""
+    x, y, h = (float(v) for v in position)
+    if max(abs(x), abs(y)) + h * footprint_reach(size, fovy_deg) <= half_extent:
+        return None
+    pts = ground_points(size, fovy_deg, position, heading)
+    return np.abs(pts).max(axis=-1) > half_extent
 
 
 def frame_value(h_bar: float, eta: float) -> int:

@@ -37,7 +37,15 @@ from ...physics.flight import FlightModel, euler_frd
 from ...physics.params import ParafoilParams
 from ..config import OBSERVATION_KEY, TaskConfig
 from ..hazards import HazardField
-from ..observation import AnalyticCamera, FrameStack, MujocoCamera, frame_from_mask, heading_vector
+from ..observation import (
+    AnalyticCamera,
+    FrameStack,
+    MujocoCamera,
+    frame_from_mask,
+    frame_value,
+    heading_vector,
+    outside_world,
+)
 from ..reward import HazardMeasure, logistic, margin_penalty, mask
 from ..scene import (
     build_task_model,
@@ -231,9 +239,12 @@ class HazardLanding(base.Task):
         # the frame is written into the stack's newest slot, eq. 18's measure computed with it
         camera, scene = ((self._agent_camera(physics), physics.data.ptr)
                          if cfg.observation_backend == "camera" else (self._analytic, self.hazards))
-        r_bar = camera.frame_measure(scene, c, heading_vector(rotation), c[2] / self.initial_height,
-                                     cfg.eta, self.stack.advance(), self.stack.latest_address,
-                                     self.measure)
+        heading, h_bar = heading_vector(rotation), c[2] / self.initial_height
+        frame = self.stack.advance()
+        r_bar = camera.frame_measure(scene, c, heading, h_bar, cfg.eta, frame,
+                                     self.stack.latest_address, self.measure)
+        if self._show_edge(frame, c, heading, h_bar):
+            r_bar = self.measure(frame)
         shaping = logistic(r_bar, cfg.epsilon, cfg.logistic_scale, cfg.logistic_slope)
         penalty = 0.0
         outcome = None
@@ -267,11 +278,26 @@ class HazardLanding(base.Task):
 
     def _frame(self, physics: Physics, c: np.ndarray, heading) -> np.ndarray:
         """Eq. 16's frame from C at ``c`` [m] looking down with the unit ``heading``."""
+        h_bar = c[2] / self.initial_height
         if self.config.observation_backend == "camera":
             hazard = self._agent_camera(physics).hazard_mask(physics.data.ptr, c, heading)
-            return frame_from_mask(hazard, c[2] / self.initial_height, self.config.eta)
-        return self._analytic.frame(self.hazards, c, heading, c[2] / self.initial_height,
-                                    self.config.eta)
+            frame = frame_from_mask(hazard, h_bar, self.config.eta)
+        else:
+            frame = self._analytic.frame(self.hazards, c, heading, h_bar, self.config.eta)
+        self._show_edge(frame, c, heading, h_bar)
+        return frame
+
+    def _show_edge(self, frame: np.ndarray, c, heading, h_bar: float) -> bool:
+        """With ``edge_visible``, write the ground beyond the world edge into ``frame`` as
+        hazard (eq. 16's intensity); whether any pixel shows it."""
+        cfg = self.config
+        if not cfg.edge_visible:
+            return False
+        outside = outside_world(cfg.image_size, cfg.fovy, c, heading, cfg.world_half_extent)
+        if outside is None or not outside.any():
+            return False
+        frame[outside] = frame_value(h_bar, cfg.eta)
+        return True
 
     def _agent_camera(self, physics: Physics) -> MujocoCamera:
         """The rendered backend's camera of ``physics``'s model (made again for another)."""
