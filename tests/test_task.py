@@ -134,6 +134,32 @@ def test_touchdown_in_hazard_gets_r_fail():
     assert info["outcome"] == "safe_landing" and ts.reward == pytest.approx(info["shaping"])
 
 
+@pytest.mark.parametrize("backend", ["analytic", "camera"])
+def test_edge_visible_draws_the_ground_beyond_the_world_as_hazard(backend):
+    """edge_visible: the pixels whose ground point lies beyond the world edge show eq. 16's
+    hazard intensity (and count in eq. 18's measure); inside the world the frame is the
+    paper's; off (the default) the frame is the paper's everywhere."""
+    from alhat_mj.task.observation import frame_value, ground_points, outside_world
+    frames = {}
+    for edge in (False, True):
+        env = suite.load("parafoil", "alhat", task_kwargs=dict(
+            random=4, n_hazards=0, edge_visible=edge, observation_backend=backend,
+            spawn_half_extent=240.0, fovy=120.0))
+        ts = env.reset()
+        frames[edge] = (ts.observation["frames"][-1], env.task.info.get("r_bar"))
+        phys, cfg = env.physics, env.task.config
+        c, heading = phys.confluence_position(), phys.heading()
+    plain, shown = frames[False][0], frames[True][0]
+    outside = outside_world(cfg.image_size, cfg.fovy, c, heading, cfg.world_half_extent)
+    pts = ground_points(cfg.image_size, cfg.fovy, c, heading)
+    assert outside is not None and 0 < outside.sum() < outside.size
+    assert np.array_equal(outside, np.abs(pts).max(axis=-1) > cfg.world_half_extent)
+    assert (plain == 1).all()                                 # no hazards: free ground only
+    value = frame_value(c[2] / env.task.initial_height, cfg.eta)
+    assert (shown[outside] == value).all() and (shown[~outside] == 1).all()
+    assert outside_world(cfg.image_size, cfg.fovy, (0.0, 0.0, 50.0), heading, 250.0) is None
+
+
 def test_touchdown_margin_charges_close_safe_landings():
     """touchdown_margin d: a safe touchdown at clearance c < d gets r_fail (1 - c / d) on top
     of its step reward; d = 0 (the default) and c >= d get none; the outcome stays safe."""
@@ -242,6 +268,7 @@ def test_actions_clipped_and_counted_non_finite_refused():
         (dict(r_fail=10.0), "r_fail"),
         (dict(touchdown_margin=-1.0), "touchdown_margin"),
         (dict(touchdown_margin=math.inf), "touchdown_margin"),
+        (dict(edge_visible=1), "edge_visible"),
         (dict(warp_speed=9), "warp_speed"),
     ],
 )

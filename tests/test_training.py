@@ -147,6 +147,12 @@ def test_policy_flies_its_own_camera_by_default(run, tmp_path):
     assert result.task["fovy"] == 90.0
     with pytest.raises(PolicyLoadError, match="trained with a 90 deg camera"):
         load_policy(dest, ENV)
+    meta["env_kwargs"]["edge_visible"] = True                      # and with the edge drawn
+    (dest / "metadata.json").write_text(json.dumps(meta))
+    assert policy_camera(dest) == {"fovy": 90.0, "edge_visible": True}
+    with pytest.raises(PolicyLoadError, match="edge_visible=true, the env has "
+                                              "edge_visible=false"):
+        load_policy(dest, {**ENV, "fovy": 90.0})
 
 
 def test_loading_errors_are_one_line(run, tmp_path, capsys):
