@@ -166,7 +166,7 @@ def cmd_results(args) -> int:
     if args.write_readme:
         from .validation import write_section
 
-        write_section(text, Path(args.write_readme), "results")
+        write_section(text, Path(args.write_readme), args.section)
         print(f"written to {args.write_readme}")
         if recipes:
             write_section(recipes, Path(args.experiments), "recipes")
@@ -203,11 +203,11 @@ def cmd_robustness(args) -> int:
     text = run_robustness(policy, args.episodes, args.seed, Path(args.out) if args.out else None,
                           backend=args.backend,
                           policies=args.policies or None, progress=not args.no_progress,
-                          **_spread(args))
+                          task=_assignments(args.set, "--set"), **_spread(args))
     print(text)
     if args.write_readme:
         from .validation import write_section
-        write_section(text, Path(args.write_readme), "robustness")
+        write_section(text, Path(args.write_readme), args.section)
         print(f"written to {args.write_readme}")
     return 0
 
@@ -343,6 +343,12 @@ def _spread(args) -> dict:
     return dict(workers=args.workers, address=args.address, engine=args.parallel)
 
 
+def _add_section(parser, default: str) -> None:
+    """--section: which marked section --write-readme replaces."""
+    parser.add_argument("--section", default=default, help="the section of --write-readme's "
+                        f"FILE between <!-- NAME:begin/end --> marks (default {default})")
+
+
 def _add_test_episodes(parser, per: str) -> None:
     """--episodes and --seed of the published tables (default: the test seeds)."""
     parser.add_argument("--episodes", type=int, default=TEST.count,
@@ -365,6 +371,7 @@ def _add_results_commands(sub) -> None:
     rs.add_argument("--experiments", metavar="FILE", default="training/EXPERIMENTS.md",
                     help="with --write-readme, also replace the recipe comparison of FILE "
                          "(default training/EXPERIMENTS.md)")
+    _add_section(rs, "results")
     _add_task_options(rs, backend=False)
     rs.add_argument("--baselines-only", action="store_true",
                     help="evaluate only the baselines (into --out/results.json)")
@@ -436,6 +443,10 @@ def _add_robustness_command(sub) -> None:
                     "(default: the policy folder); an interrupted run continues from its json")
     rb.add_argument("--write-readme", metavar="FILE", nargs="?", const="README.md", default=None,
                     help="replace the robustness section of FILE (default README.md)")
+    rb.add_argument("--set", action="append", metavar="NAME=VALUE", default=[],
+                    help="a task parameter of every cell, the table's world (e.g. "
+                         "edge_visible=true); repeatable")
+    _add_section(rb, "robustness")
     rb.add_argument("--no-progress", action="store_true", help="no progress bars")
     rb.set_defaults(func=cmd_robustness)
 

@@ -355,13 +355,25 @@ def _shipped_text(meta: dict, meta_file: Path) -> str:
         f"The shipped policy (`{_relative(meta_file)}`): {meta.get('source')} of a run of "
         f"{meta.get('trained_decisions')} decisions ({decisions * meta['action_repeat']} "
         f"env steps) with `{meta.get('recipe') or DEFAULT_RECIPE}`, seed {meta.get('seed')}, "
-        f"{(meta.get('wall_s') or 0) / 60:.0f} min of wall time on this 2-core machine, "
+        f"{(meta.get('wall_s') or 0) / 60:.0f} min of wall time learning on this 2-core machine"
+        f"{_demo_time(meta)}, "
         f"peak memory {(meta.get('peak_rss_mb') or 0) / 1024:.2f} GB; "
         + this
         + f"{100 * best.get('safe_landing', float('nan')):.0f} % at {best.get('decisions')} "
         f"decisions; trained at commit {str(prov.get('commit'))[:10]}"
         f"{' (with uncommitted changes)' if prov.get('dirty') else ''}."
     )
+
+
+def _demo_time(meta: dict) -> str:
+    """How long the run's demonstrations took, where it flew any (runs before session 19 did
+    not time them)."""
+    demos = meta.get("demonstrations") or {}
+    if not demos:
+        return ""
+    if "wall_s" not in demos:
+        return " (the demonstration episodes before it untimed)"
+    return f" after {demos['wall_s'] / 60:.0f} min of demonstration episodes"
 
 
 def _relative(path: Path) -> str:

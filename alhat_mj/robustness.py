@@ -9,6 +9,12 @@ folder keeps every finished cell (``robustness_wind.png``: the breezy and windy 
 landings against each episode's mean wind speed), written atomically after each, so an
 interrupted run continues where it stopped; calm cells are taken from the policy folder's
 ``results.json`` (``alhat results``) when it holds the same episodes.
+
+``task``: task parameters of every cell on top of the condition's — the *world* the table is
+flown in, e.g. ``{"edge_visible": True}`` (the ground beyond the field drawn as hazard,
+``docs/task.md``).  A stored cell is reused only if it was flown in the same world
+(``WORLD_FIELDS`` and the keys of ``task``; a cell that recorded no task parameters was flown
+in the paper's world, the task's defaults).
 """
 
 from __future__ import annotations
@@ -19,7 +25,8 @@ from pathlib import Path
 from .atomic import atomic_write_text
 from .task.seeds import TEST
 
-__all__ = ["CONDITIONS", "run_robustness", "format_robustness", "plot_robustness_wind"]
+__all__ = ["CONDITIONS", "WORLD_FIELDS", "run_robustness", "format_robustness",
+           "plot_robustness_wind"]
 
 #: the table's columns: label -> task parameters (on top of the observation backend)
 CONDITIONS = {
@@ -29,27 +36,33 @@ CONDITIONS = {
     "windy": {"condition": "windy"},
 }
 
+#: task parameters that make the world of a table (not the air or the coefficients, which the
+#: conditions vary): a cell is reused only where they agree
+WORLD_FIELDS = ("edge_visible",)
+
 
 def run_robustness(policy_dir: Path, episodes: int = TEST.count, seed: int = TEST.start,
                    out: Path | None = None, backend: str = "camera", policies=None,
                    progress: bool = True, workers: int = 1, address: str | None = None,
-                   engine: str = "auto") -> str:
+                   engine: str = "auto", task: dict | None = None) -> str:
     """Evaluate ``policies`` (default: every baseline of ``results.BASELINE_ORDER`` and the
-    policy in ``policy_dir``) in every condition; returns the Markdown table and writes
-    ``robustness.json`` and ``robustness.md`` into ``out`` (default: the policy folder).
-    ``workers``, ``address``, ``engine``: how each cell is spread (``parallel.evaluate_named``)."""
+    policy in ``policy_dir``) in every condition, in the world of the task parameters ``task``
+    (module docstring); returns the Markdown table and writes ``robustness.json`` and
+    ``robustness.md`` into ``out`` (default: the policy folder).  ``workers``, ``address``,
+    ``engine``: how each cell is spread (``parallel.evaluate_named``)."""
     from .evaluation import EvaluationResult
     from .parallel import evaluate_named
     from .results import BASELINE_ORDER
+    world = _world(task)
     out = Path(out) if out is not None else Path(policy_dir)
     out.mkdir(parents=True, exist_ok=True)
     names = list(policies) if policies is not None else [*BASELINE_ORDER, str(policy_dir)]
-    # the shipped policy's cells are keyed "sac", whatever folder it is read from
+    # the policy's cells are keyed "sac", whatever folder it is read from
     labels = {str(policy_dir): "sac"} if policy_dir is not None else {}
     store = out / "robustness.json"
-    cells = _load_cells(store, episodes, seed, backend, policy_dir)
-    for label, task in CONDITIONS.items():
-        env_kwargs = dict(observation_backend=backend, **task)
+    cells = _load_cells(store, episodes, seed, backend, policy_dir, world)
+    for label, condition in CONDITIONS.items():
+        env_kwargs = dict(observation_backend=backend, **world, **condition)
         for name in names:
             key = _key(label, labels.get(name, name))
             if key in cells:
@@ -58,10 +71,11 @@ def run_robustness(policy_dir: Path, episodes: int = TEST.count, seed: int = TES
                                     address=address, engine=engine)
             cells[key] = dict(result.to_dict(), condition=label)
             _write_atomically(store, dict(episodes=episodes, seed=seed, backend=backend,
-                                          cells=cells))
+                                          world=world, cells=cells))
     results = {k: EvaluationResult.from_dict(v) for k, v in cells.items()}
     text = format_robustness(results, [labels.get(n, n) for n in names], episodes, seed,
-                             backend)
+                             backend, world, titles={"sac": _title(policy_dir)},
+                             options=_policy_option(policy_dir))
     (out / "robustness.md").write_text(text)
     plot_robustness_wind(cells, [labels.get(n, n) for n in names], out / "robustness_wind.png")
     return text
@@ -92,19 +106,69 @@ def _key(condition: str, policy: str) -> str:
     return f"{condition} | {policy}"
 
 
-def _load_cells(store: Path, episodes: int, seed: int, backend: str, policy_dir) -> dict:
-    """Finished cells of an earlier run with the same episodes, plus the calm cells that the
-    policy folder's results.json holds for them."""
-    cells = {}
+def _title(policy_dir) -> str:
+    """The row title of the policy's cells: ``sac`` for the shipped policy, else ``sac
+    (FOLDER)``."""
+    from .learning.policies import SHIPPED_POLICY
+    if policy_dir is None or Path(policy_dir).resolve() == Path(SHIPPED_POLICY).resolve():
+        return "sac"
+    return f"sac ({Path(policy_dir).name})"
+
+
+def _policy_option(policy_dir) -> str:
+    """``--policy FOLDER`` for the table's command, where the policy is not the shipped one."""
+    title = _title(policy_dir)
+    if title == "sac" or policy_dir is None:
+        return ""
+    path = Path(policy_dir).resolve()
+    try:
+        path = path.relative_to(Path.cwd())
+    except ValueError:
+        pass
+    return f" --policy {path}"
+
+
+def _world(task: dict | None) -> dict:
+    """The task parameters ``task`` of a table's world, validated (``TaskConfig``); a condition
+    among them is refused (the table's columns are the conditions)."""
+    from .task import TaskConfig
+    world = dict(task or {})
+    if "condition" in world or "aero_randomization" in world:
+        raise ValueError(f"robustness task parameters {world!r}: the conditions are the "
+                         f"table's columns ({', '.join(CONDITIONS)}); give only the world's "
+                         f"parameters (e.g. edge_visible)")
+    TaskConfig.from_kwargs(**world)
+    return world
+
+
+def _same_world(entry: dict, world: dict) -> bool:
+    """Whether the cell ``entry`` was flown in ``world`` (``WORLD_FIELDS`` and its keys; a cell
+    without recorded task parameters was flown with the task's defaults)."""
+    from .task import TaskConfig
+    default = TaskConfig().to_dict()
+    flown, wanted = {**default, **(entry.get("task") or {})}, {**default, **world}
+    return all(flown[k] == wanted[k] for k in {*WORLD_FIELDS, *world})
+
+
+def _load_cells(store: Path, episodes: int, seed: int, backend: str, policy_dir,
+                world: dict | None = None) -> dict:
+    """Finished cells of an earlier run with the same episodes in the same world, plus the calm
+    cells that the policy folder's results.json holds for them."""
+    world, cells = world or {}, {}
     results = Path(policy_dir) / "results.json" if policy_dir is not None else None
     if backend == "camera" and results is not None and results.is_file():
         for entry in json.loads(results.read_text()):
-            if entry["seed"] == seed and entry["episodes"] == episodes:
+            if (entry["seed"] == seed and entry["episodes"] == episodes
+                    and _same_world(entry, world)):
                 cells[_key("calm", entry["policy"])] = dict(entry, condition="calm")
     if store.is_file():
         saved = json.loads(store.read_text())
         if (saved.get("episodes"), saved.get("seed"), saved.get("backend")) == (
                 episodes, seed, backend):
+            other = sorted(k for k, v in saved["cells"].items() if not _same_world(v, world))
+            if other:
+                raise ValueError(f"{store} holds cells flown in another world ({other[0]}, ...) "
+                                 f"than task parameters {world!r}: give another --out")
             cells.update(saved["cells"])
     return cells
 
@@ -113,13 +177,20 @@ def _write_atomically(path: Path, data: dict) -> None:
     atomic_write_text(path, json.dumps(data))
 
 
-def format_robustness(results: dict, names, episodes: int, seed: int, backend: str) -> str:
+def format_robustness(results: dict, names, episodes: int, seed: int, backend: str,
+                      world: dict | None = None, titles: dict | None = None,
+                      options: str = "") -> str:
     """The Markdown table: a row per policy, a column per condition; each cell the safe-landing
-    rate with its 95 % Wilson interval, then the hazard and out-of-bounds rates [%]."""
+    rate with its 95 % Wilson interval, then the hazard and out-of-bounds rates [%].  ``world``:
+    the task parameters of every cell (``run_robustness``), named in the heading; ``titles``:
+    name -> row title where they differ; ``options``: more options of the command shown."""
+    sets = "".join(f" --set {k}={json.dumps(v)}" for k, v in (world or {}).items())
+    where = (f", task parameters {', '.join(f'{k}={json.dumps(v)}' for k, v in world.items())}"
+             if world else ", the paper's world (task defaults)")
     lines = [f"{episodes} episodes per cell on test seeds {seed}-{seed + episodes - 1}, "
-             f"{backend} backend, deterministic actions (`alhat robustness --episodes "
-             f"{episodes} --seed {seed}`); each cell: safe landing % [95% CI], then hazard / "
-             f"out-of-bounds %:", "",
+             f"{backend} backend{where}, deterministic actions (`alhat robustness --episodes "
+             f"{episodes} --seed {seed}{options}{sets}`); each cell: safe landing % [95% CI], "
+             f"then hazard / out-of-bounds %:", "",
              "| policy | " + " | ".join(CONDITIONS) + " |",
              "|---|" + "---|" * len(CONDITIONS)]
     for name in names:
@@ -133,7 +204,7 @@ def format_robustness(results: dict, names, episodes: int, seed: int, backend: s
             low, high = s["safe_landing_ci95"]
             row.append(f"{100 * s['safe_landing']:.1f} [{100 * low:.1f}, {100 * high:.1f}] "
                        f"· {100 * s['hazard_landing']:.1f} / {100 * s['out_of_bounds']:.1f}")
-        lines.append(f"| {name} | " + " | ".join(row) + " |")
+        lines.append(f"| {(titles or {}).get(name, name)} | " + " | ".join(row) + " |")
     from .results import camera_note
     note = camera_note({name: (r.task or {}).get("fovy") for k, r in results.items()
                         for name in names if k.endswith(f" | {name}")})

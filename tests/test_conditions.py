@@ -144,6 +144,34 @@ def test_robustness_table_resumes_from_its_json(tmp_path):
     assert (tmp_path / "robustness_wind.png").stat().st_size > 10_000   # the wind-bin plot
 
 
+def test_a_robustness_table_is_flown_in_one_world(tmp_path):
+    """``task`` (``--set``) gives every cell the world's parameters and names them in the
+    heading; a store of another world is refused rather than mixed into the table, and the
+    policy folder's calm cells of another world are not taken."""
+    from alhat_mj.robustness import run_robustness
+    edge = {"edge_visible": True}
+    kw = dict(episodes=1, seed=3, backend="analytic", policies=["straight"], progress=False)
+    text = run_robustness(None, out=tmp_path / "edge", task=edge, **kw)
+    cells = json.loads((tmp_path / "edge" / "robustness.json").read_text())["cells"]
+    assert all(c["task"]["edge_visible"] is True for c in cells.values()) and len(cells) == 4
+    assert "task parameters edge_visible=true" in text and "--set edge_visible=true" in text
+    assert "the paper's world" in run_robustness(None, out=tmp_path / "paper", **kw)
+    with pytest.raises(ValueError, match="another world"):
+        run_robustness(None, out=tmp_path / "edge", **kw)        # the paper's world, edge store
+    with pytest.raises(ValueError, match="conditions are the table's columns"):
+        run_robustness(None, out=tmp_path / "x", task={"condition": "windy"}, **kw)
+    with pytest.raises(ValueError, match="edge_visible"):
+        run_robustness(None, out=tmp_path / "x", task={"edge_visible": "yes"}, **kw)
+    from alhat_mj.robustness import _load_cells
+    folder = tmp_path / "policy"
+    folder.mkdir()
+    calm = dict(cells["calm | straight"], policy="straight")
+    (folder / "results.json").write_text(json.dumps([calm]))
+    assert list(_load_cells(tmp_path / "none.json", 1, 3, "camera", folder, edge)) == [
+        "calm | straight"]
+    assert _load_cells(tmp_path / "none.json", 1, 3, "camera", folder, {}) == {}
+
+
 def test_tables_say_which_rows_fly_another_camera():
     from alhat_mj.parallel import evaluate_named
     from alhat_mj.results import camera_note

@@ -18,7 +18,7 @@ import ray
 from alhat_mj import distributed
 from alhat_mj.evaluation import evaluate
 from alhat_mj.parallel import evaluate_named
-from alhat_mj.results import policy_named
+from alhat_mj.results import policy_named, policy_task
 from alhat_mj.sweep import Sweep, parse_grid, parse_seeds, run_sweep
 
 ENV = {"observation_backend": "analytic", "condition": "windy"}
@@ -41,7 +41,8 @@ def _records(result):
 
 
 def _serial(name, episodes, seed):
-    return evaluate(policy_named(name, ENV), episodes=episodes, seed=seed, env_kwargs=ENV)
+    task = policy_task(name, ENV)                  # a saved policy flies its own camera
+    return evaluate(policy_named(name, task), episodes=episodes, seed=seed, env_kwargs=task)
 
 
 def test_ray_evaluation_gives_the_serial_records(local_ray):

@@ -7,8 +7,11 @@ import shutil
 import pytest
 
 from alhat_mj.evaluation import evaluate
-from alhat_mj.learning.policies import SHIPPED_POLICY, PolicyLoadError, load_policy
+from alhat_mj.learning.policies import SHIPPED_POLICY, PolicyLoadError, load_policy, policy_camera
 from alhat_mj.learning.policy_file import WEIGHTS_FILE, sha256
+
+#: the task parameters of the shipped policy's camera (it is refused in an env with another)
+CAMERA = policy_camera()
 
 
 @pytest.fixture
@@ -37,7 +40,7 @@ def test_the_shipped_policy_is_a_policy_file_and_loads_without_pickle(monkeypatc
 
     monkeypatch.setattr(pickle, "loads", refuse)
     monkeypatch.setattr(pickle, "load", refuse)
-    agent = load_policy(None)
+    agent = load_policy(None, CAMERA)
     assert agent.model.observation_space.shape == (10, 32, 32)    # 8 frames + 2 wind planes
 
 
@@ -49,7 +52,10 @@ def test_the_shipped_policy_reproduces_its_recorded_test_episodes():
     length and moved touchdown points by up to 0.078 m from the machine that recorded them."""
     stored = next(r for r in json.loads((SHIPPED_POLICY / "results.json").read_text())
                   if r["policy"] == "sac")
-    now = evaluate(load_policy(None), episodes=20, seed=stored["seed"], progress=False)
+    task = stored["task"]                      # the world and camera it was flown with
+    assert {k: task[k] for k in CAMERA} == CAMERA
+    now = evaluate(load_policy(None, task), episodes=20, seed=stored["seed"], env_kwargs=task,
+                   progress=False)
     for old, new in zip(stored["records"], now.to_dict()["records"]):
         assert (old["seed"], old["outcome"], old["length"]) == (
             new["seed"], new["outcome"], new["length"])
@@ -71,7 +77,7 @@ def test_the_shipped_policy_reproduces_its_recorded_test_episodes():
 def test_edited_metadata_is_refused(copy, change, match):
     _edit_metadata(copy, change)
     with pytest.raises(PolicyLoadError, match=match):
-        load_policy(copy)
+        load_policy(copy, CAMERA)
 
 
 def test_changed_truncated_or_missing_weights_are_refused(copy):
@@ -80,13 +86,13 @@ def test_changed_truncated_or_missing_weights_are_refused(copy):
     data[-1] ^= 0xFF
     weights.write_bytes(bytes(data))
     with pytest.raises(PolicyLoadError, match="does not match the sha256"):
-        load_policy(copy)
+        load_policy(copy, CAMERA)
     weights.write_bytes(bytes(data[: len(data) // 2]))
     with pytest.raises(PolicyLoadError, match="does not match the sha256"):
-        load_policy(copy)
+        load_policy(copy, CAMERA)
     weights.unlink()
     with pytest.raises(PolicyLoadError, match="policy.safetensors does not exist"):
-        load_policy(copy)
+        load_policy(copy, CAMERA)
 
 
 def test_weights_saved_with_another_header_are_refused(copy):
@@ -104,7 +110,7 @@ def test_weights_saved_with_another_header_are_refused(copy):
                                                                    config=json.dumps(config)))
     _edit_metadata(copy, lambda m: m["weights"].update(sha256=sha256(weights)))
     with pytest.raises(PolicyLoadError, match=r"\['pool'\]"):
-        load_policy(copy)
+        load_policy(copy, CAMERA)
 
 
 def test_the_wrapped_registered_env_takes_stock_sb3_predict_and_acts_like_the_agent():
@@ -115,7 +121,7 @@ def test_the_wrapped_registered_env_takes_stock_sb3_predict_and_acts_like_the_ag
 
     from alhat_mj import ENV_ID
 
-    kwargs = {"observation_backend": "analytic"}
+    kwargs = {"observation_backend": "analytic", **CAMERA}
     agent = load_policy(None, kwargs)
     env = agent.wrap(gym.make(ENV_ID, **kwargs))
     assert env.observation_space == agent.model.observation_space

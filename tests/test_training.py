@@ -234,6 +234,9 @@ def test_demonstrations_collected_and_kept_apart(tmp_path):
         (ship_policy(tmp_path, tmp_path / "policy", recipe="x.toml") / "metadata.json").read_text()
     )
     assert meta["recipe"] == "x.toml" and meta["demonstrations"] == demo
+    from alhat_mj.results import _shipped_text
+    assert demo["wall_s"] > 0     # timed apart from the learning's wall_s, and reported
+    assert "min of demonstration episodes" in _shipped_text(meta, tmp_path / "metadata.json")
 
 
 def test_safe_only_demonstrations_keep_exactly_the_safe_episodes():
@@ -492,8 +495,8 @@ def test_wind_estimate_reads_only_frames_and_commands():
 # -- the configuration: defaults are the base recipe, recipes are overrides -------------------
 def test_defaults_are_the_base_recipe_and_every_recipe_loads():
     """The base recipe (the defaults) is the calm-air policy's; the shipped policy's config is
-    its recipe file's, the "shipped" it started from then being the calm-air policy now (the
-    same weights: the SHA-256 its run recorded)."""
+    its recipe file's, the "shipped" it started from then being ``sac_windy`` now (the policy
+    shipped before it; the same weights: the SHA-256 its run recorded)."""
     import pathlib
 
     from alhat_mj.learning.policy_file import sha256
@@ -504,10 +507,10 @@ def test_defaults_are_the_base_recipe_and_every_recipe_loads():
     assert set(calm["config"]) <= set(TrainConfig().to_dict())
     assert TrainConfig.from_file("training/configs/default.toml") == TrainConfig()
     shipped = json.loads(pathlib.Path("policies/sac_default/metadata.json").read_text())
-    then = {k: ("sac_calm" if v == "shipped" else v) for k, v in shipped["config"].items()}
+    then = {k: ("sac_windy" if v == "shipped" else v) for k, v in shipped["config"].items()}
     assert TrainConfig.from_dict(then) == TrainConfig.from_file(shipped["recipe"])
     assert shipped["init_policy"]["sha256"] == sha256(
-        pathlib.Path("policies/sac_calm/policy.safetensors"))
+        pathlib.Path("policies/sac_windy/policy.safetensors"))
     recipes = sorted(pathlib.Path("training/configs").glob("*.toml"))
     assert len(recipes) >= 5
     for path in recipes:
@@ -552,7 +555,8 @@ def test_the_shipped_policy_loads_through_the_agent_view():
     """The loaded agent's view is the one ``agent_view`` builds from the shipped config, and
     its space is the model's."""
     from alhat_mj.learning import SHIPPED_POLICY, agent_view
-    agent = load_policy(None)
+    from alhat_mj.learning.policies import policy_camera
+    agent = load_policy(None, policy_camera())
     meta = json.loads((SHIPPED_POLICY / "metadata.json").read_text())
     want = agent_view(TrainConfig.from_dict(meta["config"])).observation_space
     assert agent.view.observation_space == want == agent.model.observation_space
@@ -720,7 +724,8 @@ def test_a_saved_policy_flies_demonstrations_as_it_flies_alone():
     model = build_model(cfg, make_train_env(cfg))
     buffer, outcomes, pilots = collect_demonstrations(cfg, model, progress=False)
     assert pilots == ["shipped"]
-    agent, env = load_policy(None), gym.make(ENV_ID, **env_kwargs)
+    # the teacher flies the env's camera, whatever its own (as PolicyTeacher does)
+    agent, env = load_policy(None, env_kwargs, any_camera=True), gym.make(ENV_ID, **env_kwargs)
     obs, _ = env.reset(seed=cfg.demo_seed)
     agent.reset(env.unwrapped)
     actions, done = [], False

@@ -28,6 +28,7 @@ from .policies import (
            SHIPPED_POLICY,
            PolicyLoadError,
            load_policy,
+           policy_camera,
            policy_with_estimate,
            ship_policy,
 )
@@ -35,5 +36,5 @@ from .train import train
 from .view import agent_view, make_train_env
 
 __all__ = ["TrainConfig", "train", "SACAgent", "agent_for", "build_model", "agent_view",
-           "make_train_env", "load_policy", "ship_policy", "policy_with_estimate",
+           "make_train_env", "load_policy", "policy_camera", "ship_policy", "policy_with_estimate",
            "PolicyLoadError", "SHIPPED_POLICY"]

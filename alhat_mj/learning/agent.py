@@ -49,8 +49,9 @@ class SACAgent:
         network sees it: ``view.AgentObservation`` with a fresh copy of this agent's view, so
         that stock stable-baselines3 code works on it::
 
-            agent = load_policy()
-            env = agent.wrap(gym.make("alhat_mj/ParafoilALHAT-v0"))
+            camera = policy_camera()          # the camera it was trained with
+            agent = load_policy(None, camera)
+            env = agent.wrap(gym.make("alhat_mj/ParafoilALHAT-v0", **camera))
             obs, _ = env.reset(seed=1000)
             action, _ = agent.model.predict(obs, deterministic=True)   # brakes in [0, 1]
             obs, reward, terminated, truncated, info = env.step(action)  # held 0.2 s

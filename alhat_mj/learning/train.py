@@ -85,7 +85,9 @@ def _start(config: TrainConfig, out: Path, env, progress: bool):
         if progress:
             print(f"initial weights: {init['folder']} (sha256 {init['sha256'][:12]}...)")
     if config.demo_policy:
+        t0 = time.time()
         state["demonstrations"] = d = add_demonstrations(config, model, progress)
+        d["wall_s"] = time.time() - t0           # not in the run's wall_s (the learning's)
         if progress:
             print(f"demonstrations: {d['episodes']} episodes of {d['policy']} "
                   f"({d['kept']} kept), {d['transitions']} transitions, "

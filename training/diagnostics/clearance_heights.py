@@ -24,7 +24,7 @@ import numpy as np
 
 from alhat_mj.cli import _add_task_options, _task_kwargs
 from alhat_mj.evaluation import evaluate
-from alhat_mj.results import policy_named
+from alhat_mj.results import policy_named, policy_task
 
 HEIGHTS = (40, 30, 20, 10, 5, 2)
 
@@ -48,6 +48,7 @@ class Track:
 
 def clearance_at_heights(policy: str, env_kwargs: dict, seed: int, episodes: int) -> list[dict]:
     """One row per episode: its outcome and the clearance at each of ``HEIGHTS``."""
+    env_kwargs = policy_task(policy, env_kwargs)          # a saved policy's own camera
     recorder = Track(policy_named(policy, env_kwargs))
     result = evaluate(recorder, episodes, seed, env_kwargs=env_kwargs, progress=True)
     rows = []

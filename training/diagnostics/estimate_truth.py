@@ -20,11 +20,12 @@ import numpy as np
 import alhat_mj
 from alhat_mj.baselines.drift import heading_frame
 from alhat_mj.learning.policies import load_policy
+from alhat_mj.results import policy_task
 
 
 def fly(condition: str, seed: int, episodes: int, policy=None):
     """(estimate - truth) [m/s] and height-estimate ratio - 1 at every decision above 30 m."""
-    kw = {"condition": condition}
+    kw = policy_task(policy, {"condition": condition})     # the policy's own camera
     agent, env = load_policy(policy, kw), gym.make(alhat_mj.ENV_ID, **kw)
     errors, heights, speeds = [], [], []
     for i in range(episodes):

@@ -27,6 +27,7 @@ import alhat_mj
 from alhat_mj.baselines.drift import DriftEstimate, heading_frame
 from alhat_mj.learning.policies import load_policy
 from alhat_mj.learning.view import pool_frames
+from alhat_mj.results import policy_task
 
 #: the variants compared: the plain estimate, the refined one and each refinement alone
 VARIANTS = {
@@ -43,7 +44,7 @@ def record(condition: str, seed: int, episodes: int, policy=None) -> list[dict]:
     """Per episode: its task config, decision period, and per decision the pooled latest frame,
     the command flown, the true height and the true wind now and the mean wind (heading
     frame)."""
-    kw = {"condition": condition}
+    kw = policy_task(policy, {"condition": condition})     # the policy's own camera
     agent, env = load_policy(policy, kw), gym.make(alhat_mj.ENV_ID, **kw)
     flights = []
     for i in tqdm(range(episodes), desc=f"flights ({condition})", unit="episode"):

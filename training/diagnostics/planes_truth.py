@@ -25,6 +25,7 @@ import argparse
 from alhat_mj.baselines.drift import DriftEstimate, heading_frame
 from alhat_mj.evaluation import evaluate
 from alhat_mj.learning.policies import load_policy
+from alhat_mj.results import policy_task
 
 
 class TruePlanes:
@@ -54,7 +55,7 @@ class TruePlanes:
 
 def fly(condition: str, seed: int, episodes: int, planes: str, policy=None):
     """The ``EvaluationResult`` of the policy with ``planes`` (module docstring)."""
-    kw = {"condition": condition}
+    kw = policy_task(policy, {"condition": condition})     # the policy's own camera
     agent = load_policy(policy, kw)
     if getattr(agent, "view", None) is None or agent.view.wind is None:
         raise ValueError(f"policy {policy or 'shipped'} has no wind planes")
