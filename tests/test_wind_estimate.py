@@ -121,7 +121,7 @@ def test_a_policy_with_another_estimate_keeps_its_weights(tmp_path):
     policy without wind planes is refused."""
     from safetensors.torch import load_file
 
-    from alhat_mj.learning.policies import load_policy, policy_with_estimate
+    from alhat_mj.learning.policies import load_policy, policy_camera, policy_with_estimate
     from alhat_mj.resources import policy_path
 
     dest = policy_with_estimate("shipped", tmp_path / "steady", DriftEstimate.STEADY)
@@ -133,7 +133,8 @@ def test_a_policy_with_another_estimate_keeps_its_weights(tmp_path):
     shipped = json.loads((source / "metadata.json").read_text())
     assert meta["estimate_from"]["sha256"] == shipped["weights"]["sha256"]
     assert meta["config"]["wind_estimate_params"] == DriftEstimate.STEADY
-    agent = load_policy(str(dest), {"observation_backend": "analytic"})
+    assert policy_camera(str(dest)) == policy_camera()           # its camera travels with it
+    agent = load_policy(str(dest), {"observation_backend": "analytic", **policy_camera()})
     assert agent.view.wind.estimate.arc_air and agent.view.wind.estimate.baseline == 1.2
     with pytest.raises(ValueError, match="no wind planes"):
         policy_with_estimate("sac_calm", tmp_path / "calm", DriftEstimate.STEADY)
