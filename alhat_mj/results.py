@@ -128,6 +128,9 @@ def compare_recipes(recipes: dict[str, tuple[Path, dict]]) -> str:
             demo += f", trained {config['env']['condition']}"
             if config["env"].get("calm_fraction"):
                 demo += f" with {100 * config['env']['calm_fraction']:g} % of episodes calm"
+        camera = config.get("env") or {}
+        demo += (f", {camera['fovy']:g}° camera" if camera.get("fovy") else "") + (
+            ", world edge visible" if camera.get("edge_visible") else "")
         if (config.get("env") or {}).get("touchdown_margin"):
             demo += f", touchdown margin {config['env']['touchdown_margin']:g} m"
         if config.get("bc_weight"):
@@ -194,10 +197,11 @@ def run_results(policy_dir: Path | None, episodes: int = TEST.count, seed: int =
     table = format_table(results)
     if policy_dir is None:
         return table + "\n", ""
+    where, sets = task_text(task)
     lines = [
         f"{episodes} episodes on test seeds {seed}-{seed + episodes - 1}, camera backend"
-        + (f", task parameters {task}" if task else "") + ", deterministic actions "
-        f"(`alhat results --episodes {episodes} --seed {seed}`):",
+        f"{where}, deterministic actions (`alhat results --episodes {episodes} --seed {seed}"
+        f"{sets}`):",
         "",
         table,
         "",
@@ -215,6 +219,16 @@ def run_results(policy_dir: Path | None, episodes: int = TEST.count, seed: int =
     text = "\n".join(lines) + "\n"
     (out / "results.md").write_text(text + (f"\n{recipes}" if recipes else ""))
     return text, recipes
+
+
+def task_text(task: dict | None) -> tuple[str, str]:
+    """(", task parameters a=1, b=true" or ", the paper's world (task defaults)", the
+    ``--set`` options that give them) for a table's heading."""
+    items = [(k, json.dumps(v)) for k, v in (task or {}).items()]
+    if not items:
+        return ", the paper's world (task defaults)", ""
+    return (", task parameters " + ", ".join(f"{k}={v}" for k, v in items),
+            "".join(f" --set {k}={v}" for k, v in items))
 
 
 def _curve_section(policy_dir: Path, out: Path, meta: dict) -> tuple[list[str], str]:

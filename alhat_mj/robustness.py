@@ -184,9 +184,8 @@ def format_robustness(results: dict, names, episodes: int, seed: int, backend: s
     rate with its 95 % Wilson interval, then the hazard and out-of-bounds rates [%].  ``world``:
     the task parameters of every cell (``run_robustness``), named in the heading; ``titles``:
     name -> row title where they differ; ``options``: more options of the command shown."""
-    sets = "".join(f" --set {k}={json.dumps(v)}" for k, v in (world or {}).items())
-    where = (f", task parameters {', '.join(f'{k}={json.dumps(v)}' for k, v in world.items())}"
-             if world else ", the paper's world (task defaults)")
+    from .results import task_text
+    where, sets = task_text(world)
     lines = [f"{episodes} episodes per cell on test seeds {seed}-{seed + episodes - 1}, "
              f"{backend} backend{where}, deterministic actions (`alhat robustness --episodes "
              f"{episodes} --seed {seed}{options}{sets}`); each cell: safe landing % [95% CI], "
