@@ -170,6 +170,13 @@ def test_a_robustness_table_is_flown_in_one_world(tmp_path):
     assert list(_load_cells(tmp_path / "none.json", 1, 3, "camera", folder, edge)) == [
         "calm | straight"]
     assert _load_cells(tmp_path / "none.json", 1, 3, "camera", folder, {}) == {}
+    # the command line: --set gives the world, its heading's command gives it back
+    args = ["robustness", "--policies", "straight", "--episodes", "1", "--seed", "3",
+            "--backend", "analytic", "--no-progress", "--out", str(tmp_path / "cli")]
+    assert main([*args, "--set", "edge_visible=true"]) == 0
+    saved = json.loads((tmp_path / "cli" / "robustness.json").read_text())
+    assert saved["world"] == edge and (tmp_path / "cli" / "robustness.md").read_text().count(
+        "--set edge_visible=true`") == 1
 
 
 def test_tables_say_which_rows_fly_another_camera():
