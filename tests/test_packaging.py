@@ -26,6 +26,10 @@ def test_the_package_list_is_the_subpackages_on_disk():
     assert listed == on_disk
     for package, folder in config["package-dir"].items():
         assert package in config["packages"] and (ROOT / folder).is_dir(), folder
+    # every committed policy travels in the wheel (the recipes name them as teachers and
+    # starting weights: windy_wide_edge.toml starts from sac_windy)
+    shipped = {Path(f).name for f in config["package-dir"].values() if f.startswith("policies/")}
+    assert shipped == {p.name for p in (ROOT / "policies").iterdir() if p.is_dir()}
 
 
 @pytest.fixture(scope="module")
