@@ -124,15 +124,15 @@ def compare_recipes(recipes: dict[str, tuple[Path, dict]]) -> str:
             demo += f" ({config['demo_policy_calm']} in calm air)"
         if config.get("demo_safe_only"):
             demo += " (safe ones kept)"
-        if (config.get("env") or {}).get("condition", "calm") != "calm":
-            demo += f", trained {config['env']['condition']}"
-            if config["env"].get("calm_fraction"):
-                demo += f" with {100 * config['env']['calm_fraction']:g} % of episodes calm"
-        camera = config.get("env") or {}
-        demo += (f", {camera['fovy']:g}° camera" if camera.get("fovy") else "") + (
-            ", world edge visible" if camera.get("edge_visible") else "")
-        if (config.get("env") or {}).get("touchdown_margin"):
-            demo += f", touchdown margin {config['env']['touchdown_margin']:g} m"
+        env = config.get("env") or {}
+        if env.get("condition", "calm") != "calm":
+            demo += f", trained {env['condition']}"
+            if env.get("calm_fraction"):
+                demo += f" with {100 * env['calm_fraction']:g} % of episodes calm"
+        demo += (f", {env['fovy']:g}° camera" if env.get("fovy") else "") + (
+            ", world edge visible" if env.get("edge_visible") else "")
+        if env.get("touchdown_margin"):
+            demo += f", touchdown margin {env['touchdown_margin']:g} m"
         if config.get("bc_weight"):
             demo += f", BC weight {config['bc_weight']}"
         if config.get("init_policy"):
@@ -141,7 +141,6 @@ def compare_recipes(recipes: dict[str, tuple[Path, dict]]) -> str:
             demo += ", DrQ off"
         if config.get("history"):
             from .task import TaskConfig
-            env = config.get("env") or {}
             dt = float(env.get("control_timestep", TaskConfig.control_timestep))
             demo += f", frames of {', '.join(f'{k * dt:g}' for k in config['history'])} s ago kept"
         if config.get("wind_estimate"):

@@ -106,26 +106,26 @@ def _key(condition: str, policy: str) -> str:
     return f"{condition} | {policy}"
 
 
+def _is_shipped(policy_dir) -> bool:
+    """Whether ``policy_dir`` is the shipped policy's folder (``resources``: no torch)."""
+    from .resources import POLICIES, SHIPPED_NAME
+    return Path(policy_dir).resolve() == (POLICIES / SHIPPED_NAME).resolve()
+
+
 def _title(policy_dir) -> str:
     """The row title of the policy's cells: ``sac`` for the shipped policy, else ``sac
     (FOLDER)``."""
-    from .learning.policies import SHIPPED_POLICY
-    if policy_dir is None or Path(policy_dir).resolve() == Path(SHIPPED_POLICY).resolve():
+    if policy_dir is None or _is_shipped(policy_dir):
         return "sac"
     return f"sac ({Path(policy_dir).name})"
 
 
 def _policy_option(policy_dir) -> str:
     """``--policy FOLDER`` for the table's command, where the policy is not the shipped one."""
-    title = _title(policy_dir)
-    if title == "sac" or policy_dir is None:
+    if policy_dir is None or _is_shipped(policy_dir):
         return ""
-    path = Path(policy_dir).resolve()
-    try:
-        path = path.relative_to(Path.cwd())
-    except ValueError:
-        pass
-    return f" --policy {path}"
+    from .results import _relative
+    return f" --policy {_relative(policy_dir)}"
 
 
 def _world(task: dict | None) -> dict:

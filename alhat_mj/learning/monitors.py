@@ -162,8 +162,7 @@ def training_monitors(config, out: Path, state: dict, progress: bool,
     the validation of the same step); ``on_validation`` gets each validation's curve row."""
     bar = ProgressMonitor(config.total_steps, state, bar=progress)
     report = (lambda line: bar.bar.write(line) if bar.bar is not None else None)
-    warn = (lambda line: bar.bar.write(line) if bar.bar is not None
-            else print(line, file=sys.stderr))          # a warning shows without a bar too
+    warn = bar.bar.write if bar.bar is not None else None    # None: stderr, without a bar too
     return CallbackList([bar, ValidationMonitor(config, out, state, report=report,
                                                      listener=on_validation),
                          CheckpointMonitor(config.checkpoint_every, out, state, report=warn)])
