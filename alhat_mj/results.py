@@ -264,14 +264,16 @@ def _as_shipped(config: dict) -> dict:
 def _cached_baselines(path: Path | None, episodes: int, seed: int, config: dict) -> dict:
     """policy -> entry of an earlier results.json with the same seeds, episode count and task
     parameters ``config`` (an entry without them was flown in the default task; a parameter
-    added since an entry was written takes its default, which keeps the earlier episodes)."""
+    added since an entry was written takes its default, which keeps the earlier episodes;
+    ``task.config.as_flown``)."""
     if path is None or not Path(path).is_file():
         return {}
     from .task import TaskConfig
+    from .task.config import as_flown
     default = TaskConfig.from_kwargs(observation_backend="camera").to_dict()
     return {e["policy"]: e for e in json.loads(Path(path).read_text())
             if e["seed"] == seed and e["episodes"] == episodes
-            and {**default, **(e.get("task") or {})} == config}
+            and as_flown({**default, **(e.get("task") or {})}) == as_flown(config)}
 
 
 def policy_task(name, env_kwargs: dict | None = None) -> dict:

@@ -12,9 +12,9 @@ interrupted run continues where it stopped; calm cells are taken from the policy
 
 ``task``: task parameters of every cell on top of the condition's — the *world* the table is
 flown in, e.g. ``{"edge_visible": True}`` (the ground beyond the field drawn as hazard,
-``docs/task.md``).  A stored cell is reused only if it was flown in the same world
-(``WORLD_FIELDS`` and the keys of ``task``; a cell that recorded no task parameters was flown
-in the paper's world, the task's defaults).
+``docs/task.md``).  A stored cell is reused only if it was flown in the same world and from
+the same start (``WORLD_FIELDS`` and the keys of ``task``, ``task.config.as_flown``; a cell
+that recorded no task parameters was flown in the paper's world, the task's defaults).
 """
 
 from __future__ import annotations
@@ -37,8 +37,8 @@ CONDITIONS = {
 }
 
 #: task parameters that make the world of a table (not the air or the coefficients, which the
-#: conditions vary): a cell is reused only where they agree
-WORLD_FIELDS = ("edge_visible",)
+#: conditions vary) and the start: a cell is reused only where they agree
+WORLD_FIELDS = ("edge_visible", "initial_velocity")
 
 
 def run_robustness(policy_dir: Path, episodes: int = TEST.count, seed: int = TEST.start,
@@ -142,11 +142,15 @@ def _world(task: dict | None) -> dict:
 
 
 def _same_world(entry: dict, world: dict) -> bool:
-    """Whether the cell ``entry`` was flown in ``world`` (``WORLD_FIELDS`` and its keys; a cell
-    without recorded task parameters was flown with the task's defaults)."""
+    """Whether the cell ``entry`` was flown in ``world`` (``WORLD_FIELDS`` and its keys, as
+    ``task.config.as_flown`` tells them; a cell without recorded task parameters was flown
+    with the task's defaults)."""
     from .task import TaskConfig
+    from .task.config import as_flown
     default = TaskConfig().to_dict()
-    flown, wanted = {**default, **(entry.get("task") or {})}, {**default, **world}
+    flown = as_flown(entry.get("task") or {})
+    # the world asked for, in the cell's own air (its condition)
+    wanted = as_flown({**flown, **{k: default[k] for k in WORLD_FIELDS}, **world})
     return all(flown[k] == wanted[k] for k in {*WORLD_FIELDS, *world})
 
 

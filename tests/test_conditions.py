@@ -74,6 +74,39 @@ def test_windy_episodes_share_the_calm_hazards_and_start_and_calm_is_unchanged()
         e.close()
 
 
+def _flown(steps=30, **kwargs):
+    """(times, confluence positions, canopy air velocities) of seed 11 under a fixed brake."""
+    env = gym.make(alhat_mj.ENV_ID, **FAST, **kwargs)
+    env.reset(seed=11)
+    flight = env.unwrapped.physics.flight
+    t, x, v = [], [], []
+    for _ in range(steps):
+        t.append(flight.data.time)
+        x.append(flight.confluence_position)
+        v.append(flight.canopy_air_velocity())
+        env.step([0.3, 0.0])
+    env.close()
+    return np.array(t), np.array(x), np.array(v)
+
+
+def test_the_start_is_trimmed_relative_to_the_air():
+    """initial_velocity="trim-air" (the default): in a steady uniform wind the episode is the
+    calm one seen from the moving air from its first step (air velocities equal, the track the
+    calm one plus W t); "trim" (the old start) begins at the calm *ground* velocity, off trim
+    by the wind."""
+    wind = np.array([3.0, -2.0, 0.0])
+    t, calm_x, calm_v = _flown()
+    _, x, v = _flown(wind=tuple(wind))
+    np.testing.assert_allclose(v, calm_v, atol=1e-8)
+    np.testing.assert_allclose(x - calm_x, t[:, None] * wind, atol=1e-8)
+    _, old_x, old_v = _flown(wind=tuple(wind), initial_velocity="trim")
+    np.testing.assert_allclose(old_x[0], calm_x[0])
+    assert np.abs(old_v[0] - calm_v[0]).max() > 1.0
+    assert TaskConfig().initial_velocity == "trim-air"
+    # calm air: the two trim starts are the same episode, bit for bit
+    np.testing.assert_array_equal(_flown(initial_velocity="trim")[1], calm_x)
+
+
 def test_calm_fraction_mixes_calm_episodes_into_a_windy_condition():
     """calm_fraction 0.5: about half the windy episodes are calm (no mean wind, no
     turbulence), the others drawn as before; 0 and 1 are the two pure cases."""
@@ -177,6 +210,34 @@ def test_a_robustness_table_is_flown_in_one_world(tmp_path):
     saved = json.loads((tmp_path / "cli" / "robustness.json").read_text())
     assert saved["world"] == edge and (tmp_path / "cli" / "robustness.md").read_text().count(
         "--set edge_visible=true`") == 1
+
+
+def test_a_stored_result_is_reused_only_with_the_start_it_was_flown_with(tmp_path):
+    """A cell or results entry recorded with the old ground-relative start ("trim") is the
+    same result as the air-relative one in still air, another one in wind: robustness keeps
+    its calm cells and re-flies its windy ones, or takes them all with
+    ``--set initial_velocity=trim``; ``alhat results`` reuses its calm baselines."""
+    from alhat_mj.results import _cached_baselines
+    from alhat_mj.robustness import _same_world
+    from alhat_mj.task.config import as_flown
+    old = {name: dict(task=TaskConfig(condition=name, initial_velocity="trim").to_dict())
+           for name in ("calm", "windy")}
+    old["steady"] = dict(task=TaskConfig(wind=(2.0, 0.0, 0.0), initial_velocity="trim").to_dict())
+    assert _same_world(old["calm"], {}) and not _same_world(old["windy"], {})
+    assert not _same_world(old["steady"], {})
+    assert all(_same_world(cell, {"initial_velocity": "trim"}) for cell in old.values())
+    assert not _same_world(old["calm"], {"initial_velocity": "table1"})
+    assert as_flown({"initial_velocity": "trim-air"}) == as_flown({"initial_velocity": "trim"})
+    assert as_flown({}) == as_flown(TaskConfig().to_dict())
+    camera = TaskConfig(observation_backend="camera")
+    stored = [dict(old["calm"], policy="straight", seed=3, episodes=1,
+                   task=dict(camera.to_dict(), initial_velocity="trim"))]
+    path = tmp_path / "results.json"
+    path.write_text(json.dumps(stored))
+    assert list(_cached_baselines(path, 1, 3, camera.to_dict())) == ["straight"]
+    windy = TaskConfig(observation_backend="camera", condition="windy").to_dict()
+    path.write_text(json.dumps([dict(stored[0], task=dict(windy, initial_velocity="trim"))]))
+    assert _cached_baselines(path, 1, 3, windy) == {}
 
 
 def test_tables_say_which_rows_fly_another_camera():

@@ -269,6 +269,7 @@ def test_actions_clipped_and_counted_non_finite_refused():
         (dict(touchdown_margin=-1.0), "touchdown_margin"),
         (dict(touchdown_margin=math.inf), "touchdown_margin"),
         (dict(edge_visible=1), "edge_visible"),
+        (dict(initial_velocity="air"), "initial_velocity.*'trim-air'"),
         (dict(warp_speed=9), "warp_speed"),
     ],
 )

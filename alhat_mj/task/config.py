@@ -23,6 +23,8 @@ from .reward import MASKS
 __all__ = ["TaskConfig", "BACKENDS", "OUTCOMES", "CONDITIONS", "OBSERVATION_KEY"]
 
 BACKENDS = ("camera", "analytic")
+#: the starts ``initial_velocity`` names (``TaskConfig``)
+INITIAL_VELOCITIES = ("trim-air", "trim", "table1")
 OUTCOMES = ("safe_landing", "hazard_landing", "flipped", "out_of_bounds", "time_limit")
 #: the named conditions: the values their fields take when left at None (docs/task.md)
 CONDITIONS = {
@@ -96,9 +98,14 @@ class TaskConfig:
     heading_noise        initial heading = towards the world centre + U(-n, n) [deg] (2.5)
     velocity_noise       U(0, n) [m/s] added to each initial velocity component (Table 1: 0.1)
     attitude_noise       U(-n, n) [deg] on canopy and payload roll and pitch (Table 1: 1)
-    initial_velocity     "trim": start at the trim glide velocity along the heading (plus the
-                         noise); "table1": start from the Table 1 velocity U(0, 0.1) m/s alone,
-                         a parafoil released from rest
+    initial_velocity     "trim-air" (default): start in trimmed glide *relative to the air* --
+                         the trim glide velocity along the heading (plus the noise) plus the
+                         wind at the start point and time, world frame [m/s], so that a steady
+                         wind only translates the calm glide from the first step; "trim": the
+                         trim velocity relative to the *ground* (the default before "trim-air"
+                         existed: in wind it is off trim by the wind, near stall in a tailwind);
+                         "table1": the Table 1 velocity U(0, 0.1) m/s alone, a release from
+                         rest.  In calm air "trim-air" and "trim" are the same start.
     flip_threshold       canopy |roll| or |pitch| beyond it ends the episode [deg] (60)
     time_limit           truncation [s]; 90 s outlasts the slowest Table 1 descent (150 m at
                          the slowest sink, 3.46 m/s, takes 43 s)
@@ -136,7 +143,7 @@ class TaskConfig:
     heading_noise: float = 2.5
     velocity_noise: float = 0.1
     attitude_noise: float = 1.0
-    initial_velocity: str = "trim"
+    initial_velocity: str = "trim-air"
     flip_threshold: float = 60.0
     time_limit: float = 90.0
 
@@ -291,7 +298,8 @@ _FIELD_CHECKS = {
     "frame_stack": _count(1),
     "observation_backend": _choice(BACKENDS, f"must be one of {BACKENDS}"),
     "mask_shape": _choice(MASKS, f"must be one of {MASKS}"),
-    "initial_velocity": _choice(("trim", "table1"), "must be 'trim' or 'table1'"),
+    "initial_velocity": _choice(INITIAL_VELOCITIES,
+                                f"must be one of {', '.join(map(repr, INITIAL_VELOCITIES))}"),
     "wind": _wind,
     "wind_speed": lambda name, value: _range(name, value, minimum=0.0, closed=True),
     "wind_direction": lambda name, value: _range(name, value, minimum=None, closed=True),
@@ -301,3 +309,17 @@ _FIELD_CHECKS = {
     "turbulence_w20": _real(lambda v: v >= 0, "must be >= 0 [m/s]"),
     "edge_visible": _flag,
 }
+
+
+def as_flown(task: dict) -> dict:
+    """A recorded task dict (``TaskConfig.to_dict``, perhaps written before later parameters
+    existed) as the episodes it names, for telling whether two records flew the same episodes:
+    the parameters it lacks at their defaults, and ``initial_velocity`` "trim-air" as "trim"
+    where it meets no moving air (no steady ``wind``, no wind field), since the two trim
+    starts are then the same start, bit for bit."""
+    flown = {**TaskConfig().to_dict(), **task}
+    still = (flown["wind_speed"][1] == 0 and flown["turbulence_w20"] == 0
+             and not any(flown["wind"]))
+    if still and flown["initial_velocity"] == "trim-air":
+        flown["initial_velocity"] = "trim"
+    return flown

@@ -21,7 +21,7 @@ from ..physics.wind import WindField
 from .config import TaskConfig
 
 __all__ = ["build_task_model", "hazard_geom_range", "place_hazards", "sample_initial_state",
-           "randomized_aero", "sample_wind"]
+           "randomized_aero", "sample_wind", "start_in_air"]
 
 
 def build_task_model(params: ParafoilParams, config: TaskConfig) -> mujoco.MjModel:
@@ -106,7 +106,7 @@ def sample_initial_state(model: mujoco.MjModel, config: TaskConfig, rng) -> dict
     qpos[3:7] = canopy / np.linalg.norm(canopy)
     qpos[7:11] = relative / np.linalg.norm(relative)
     c, s = math.cos(heading), math.sin(heading)
-    v = qvel[0:3].copy() if config.initial_velocity == "trim" else np.zeros(3)
+    v = qvel[0:3].copy() if config.initial_velocity != "table1" else np.zeros(3)
     qvel[:] = 0.0
     qvel[0:3] = (c * v[0] - s * v[1], s * v[0] + c * v[1], v[2])
     qvel[0:3] += rng.uniform(0.0, config.velocity_noise, size=3)
@@ -118,6 +118,16 @@ def sample_initial_state(model: mujoco.MjModel, config: TaskConfig, rng) -> dict
         heading=heading,
         position=(x0, y0),
     )
+
+
+def start_in_air(state: dict, config: TaskConfig, wind: WindField) -> None:
+    """With ``initial_velocity="trim-air"``, add the wind at the start point (height of C,
+    ``t = 0``; world frame [m/s]) to the sampled start's linear velocity (``qvel[0:3]``, the
+    root free joint's, world frame), so that the vehicle starts in trimmed glide relative to the
+    air; the payload's joint is relative, so the whole vehicle moves with the air.  Draws
+    nothing: the episode's hazards, start and wind are those of the other starts."""
+    if config.initial_velocity == "trim-air":
+        state["qvel"][0:3] += wind.velocity(0.0, state["height"])
 
 
 def randomized_aero(base: AeroCoefficients, bound: float, rng) -> AeroCoefficients:

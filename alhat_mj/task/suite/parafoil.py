@@ -54,6 +54,7 @@ from ..scene import (
     randomized_aero,
     sample_initial_state,
     sample_wind,
+    start_in_air,
 )
 
 __all__ = ["SUITE", "OBSERVATION_KEY", "Environment", "Physics", "HazardLanding", "alhat",
@@ -198,6 +199,7 @@ class HazardLanding(base.Task):
         aero = randomized_aero(ParafoilParams().aero, cfg.aero_randomization, rng)
         physics.flight.set_aero(aero)
         self.wind = sample_wind(cfg, rng, state["height"])
+        start_in_air(state, cfg, self.wind)
         physics.flight.set_wind(self.wind)
         physics.flight.set_state(state["qpos"], state["qvel"], state["act"])
         self.initial_height = float(state["height"])
