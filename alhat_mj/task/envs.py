@@ -27,7 +27,8 @@ Rewards
 
 Starting State
     Paper Table 1: C at 100–150 m over (x, y) in +-150 m, heading at the world centre
-    +-2.5 deg, trim glide velocity plus U(0, 0.1) m/s, roll/pitch +-1 deg, zero rates; a new
+    +-2.5 deg, trim glide velocity relative to the air (plus the wind at the start; task
+    parameter ``initial_velocity``) plus U(0, 0.1) m/s, roll/pitch +-1 deg, zero rates; a new
     hazard field every episode.
 
 Episode End
