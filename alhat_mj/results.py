@@ -131,6 +131,8 @@ def compare_recipes(recipes: dict[str, tuple[Path, dict]]) -> str:
                 demo += f" with {100 * env['calm_fraction']:g} % of episodes calm"
         demo += (f", {env['fovy']:g}° camera" if env.get("fovy") else "") + (
             ", world edge visible" if env.get("edge_visible") else "")
+        if env.get("initial_velocity") == "trim-air":     # recipes before it started "trim"
+            demo += ", air-relative start"
         if env.get("touchdown_margin"):
             demo += f", touchdown margin {env['touchdown_margin']:g} m"
         if config.get("bc_weight"):
