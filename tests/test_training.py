@@ -62,6 +62,24 @@ def test_resume_continues_with_buffer(run):
         train(cfg.replace(total_steps=160, batch_size=64), out, resume=True, progress=False)
 
 
+def test_a_resumed_run_keeps_the_task_it_began_with(run, capsys):
+    """A run records every task parameter, defaults included; resuming it with a task that
+    differs (here: a default changed since, simulated on the record) is refused, naming the
+    parameter; a run that recorded none resumes with a warning."""
+    from alhat_mj.learning.train import check_task
+    cfg, out = run
+    state = json.loads((out / "state.json").read_text())
+    assert state["task"]["initial_velocity"] == "trim-air"
+    check_task(state, cfg, out)                                   # the same task: silent
+    old = dict(state, task=dict(state["task"], initial_velocity="table1"))
+    with pytest.raises(ValueError, match="initial_velocity 'table1' -> 'trim-air'"):
+        check_task(old, cfg, out)
+    # the two trim starts are the same task in still air (this run's is calm)
+    check_task(dict(state, task=dict(state["task"], initial_velocity="trim")), cfg, out)
+    check_task({k: v for k, v in state.items() if k != "task"}, cfg, out)
+    assert "recorded no task defaults" in capsys.readouterr().err
+
+
 def test_ship_reload_evaluate_deterministic(run, tmp_path):
     cfg, out = run
     dest = ship_policy(out, tmp_path / "policy")

@@ -77,7 +77,7 @@ def _start(config: TrainConfig, out: Path, env, progress: bool):
     if (out / "checkpoint.zip").exists() or (out / CHECKPOINTS).exists():
         raise ValueError(f"{out} already holds a run; use --resume or another --out")
     out.mkdir(parents=True, exist_ok=True)
-    state = dict(provenance=provenance())
+    state = dict(provenance=provenance(), task=_task(config))
     (out / "config.json").write_text(json.dumps(config.to_dict(), indent=1))
     model = build_model(config, env, tensorboard_log=str(out / "tensorboard"))
     if config.init_policy:
@@ -97,6 +97,35 @@ def _start(config: TrainConfig, out: Path, env, progress: bool):
     return model, state
 
 
+def _task(config: TrainConfig) -> dict:
+    """Every task parameter of the run's training episodes (``TaskConfig.to_dict``), defaults
+    included: a resumed run checks them, so a default changed since does not change its task."""
+    from ..task import TaskConfig
+    return TaskConfig.from_kwargs(**config.env).to_dict()
+
+
+def check_task(state: dict, config: TrainConfig, out: Path) -> None:
+    """Refuse to resume the run in ``out`` if its recorded task (``state["task"]``) differs
+    from the one ``config`` gives today (``task.config.as_flown``: defaults changed since the
+    run began count); a run that recorded none (before session 20) gets a warning instead."""
+    import sys
+
+    from ..task.config import as_flown
+    recorded, now = state.get("task"), _task(config)
+    if recorded is None:
+        print(f"--resume: the run in {out} recorded no task defaults (it began before they were "
+              f"recorded); it goes on with today's, e.g. initial_velocity "
+              f"{now['initial_velocity']!r} (docs/task.md)", file=sys.stderr)
+        return
+    before, after = as_flown(recorded), as_flown(now)
+    changed = sorted(k for k in after if before.get(k) != after[k])
+    if changed:
+        raise ValueError(f"--resume: the run in {out} trained on other task parameters than "
+                         f"today's defaults give: " + ", ".join(
+                             f"{k} {recorded.get(k)!r} -> {now[k]!r}" for k in changed)
+                         + "; start a new run")
+
+
 def _resume(config: TrainConfig, out: Path, env):
     """The run in ``out`` from its newest complete checkpoint (only ``total_steps`` may differ
     from the run's config); (model, state)."""
@@ -110,6 +139,7 @@ def _resume(config: TrainConfig, out: Path, env):
     if changed:
         raise ValueError(f"--resume: the run in {out} was started with other values of "
                          f"{changed}; only {', '.join(RESUME_MAY_CHANGE)} may change on resume")
+    check_task(state, config, out)
     done = int(state.get("num_timesteps", 0))
     if config.total_steps < done:
         raise ValueError(f"--resume: total_steps {config.total_steps} is below the {done} "
