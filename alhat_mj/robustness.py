@@ -171,8 +171,9 @@ def _load_cells(store: Path, episodes: int, seed: int, backend: str, policy_dir,
                 episodes, seed, backend):
             other = sorted(k for k, v in saved["cells"].items() if not _same_world(v, world))
             if other:
-                cell = (saved["cells"][other[0]].get("task") or {})
-                flown = {k: cell.get(k) for k in WORLD_FIELDS}
+                from .task.config import as_flown
+                cell = as_flown(saved["cells"][other[0]].get("task") or {})
+                flown = {k: cell[k] for k in WORLD_FIELDS}
                 raise ValueError(f"{store} holds cells flown in another world ({other[0]}, ...: "
                                  f"{flown}) than task parameters {world!r}: give another --out "
                                  f"(or the same --set)")

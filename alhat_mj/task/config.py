@@ -189,7 +189,7 @@ class TaskConfig:
     @property
     def has_wind_field(self) -> bool:
         """Whether episodes draw a wind field of their own (mean wind or turbulence)."""
-        return self.wind_speed[1] > 0 or self.turbulence_w20 > 0
+        return _draws_wind(self.wind_speed, self.turbulence_w20)
 
     def to_dict(self) -> dict:
         """Every parameter as plain JSON types (what evaluation records)."""
@@ -318,8 +318,12 @@ def as_flown(task: dict) -> dict:
     where it meets no moving air (no steady ``wind``, no wind field), since the two trim
     starts are then the same start, bit for bit."""
     flown = {**TaskConfig().to_dict(), **task}
-    still = (flown["wind_speed"][1] == 0 and flown["turbulence_w20"] == 0
-             and not any(flown["wind"]))
+    still = not _draws_wind(flown["wind_speed"], flown["turbulence_w20"]) and not any(flown["wind"])
     if still and flown["initial_velocity"] == "trim-air":
         flown["initial_velocity"] = "trim"
     return flown
+
+
+def _draws_wind(wind_speed, turbulence_w20) -> bool:
+    """Whether a task of these (mean wind speed range [m/s], W20 [m/s]) draws a wind field."""
+    return wind_speed[1] > 0 or turbulence_w20 > 0
