@@ -36,7 +36,7 @@ from ..baselines.drift import DriftEstimate
 from ..task.config import TaskConfig
 from .view import pool_frames
 
-__all__ = ["GATE_FILE", "GatedAgent", "load_gated", "is_gated"]
+__all__ = ["GATE_FILE", "GatedAgent", "load_gated", "is_gated", "read_spec"]
 
 #: the file that makes a folder a gated policy
 GATE_FILE = "gated.json"
@@ -117,6 +117,25 @@ class GatedAgent:
         return {"switched_at": self.switched_at, "peak_estimate": round(self.peak, 4)}
 
 
+def read_spec(folder: Path, file: str, required: tuple, optional: tuple) -> dict:
+    """The JSON object in ``folder / file`` (a composite policy's spec: ``gated.json``,
+    ``ensemble.json``) with exactly the fields ``required`` and some of ``optional``; anything
+    else is a ``PolicyLoadError`` naming the file and the fields."""
+    from .policies import PolicyLoadError
+    try:
+        spec = json.loads((folder / file).read_text())
+    except (OSError, ValueError) as exc:
+        raise PolicyLoadError(f"policy {folder}: {file} is unreadable ({exc})") from None
+    if not isinstance(spec, dict):
+        raise PolicyLoadError(f"policy {folder}: {file} must hold an object")
+    unknown = sorted(set(spec) - set(required) - set(optional))
+    missing = sorted(set(required) - set(spec))
+    if unknown or missing:
+        raise PolicyLoadError(f"policy {folder}: {file} has unknown field(s) {unknown} / "
+                              f"lacks {missing} (fields: {', '.join(required + optional)})")
+    return spec
+
+
 def is_gated(folder) -> bool:
     """Whether ``folder`` is a gated policy's folder (it holds ``gated.json``)."""
     return (Path(folder) / GATE_FILE).is_file()
@@ -128,17 +147,8 @@ def load_gated(folder, env_kwargs: dict | None = None, device: str = "cpu") -> G
     the field."""
     from .policies import PolicyLoadError, load_policy
     folder = Path(folder)
-    try:
-        spec = json.loads((folder / GATE_FILE).read_text())
-    except (OSError, ValueError) as exc:
-        raise PolicyLoadError(f"policy {folder}: {GATE_FILE} is unreadable ({exc})") from None
-    if not isinstance(spec, dict):
-        raise PolicyLoadError(f"policy {folder}: {GATE_FILE} must hold an object")
-    unknown = sorted(set(spec) - {"calm", "windy", "threshold", "name"})
-    missing = sorted({"calm", "windy", "threshold"} - set(spec))
-    if unknown or missing:
-        raise PolicyLoadError(f"policy {folder}: {GATE_FILE} has unknown field(s) {unknown} / "
-                              f"lacks {missing} (fields: calm, windy, threshold, name)")
+    spec = read_spec(folder, GATE_FILE, required=("calm", "windy", "threshold"),
+                     optional=("name",))
     agents = {}
     for field in ("calm", "windy"):
         path = folder / str(spec[field])

@@ -26,6 +26,7 @@ from ..resources import POLICIES, SHIPPED_NAME, policy_path
 from ..task.config import TaskConfig
 from .agent import agent_for, load_model, resolve_device
 from .config import TrainConfig
+from .ensemble import ensemble_members, is_ensemble, load_ensemble
 from .gated import is_gated, load_gated
 from .policy_file import WEIGHTS_FILE, read_policy, write_policy
 from .view import agent_view, frame_space
@@ -50,10 +51,11 @@ def load_policy(name_or_path: str | Path | None = None, env_kwargs: dict | None 
     """A policy object (``name``, ``reset(env)``, ``act(obs, env)``).
 
     ``name_or_path``: a baseline name (``alhat_mj.baselines.BASELINES``), a shipped policy
-    folder (or its ``policy.safetensors``), a folder with a ``model.zip`` and metadata (trusted
-    input), a training run's folder (its ``best_model.zip``) or one of its
-    models (``model_N.zip``, ``final_model.zip``, ...; metadata from the run's config and
-    state, as ``ship_policy`` would write them), or None for the shipped policy.
+    folder (or its ``policy.safetensors``), a gated or an ensemble policy's folder (``gated``,
+    ``ensemble``), a folder with a ``model.zip`` and metadata (trusted input), a training
+    run's folder (its ``best_model.zip``) or one of its models (``model_N.zip``,
+    ``final_model.zip``, ...; metadata from the run's config and state, as ``ship_policy``
+    would write them), or None for the shipped policy.
     ``env_kwargs`` are the task parameters of the env it will act in.  ``device``: where the
     network acts ("cpu", the fastest for one frame stack at a time; "cuda", "auto").  A saved
     policy flown with a camera (``CAMERA_FIELDS``: angle of view ``fovy``, ``edge_visible``)
@@ -65,6 +67,8 @@ def load_policy(name_or_path: str | Path | None = None, env_kwargs: dict | None 
         return make_baseline(str(name_or_path), seed=seed)
     if name_or_path is not None and is_gated(gate := policy_path(name_or_path)):
         return load_gated(gate, env_kwargs, device)
+    if name_or_path is not None and is_ensemble(group := policy_path(name_or_path)):
+        return load_ensemble(group, env_kwargs, device)
     model_file, folder, meta = _locate(name_or_path)
     try:
         config = TrainConfig.from_dict(meta.get("config") or {}, source=f"policy {folder}")
@@ -108,7 +112,13 @@ def policy_camera(name_or_path=None) -> dict:
     a baseline, a gated policy or a policy of the default camera.  ``evaluate_named`` and
     ``render_episode`` put it under the caller's own task parameters, so a policy is flown with
     the camera it was trained with unless the caller says otherwise (and ``load_policy`` then
-    refuses it)."""
+    refuses it).  An ensemble's is its first member's (``load_policy`` refuses members that
+    were trained with another)."""
+    if name_or_path is not None and is_ensemble(policy_path(name_or_path)):
+        try:
+            return policy_camera(ensemble_members(policy_path(name_or_path))[0])
+        except PolicyLoadError:
+            return {}               # load_policy reports what is wrong with it
     if name_or_path is not None and (str(name_or_path) in BASELINES
                                      or is_gated(policy_path(name_or_path))):
         return {}
