@@ -18,8 +18,9 @@ The recipe (``config.TrainConfig``: its defaults are the base recipe):
 * the loop (``train``) with its monitors (``monitors``: progress, validation + best model,
   checkpoints) and ``--resume``;
 * the trained model as a policy (``agent.SACAgent``), loading / shipping policies
-  (``policies``) and gated policies (``gated``: one policy until the frames-only wind estimate
-  reaches a threshold, then another).
+  (``policies``), gated policies (``gated``: one policy until the frames-only wind estimate
+  reaches a threshold, then another) and ensembles (``ensemble``: the mean of several
+  policies' commands).
 """
 
 from .agent import SACAgent, agent_for, build_model

@@ -1,5 +1,7 @@
-"""The gated policy (``learning.gated``): the calm agent until the frames-only wind estimate
-reaches the threshold, then the windy agent; loading a ``gated.json`` folder and its errors."""
+"""Policies made of trained policies: the gated policy (``learning.gated``: the calm agent
+until the frames-only wind estimate reaches the threshold, then the windy agent) and the
+ensemble (``learning.ensemble``: the mean of its members' commands); loading their folders
+(``gated.json``, ``ensemble.json``) and their errors."""
 
 import json
 
@@ -9,6 +11,7 @@ import pytest
 from alhat_mj.cli import main
 from alhat_mj.evaluation import evaluate
 from alhat_mj.learning import TrainConfig, train
+from alhat_mj.learning.ensemble import EnsembleAgent
 from alhat_mj.learning.gated import GatedAgent
 from alhat_mj.learning.policies import PolicyLoadError, load_policy, ship_policy
 
@@ -19,7 +22,7 @@ WINDY = {**ENV, "wind": [0.0, 3.0, 0.0]}
 @pytest.fixture(scope="module")
 def agents(tmp_path_factory):
     """Two tiny shipped policies on 32 x 32 frames: a plain one and one that sees its own wind
-    estimate (the gated policy's usual pair)."""
+    estimate (the gated policy's usual pair; the ensemble's members)."""
     root = tmp_path_factory.mktemp("gated")
     folders = {}
     for name, extra in (("calm", {}), ("windy", {"wind_estimate": True})):
@@ -142,3 +145,88 @@ def test_alhat_evaluate_takes_a_gated_folder(agents, tmp_path, capsys):
                  "--json", str(out), "--no-progress"]) == 0
     saved = json.loads(out.read_text())
     assert saved["episodes"] == 1 and saved["policy"] == "gate_1.0"
+
+
+def _ensemble(root, members, folder_name="ensemble", **extra):
+    folder = root / folder_name
+    folder.mkdir(exist_ok=True)
+    (folder / "ensemble.json").write_text(json.dumps({"members": members, **extra}))
+    return folder
+
+
+def test_an_ensemble_of_one_policy_twice_is_that_policy(agents):
+    """The mean of two identical commands is the command: the member's own episode."""
+    root, folders = agents
+    twice = load_policy(_ensemble(root, ["../calm", "../calm"], "twice"), WINDY)
+    assert isinstance(twice, EnsembleAgent) and twice.name == "twice"
+    assert _records(twice) == _records(load_policy(folders["calm"], WINDY))
+
+
+def test_an_ensemble_flies_the_mean_of_its_members_commands(agents, monkeypatch):
+    """Each decision's command is the mean of what the members decide on the same frames, and
+    every member's view records that command (not its own); the first decision, before any
+    history differs, is the mean of the members' first commands flown alone; the episode is
+    neither member's."""
+    root, folders = agents
+    both = load_policy(_ensemble(root, ["../calm", "../windy"], "both"), WINDY)
+    decided, recorded = [], ([], [])
+    for agent, seen in zip(both.members, recorded):
+        def decide(obs, own=agent.decide):
+            decided.append(own(obs))
+            return decided[-1]
+        def record(action, own=agent.view.record, seen=seen):
+            seen.append(np.array(action))
+            own(action)
+        monkeypatch.setattr(agent, "decide", decide)
+        monkeypatch.setattr(agent.view, "record", record)
+    flown = _commands(both)
+    decided = np.asarray(decided).reshape(len(flown), 2, 2)
+    np.testing.assert_allclose(flown, decided.mean(axis=1), rtol=0, atol=1e-7)
+    for seen in recorded:
+        np.testing.assert_array_equal(np.asarray(seen), flown)
+    alone = [_commands(load_policy(folders[k], WINDY)) for k in ("calm", "windy")]
+    np.testing.assert_allclose(flown[0], (alone[0][0] + alone[1][0]) / 2, atol=1e-6)
+    assert not any(np.array_equal(flown[:10], a[:10]) for a in alone)
+
+
+@pytest.mark.parametrize("members, extra, match", [
+    (["../calm"], {}, "members must be a list of two or more policy paths, got"),
+    ("../calm", {}, "members must be a list of two or more"),
+    (["../calm", 3], {}, "members must be a list of two or more"),
+    (["../calm", "../windy"], {"weights": [1, 2]}, r"unknown field\(s\) \['weights'\]"),
+    (["../calm", "../nowhere"], {}, "nowhere"),
+])
+def test_bad_ensembles_are_refused_naming_the_field(agents, members, extra, match):
+    root, _ = agents
+    with pytest.raises(PolicyLoadError, match=match):
+        load_policy(_ensemble(root, members, "bad_ensemble", **extra), ENV)
+
+
+def test_an_ensemble_must_hold_agents_of_one_kind(agents):
+    root, folders = agents
+    with pytest.raises(PolicyLoadError, match="member '../gate_1.0' is itself an ensemble or "
+                                              "gated policy"):
+        load_policy(_ensemble(root, ["../calm", f"../{_gate(root, 1.0).name}"], "nested"), ENV)
+    calm, windy = load_policy(folders["calm"], ENV), load_policy(folders["windy"], ENV)
+    with pytest.raises(ValueError, match="member 1 must be a trained SAC policy"):
+        EnsembleAgent([calm, load_policy("straight")])
+    with pytest.raises(ValueError, match="at least two policies, got 1"):
+        EnsembleAgent([calm])
+    windy.view.action_repeat = 4
+    with pytest.raises(ValueError, match="action_repeat must match"):
+        EnsembleAgent([calm, windy])
+
+
+def test_alhat_evaluate_takes_an_ensemble_folder_with_its_members_camera(agents, tmp_path):
+    from alhat_mj.learning.policies import policy_camera
+    root, _ = agents
+    from alhat_mj.learning.policies import SHIPPED_POLICY
+    shipped = _ensemble(tmp_path, [str(SHIPPED_POLICY)] * 2, "shipped_twice")
+    assert policy_camera(shipped) == policy_camera(SHIPPED_POLICY) == {"fovy": 120.0,
+                                                                        "edge_visible": True}
+    folder = _ensemble(root, ["../calm", "../windy"], "cli_ensemble", name="pair")
+    out = tmp_path / "ensemble.json"
+    assert main(["evaluate", "--policy", str(folder), "--episodes", "1", "--seed", "3",
+                 "--backend", "analytic", "--set", "image_size=[32,32]", "--condition", "windy",
+                 "--json", str(out), "--no-progress"]) == 0
+    assert json.loads(out.read_text())["policy"] == "pair"
