@@ -28,6 +28,7 @@ from .agent import agent_for, load_model, resolve_device
 from .config import TrainConfig
 from .ensemble import ensemble_members, is_ensemble, load_ensemble
 from .gated import is_gated, load_gated
+from .guided import guided_policy, is_guided, load_guided
 from .policy_file import WEIGHTS_FILE, read_policy, write_policy
 from .view import agent_view, frame_space
 
@@ -51,9 +52,9 @@ def load_policy(name_or_path: str | Path | None = None, env_kwargs: dict | None 
     """A policy object (``name``, ``reset(env)``, ``act(obs, env)``).
 
     ``name_or_path``: a baseline name (``alhat_mj.baselines.BASELINES``), a shipped policy
-    folder (or its ``policy.safetensors``), a gated or an ensemble policy's folder (``gated``,
-    ``ensemble``), a folder with a ``model.zip`` and metadata (trusted input), a training
-    run's folder (its ``best_model.zip``) or one of its models (``model_N.zip``,
+    folder (or its ``policy.safetensors``), a gated, an ensemble or a critic-guided policy's
+    folder (``gated``, ``ensemble``, ``guided``), a folder with a ``model.zip`` and metadata
+    (trusted input), a training run's folder (its ``best_model.zip``) or one of its models (``model_N.zip``,
     ``final_model.zip``, ...; metadata from the run's config and state, as ``ship_policy``
     would write them), or None for the shipped policy.
     ``env_kwargs`` are the task parameters of the env it will act in.  ``device``: where the
@@ -69,6 +70,8 @@ def load_policy(name_or_path: str | Path | None = None, env_kwargs: dict | None 
         return load_gated(gate, env_kwargs, device)
     if name_or_path is not None and is_ensemble(group := policy_path(name_or_path)):
         return load_ensemble(group, env_kwargs, device)
+    if name_or_path is not None and is_guided(guide := policy_path(name_or_path)):
+        return load_guided(guide, env_kwargs, device)
     model_file, folder, meta = _locate(name_or_path)
     try:
         config = TrainConfig.from_dict(meta.get("config") or {}, source=f"policy {folder}")
@@ -113,12 +116,14 @@ def policy_camera(name_or_path=None) -> dict:
     ``render_episode`` put it under the caller's own task parameters, so a policy is flown with
     the camera it was trained with unless the caller says otherwise (and ``load_policy`` then
     refuses it).  An ensemble's is its first member's (``load_policy`` refuses members that
-    were trained with another)."""
-    if name_or_path is not None and is_ensemble(policy_path(name_or_path)):
+    were trained with another), a critic-guided policy's its policy's."""
+    path = policy_path(name_or_path) if name_or_path is not None else None
+    if path is not None and (is_ensemble(path) or is_guided(path)):
         try:
-            return policy_camera(ensemble_members(policy_path(name_or_path))[0])
+            inner = ensemble_members(path)[0] if is_ensemble(path) else guided_policy(path)[0]
         except PolicyLoadError:
             return {}               # load_policy reports what is wrong with it
+        return policy_camera(inner)
     if name_or_path is not None and (str(name_or_path) in BASELINES
                                      or is_gated(policy_path(name_or_path))):
         return {}
