@@ -312,7 +312,8 @@ def _add_policy_commands(sub) -> None:
                          "(policy.safetensors + metadata.json), a gated policy's folder "
                          "(gated.json: two policies and the wind speed that switches them), "
                          "an ensemble's folder (ensemble.json: policies whose mean command "
-                         "is flown), "
+                         "is flown), a critic-guided policy's folder (guided.json: a policy "
+                         "flying the proposal its critics rate highest), "
                          "or a training run's folder (its "
                          "best model) / one of its model_N.zip — SB3 archives are pickled: "
                          "only your own (default: the shipped policy)")

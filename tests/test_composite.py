@@ -13,6 +13,7 @@ from alhat_mj.evaluation import evaluate
 from alhat_mj.learning import TrainConfig, train
 from alhat_mj.learning.ensemble import EnsembleAgent
 from alhat_mj.learning.gated import GatedAgent
+from alhat_mj.learning.guided import CriticGuidedAgent
 from alhat_mj.learning.policies import PolicyLoadError, load_policy, ship_policy
 
 ENV = {"observation_backend": "analytic", "image_size": [32, 32]}
@@ -230,3 +231,72 @@ def test_alhat_evaluate_takes_an_ensemble_folder_with_its_members_camera(agents,
                  "--backend", "analytic", "--set", "image_size=[32,32]", "--condition", "windy",
                  "--json", str(out), "--no-progress"]) == 0
     assert json.loads(out.read_text())["policy"] == "pair"
+
+
+def _guided(root, spec, folder_name="guided"):
+    folder = root / folder_name
+    folder.mkdir(exist_ok=True)
+    (folder / "guided.json").write_text(json.dumps(spec))
+    return folder
+
+
+def test_a_guided_policy_without_samples_is_its_policy_and_is_seeded(agents):
+    """Zero draws: the actor's mean is the only proposal, the plain agent's episode; with draws
+    the episode is another, and the same every time it is flown (draws reseeded per episode)."""
+    root, folders = agents
+    plain = _records(load_policy(folders["windy"], WINDY))
+    zero = load_policy(_guided(root, {"policy": "../windy", "samples": 0}, "g0"), WINDY)
+    assert isinstance(zero, CriticGuidedAgent) and zero.name == "g0"
+    assert _records(zero) == plain
+    many = load_policy(_guided(root, {"policy": "../windy", "samples": 8, "seed": 3}, "g8"), WINDY)
+    first = _records(many)
+    assert first != plain and _records(many) == first
+
+
+def test_a_guided_policy_flies_the_proposal_its_critics_rate_highest(agents, monkeypatch):
+    """At every decision the command flown is rated by min(Q1, Q2) at least as high as the
+    actor's mean on the same observation, and above it where it differs from the mean."""
+    import torch as th
+    root, _ = agents
+    agent = load_policy(_guided(root, {"policy": "../calm", "samples": 8}, "g_check"), WINDY)
+    seen = []
+    def observation(obs, own=agent.view.observation):
+        seen.append(own(obs))
+        return seen[-1]
+    monkeypatch.setattr(agent.view, "observation", observation)
+    flown = _commands(agent)
+    policy = agent.model
+    with th.no_grad():
+        obs = th.as_tensor(np.stack(seen)).float()
+        mean = policy.actor(obs, deterministic=True)
+        chosen = policy.scale_action(flown).astype(np.float32)
+        rate = [th.min(th.cat(policy.critic(obs, th.as_tensor(a)), 1), 1).values.numpy()
+                for a in (chosen, mean)]
+    assert len(seen) == len(flown)
+    assert np.all(rate[0] >= rate[1] - 1e-5)
+    moved = np.abs(chosen - mean.numpy()).max(axis=1) > 1e-6
+    assert moved.any() and np.all(rate[0][moved] > rate[1][moved] - 1e-5)
+
+
+@pytest.mark.parametrize("spec, match", [
+    ({"samples": -1}, "samples must be an integer >= 0, got -1"),
+    ({"samples": 2.5}, "samples must be an integer >= 0, got 2.5"),
+    ({"samples": True}, "samples must be an integer >= 0, got True"),
+    ({"seed": -2}, "seed must be an integer >= 0, got -2"),
+    ({"draws": 4}, r"unknown field\(s\) \['draws'\]"),
+    ({"policy": "../nowhere"}, "nowhere"),
+    ({"policy": "../gate_1.0"}, "is itself a composite policy"),
+])
+def test_bad_guided_policies_are_refused_naming_the_field(agents, spec, match):
+    root, _ = agents
+    _gate(root, 1.0)
+    folder = _guided(root, {"policy": "../calm", "samples": 4, **spec}, "bad_guided")
+    with pytest.raises(PolicyLoadError, match=match):
+        load_policy(folder, ENV)
+
+
+def test_a_guided_policy_is_flown_with_its_policys_camera(tmp_path):
+    from alhat_mj.learning.policies import SHIPPED_POLICY, policy_camera
+    folder = _guided(tmp_path, {"policy": str(SHIPPED_POLICY), "samples": 4})
+    assert policy_camera(folder) == policy_camera(SHIPPED_POLICY) == {"fovy": 120.0,
+                                                                       "edge_visible": True}

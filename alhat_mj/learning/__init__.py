@@ -19,8 +19,9 @@ The recipe (``config.TrainConfig``: its defaults are the base recipe):
   checkpoints) and ``--resume``;
 * the trained model as a policy (``agent.SACAgent``), loading / shipping policies
   (``policies``), gated policies (``gated``: one policy until the frames-only wind estimate
-  reaches a threshold, then another) and ensembles (``ensemble``: the mean of several
-  policies' commands).
+  reaches a threshold, then another), ensembles (``ensemble``: the mean of several
+  policies' commands) and critic-guided policies (``guided``: the proposal a policy's own
+  critics rate highest).
 """
 
 from .agent import SACAgent, agent_for, build_model

@@ -54,9 +54,9 @@ def load_policy(name_or_path: str | Path | None = None, env_kwargs: dict | None 
     ``name_or_path``: a baseline name (``alhat_mj.baselines.BASELINES``), a shipped policy
     folder (or its ``policy.safetensors``), a gated, an ensemble or a critic-guided policy's
     folder (``gated``, ``ensemble``, ``guided``), a folder with a ``model.zip`` and metadata
-    (trusted input), a training run's folder (its ``best_model.zip``) or one of its models (``model_N.zip``,
-    ``final_model.zip``, ...; metadata from the run's config and state, as ``ship_policy``
-    would write them), or None for the shipped policy.
+    (trusted input), a training run's folder (its ``best_model.zip``) or one of its models
+    (``model_N.zip``, ``final_model.zip``, ...; metadata from the run's config and state, as
+    ``ship_policy`` would write them), or None for the shipped policy.
     ``env_kwargs`` are the task parameters of the env it will act in.  ``device``: where the
     network acts ("cpu", the fastest for one frame stack at a time; "cuda", "auto").  A saved
     policy flown with a camera (``CAMERA_FIELDS``: angle of view ``fovy``, ``edge_visible``)
