@@ -135,6 +135,8 @@ def compare_recipes(recipes: dict[str, tuple[Path, dict]]) -> str:
             demo += ", air-relative start"
         if env.get("touchdown_margin"):
             demo += f", touchdown margin {env['touchdown_margin']:g} m"
+        if env.get("steering_penalty", 0.1) != 0.1:
+            demo += f", flips and exits cost {env['steering_penalty']:g} r_fail"
         if config.get("bc_weight"):
             demo += f", BC weight {config['bc_weight']}"
         if config.get("init_policy"):

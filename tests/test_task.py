@@ -202,8 +202,11 @@ def test_roll_past_threshold_gets_r_fail_over_10():
     assert ts.reward == -50.0 and ts.last() and ts.discount == 0.0
 
 
-def test_leaving_the_world_is_terminal_with_flip_penalty():
-    env = suite.load("parafoil", "alhat_analytic", task_kwargs=dict(random=0))
+@pytest.mark.parametrize("share, penalty", [(None, -100.0), (1.0, -1000.0)])
+def test_leaving_the_world_is_terminal_with_flip_penalty(share, penalty):
+    """eq. 22's r_fail / 10 by default; steering_penalty x r_fail where it is set."""
+    extra = {} if share is None else {"steering_penalty": share}
+    env = suite.load("parafoil", "alhat_analytic", task_kwargs=dict(random=0, **extra))
     env.reset()
     phys = env.physics
     qpos = phys.data.qpos.copy()
@@ -211,7 +214,7 @@ def test_leaving_the_world_is_terminal_with_flip_penalty():
     phys.flight.set_state(qpos, phys.data.qvel.copy(), phys.data.act.copy())
     ts = env.step(np.zeros(2))
     assert env.task.info["outcome"] == "out_of_bounds"
-    assert ts.reward == -100.0 and ts.discount == 0.0
+    assert ts.reward == penalty and ts.discount == 0.0
 
 
 def test_time_limit_is_truncation():
@@ -267,6 +270,8 @@ def test_actions_clipped_and_counted_non_finite_refused():
         (dict(spawn_half_extent=300.0), "spawn_half_extent"),
         (dict(r_fail=10.0), "r_fail"),
         (dict(touchdown_margin=-1.0), "touchdown_margin"),
+        (dict(steering_penalty=0.0), "steering_penalty"),
+        (dict(steering_penalty=math.nan), "steering_penalty"),
         (dict(touchdown_margin=math.inf), "touchdown_margin"),
         (dict(edge_visible=1), "edge_visible"),
         (dict(initial_velocity="air"), "initial_velocity.*'trim-air'"),

@@ -53,7 +53,10 @@ class TaskConfig:
     epsilon, logistic_scale, logistic_slope
                          eps, L, k of the logistic reward, eq. 21 (Table 1: 0.15, 10, 7.5)
     r_fail               penalty of eq. 22 (Table 1: -1000); flipping or leaving the world
-                         costs r_fail / 10
+                         costs steering_penalty x r_fail
+    steering_penalty     the share of r_fail that a flip or a flight out of the world costs, > 0
+                         (default 0.1: eq. 22's r_fail / 10); a training choice beyond the
+                         paper at other values (1: as costly as a hazard landing; session 21)
     touchdown_margin     d [m], a training shaping beyond the paper (0: off, eq. 22 as it is): a
                          safe touchdown closer than d to the nearest hazard boundary (clearance
                          c in [0, d)) is charged r_fail (1 - c / d) on top of its step reward —
@@ -121,6 +124,7 @@ class TaskConfig:
     logistic_scale: float = 10.0
     logistic_slope: float = 7.5
     r_fail: float = -1000.0
+    steering_penalty: float = 0.1
     touchdown_margin: float = 0.0
     edge_visible: bool = False
     frame_stack: int = 4
@@ -287,7 +291,8 @@ _FIELD_CHECKS = {
     "spawn_height": _range,
     **{name: _real(lambda v: v > 0, "must be > 0") for name in (
         "world_half_extent", "fovy", "logistic_scale", "logistic_slope", "control_timestep",
-        "physics_timestep", "spawn_half_extent", "flip_threshold", "time_limit")},
+        "physics_timestep", "spawn_half_extent", "flip_threshold", "time_limit",
+        "steering_penalty")},
     **{name: _real(lambda v: v >= 0, "must be >= 0") for name in (
         "epsilon", "heading_noise", "velocity_noise", "attitude_noise", "touchdown_margin")},
     "aero_randomization": _real(lambda v: 0 <= v < 1, "must be >= 0 and below 1"),

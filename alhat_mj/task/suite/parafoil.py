@@ -6,8 +6,9 @@ dm_control's ``pixels.Wrapper`` adds for its own renders), the last n_o eq. 16 f
 channel axis (eq. 17).  Action: (left, right) brake commands in [0, 1] (clipped; non-finite
 values raise ``ValueError``).  Reward: eq. 20 (logistic of the weighted hazard measure r_bar of
 the latest frame), replaced per eq. 22 by r_fail for a touchdown in a hazard and by r_fail/10
-for a flip or for leaving the world; with ``touchdown_margin`` d > 0 (a training shaping, off by
-default) a safe touchdown at clearance c < d adds r_fail (1 - c / d) (``margin_penalty``).
+for a flip or for leaving the world (``steering_penalty`` x r_fail, 0.1 by default); with
+``touchdown_margin`` d > 0 (a training shaping, off by default) a safe touchdown at clearance
+c < d adds r_fail (1 - c / d) (``margin_penalty``).
 
 Leaving the world is terminal with the flip penalty: like a flip it is a failure of the steering
 rather than a landing, and it must cost more than any run of shaping rewards (at most
@@ -266,9 +267,9 @@ class HazardLanding(base.Task):
                 outcome = "safe_landing"
                 penalty = margin_penalty(clearance, cfg.touchdown_margin, cfg.r_fail)
         elif max(abs(roll), abs(pitch)) > math.radians(cfg.flip_threshold):
-            outcome, shaping, penalty = "flipped", 0.0, cfg.r_fail / 10.0
+            outcome, shaping, penalty = "flipped", 0.0, cfg.steering_penalty * cfg.r_fail
         elif max(abs(c[0]), abs(c[1])) > cfg.world_half_extent:
-            outcome, shaping, penalty = "out_of_bounds", 0.0, cfg.r_fail / 10.0
+            outcome, shaping, penalty = "out_of_bounds", 0.0, cfg.steering_penalty * cfg.r_fail
         elif physics.data.time >= cfg.time_limit - 1e-9:
             outcome = "time_limit"
         self.done = outcome is not None and outcome != "time_limit"
