@@ -429,3 +429,30 @@ def test_paired_comparison_counts_the_discordant_episodes_on_shared_seeds():
     assert r["difference_pp"] == pytest.approx(25.0) and r["mcnemar_p"] == pytest.approx(1.0)
     with pytest.raises(ValueError, match="share no seed"):
         paired_comparison(a, result("c", ["safe_landing"], first_seed=10))
+
+
+def test_returns_by_outcome_groups_an_evaluations_records(tmp_path, capsys):
+    """training/diagnostics/returns_by_outcome.py: per outcome, the count, mean / median / range
+    of the return and the mean return per env step, from an ``alhat evaluate --json`` file."""
+    import importlib.util
+    import pathlib
+    path = pathlib.Path(__file__).parents[1] / "training/diagnostics/returns_by_outcome.py"
+    spec = importlib.util.spec_from_file_location("returns_by_outcome", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    records = [dict(outcome="safe_landing", episode_return=-100.0, length=100),
+               dict(outcome="safe_landing", episode_return=-300.0, length=300),
+               dict(outcome="safe_landing", episode_return=50.0, length=50),
+               dict(outcome="flipped", episode_return=-200.0, length=40)]
+    table = module.by_outcome(records)
+    assert list(table) == ["safe_landing", "flipped"]
+    assert table["safe_landing"] == pytest.approx(dict(
+        episodes=3, mean=-350 / 3, median=-100.0, low=-300.0, high=50.0, length=150.0,
+        per_step=-1 / 3))
+    assert table["flipped"]["per_step"] == -5.0
+    saved = tmp_path / "eval.json"
+    saved.write_text(json.dumps({"policy": "sac", "records": records}))
+    assert module.main([str(saved)]) == 0
+    assert "| flipped | 1 | -200 | -200 | -200 to -200 | 40 | -5.00 |" in capsys.readouterr().out
+    with pytest.raises(SystemExit):
+        module.main([str(tmp_path / "missing.json")])
