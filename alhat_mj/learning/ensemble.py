@@ -89,9 +89,10 @@ def is_ensemble(folder) -> bool:
     return (Path(folder) / ENSEMBLE_FILE).is_file()
 
 
-def ensemble_members(folder) -> list[Path]:
-    """The member paths of the ensemble policy folder ``folder`` (relative ones resolved
-    against it); a bad ``ensemble.json`` is a ``PolicyLoadError`` naming the field."""
+def ensemble_members(folder) -> tuple[list[Path], dict]:
+    """(the member paths, relative ones resolved against it, and the spec) of the ensemble
+    policy folder ``folder``; a bad ``ensemble.json`` is a ``PolicyLoadError`` naming the
+    field."""
     from .policies import PolicyLoadError
     folder = Path(folder)
     spec = read_spec(folder, ENSEMBLE_FILE, required=("members",), optional=("name",))
@@ -105,7 +106,7 @@ def ensemble_members(folder) -> list[Path]:
         if is_ensemble(path) or is_gated(path):
             raise PolicyLoadError(f"policy {folder}: member {member!r} is itself an ensemble "
                                   f"or gated policy")
-    return paths
+    return paths, spec
 
 
 def load_ensemble(folder, env_kwargs: dict | None = None, device: str = "cpu") -> EnsembleAgent:
@@ -114,8 +115,8 @@ def load_ensemble(folder, env_kwargs: dict | None = None, device: str = "cpu") -
     ``PolicyLoadError``."""
     from .policies import PolicyLoadError, load_policy
     folder = Path(folder)
-    agents = [load_policy(path, env_kwargs, device=device) for path in ensemble_members(folder)]
-    spec = read_spec(folder, ENSEMBLE_FILE, required=("members",), optional=("name",))
+    paths, spec = ensemble_members(folder)
+    agents = [load_policy(path, env_kwargs, device=device) for path in paths]
     try:
         return EnsembleAgent(agents, name=str(spec.get("name", folder.name)))
     except (ValueError, TypeError) as exc:

@@ -119,8 +119,8 @@ class GatedAgent:
 
 def read_spec(folder: Path, file: str, required: tuple, optional: tuple) -> dict:
     """The JSON object in ``folder / file`` (a composite policy's spec: ``gated.json``,
-    ``ensemble.json``) with exactly the fields ``required`` and some of ``optional``; anything
-    else is a ``PolicyLoadError`` naming the file and the fields."""
+    ``ensemble.json``, ``guided.json``) with exactly the fields ``required`` and some of
+    ``optional``; anything else is a ``PolicyLoadError`` naming the file and the fields."""
     from .policies import PolicyLoadError
     try:
         spec = json.loads((folder / file).read_text())

@@ -120,7 +120,7 @@ def policy_camera(name_or_path=None) -> dict:
     path = policy_path(name_or_path) if name_or_path is not None else None
     if path is not None and (is_ensemble(path) or is_guided(path)):
         try:
-            inner = ensemble_members(path)[0] if is_ensemble(path) else guided_policy(path)[0]
+            inner = ensemble_members(path)[0][0] if is_ensemble(path) else guided_policy(path)[0]
         except PolicyLoadError:
             return {}               # load_policy reports what is wrong with it
         return policy_camera(inner)
