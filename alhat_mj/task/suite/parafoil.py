@@ -11,9 +11,12 @@ for a flip or for leaving the world (``steering_penalty`` x r_fail, 0.1 by defau
 c < d adds r_fail (1 - c / d) (``margin_penalty``).
 
 Leaving the world is terminal with the flip penalty: like a flip it is a failure of the steering
-rather than a landing, and it must cost more than any run of shaping rewards (at most
-+2.55 per step, about 1000 over a whole episode, so r_fail/10 = -100 is not "free"), yet less
-than a hazard landing, or the agent would learn to fly out of the world to avoid one.
+rather than a landing.  Where the shaping is positive (at most +2.55 per step, about 1000 over
+a whole episode) r_fail/10 = -100 is not "free"; where it is negative on most steps (the
+visible-edge world through the 120 deg camera: about -1.1 per step over the shipped policy's
+safe landings) ending the episode by a flip or a flight out returns about as much as a safe
+landing (training/EXPERIMENTS.md, session 21), and ``steering_penalty`` = 1 charges both a
+hazard landing's r_fail.
 
 The canopy state is available through ``Physics`` accessors (for baselines and plots), never
 in the observation.  Every reward term and the outcome are in ``task.info``.
