@@ -111,6 +111,7 @@ def trained_in_wind(recipes: dict[str, tuple[Path, dict]]) -> set[str]:
 
 def compare_recipes(recipes: dict[str, tuple[Path, dict]]) -> str:
     """A Markdown table of the validation curves: best and last rate, where, and on what."""
+    from .task import TaskConfig
     lines = ["| recipe | validation episodes | env steps | best validation % (at env steps) "
              "| range after the first validation % | last validation % |",
              "|---|---|---|---|---|---|"]
@@ -135,7 +136,7 @@ def compare_recipes(recipes: dict[str, tuple[Path, dict]]) -> str:
             demo += ", air-relative start"
         if env.get("touchdown_margin"):
             demo += f", touchdown margin {env['touchdown_margin']:g} m"
-        if env.get("steering_penalty", 0.1) != 0.1:
+        if env.get("steering_penalty", TaskConfig.steering_penalty) != TaskConfig.steering_penalty:
             demo += f", flips and exits cost {env['steering_penalty']:g} r_fail"
         if config.get("bc_weight"):
             demo += f", BC weight {config['bc_weight']}"
@@ -144,7 +145,6 @@ def compare_recipes(recipes: dict[str, tuple[Path, dict]]) -> str:
         if config.get("drq") is False:
             demo += ", DrQ off"
         if config.get("history"):
-            from .task import TaskConfig
             dt = float(env.get("control_timestep", TaskConfig.control_timestep))
             demo += f", frames of {', '.join(f'{k * dt:g}' for k in config['history'])} s ago kept"
         if config.get("wind_estimate"):

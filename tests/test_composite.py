@@ -148,11 +148,17 @@ def test_alhat_evaluate_takes_a_gated_folder(agents, tmp_path, capsys):
     assert saved["episodes"] == 1 and saved["policy"] == "gate_1.0"
 
 
-def _ensemble(root, members, folder_name="ensemble", **extra):
+def _composite(root, file, spec, folder_name):
+    """The folder ``root / folder_name`` holding ``spec`` as its ``file`` (ensemble.json,
+    guided.json)."""
     folder = root / folder_name
     folder.mkdir(exist_ok=True)
-    (folder / "ensemble.json").write_text(json.dumps({"members": members, **extra}))
+    (folder / file).write_text(json.dumps(spec))
     return folder
+
+
+def _ensemble(root, members, folder_name="ensemble", **extra):
+    return _composite(root, "ensemble.json", {"members": members, **extra}, folder_name)
 
 
 def test_an_ensemble_of_one_policy_twice_is_that_policy(agents):
@@ -219,9 +225,8 @@ def test_an_ensemble_must_hold_agents_of_one_kind(agents):
 
 
 def test_alhat_evaluate_takes_an_ensemble_folder_with_its_members_camera(agents, tmp_path):
-    from alhat_mj.learning.policies import policy_camera
+    from alhat_mj.learning.policies import SHIPPED_POLICY, policy_camera
     root, _ = agents
-    from alhat_mj.learning.policies import SHIPPED_POLICY
     shipped = _ensemble(tmp_path, [str(SHIPPED_POLICY)] * 2, "shipped_twice")
     assert policy_camera(shipped) == policy_camera(SHIPPED_POLICY) == {"fovy": 120.0,
                                                                         "edge_visible": True}
@@ -234,10 +239,7 @@ def test_alhat_evaluate_takes_an_ensemble_folder_with_its_members_camera(agents,
 
 
 def _guided(root, spec, folder_name="guided"):
-    folder = root / folder_name
-    folder.mkdir(exist_ok=True)
-    (folder / "guided.json").write_text(json.dumps(spec))
-    return folder
+    return _composite(root, "guided.json", spec, folder_name)
 
 
 def test_a_guided_policy_without_samples_is_its_policy_and_is_seeded(agents):

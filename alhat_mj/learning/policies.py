@@ -43,6 +43,10 @@ SHIPPED_POLICY = POLICIES / SHIPPED_NAME
 DEFAULT_RECIPE = "training/configs/default.toml"
 
 
+#: the policies made of policies that ``load_policy`` loads: (is a folder one, its loader)
+COMPOSITES = ((is_gated, load_gated), (is_ensemble, load_ensemble), (is_guided, load_guided))
+
+
 class PolicyLoadError(ValueError):
     """A policy could not be loaded (missing file, corrupt zip, wrong observation space)."""
 
@@ -66,12 +70,11 @@ def load_policy(name_or_path: str | Path | None = None, env_kwargs: dict | None 
     """
     if name_or_path is not None and str(name_or_path) in BASELINES:
         return make_baseline(str(name_or_path), seed=seed)
-    if name_or_path is not None and is_gated(gate := policy_path(name_or_path)):
-        return load_gated(gate, env_kwargs, device)
-    if name_or_path is not None and is_ensemble(group := policy_path(name_or_path)):
-        return load_ensemble(group, env_kwargs, device)
-    if name_or_path is not None and is_guided(guide := policy_path(name_or_path)):
-        return load_guided(guide, env_kwargs, device)
+    if name_or_path is not None:
+        path = policy_path(name_or_path)
+        for is_kind, load in COMPOSITES:
+            if is_kind(path):
+                return load(path, env_kwargs, device)
     model_file, folder, meta = _locate(name_or_path)
     try:
         config = TrainConfig.from_dict(meta.get("config") or {}, source=f"policy {folder}")
