@@ -132,6 +132,8 @@ def compare_recipes(recipes: dict[str, tuple[Path, dict]]) -> str:
                 demo += f" with {100 * env['calm_fraction']:g} % of episodes calm"
         demo += (f", {env['fovy']:g}° camera" if env.get("fovy") else "") + (
             ", world edge visible" if env.get("edge_visible") else "")
+        if env.get("edge_visible") and env.get("edge_in_reward") is False:
+            demo += " (not in the reward)"
         if env.get("initial_velocity") == "trim-air":     # recipes before it started "trim"
             demo += ", air-relative start"
         if env.get("touchdown_margin"):

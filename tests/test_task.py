@@ -137,19 +137,25 @@ def test_touchdown_in_hazard_gets_r_fail():
 @pytest.mark.parametrize("backend", ["analytic", "camera"])
 def test_edge_visible_draws_the_ground_beyond_the_world_as_hazard(backend):
     """edge_visible: the pixels whose ground point lies beyond the world edge show eq. 16's
-    hazard intensity (and count in eq. 18's measure); inside the world the frame is the
-    paper's; off (the default) the frame is the paper's everywhere."""
+    hazard intensity (and count in eq. 18's measure, unless edge_in_reward is off: then the
+    frames are the same and the measure is the plain world's); inside the world the frame is
+    the paper's; off (the default) the frame is the paper's everywhere."""
     from alhat_mj.task.observation import frame_value, ground_points, outside_world
-    frames = {}
-    for edge in (False, True):
+    frames, r_bar = {}, {}
+    for edge, in_reward in ((False, True), (True, True), (True, False)):
         env = suite.load("parafoil", "alhat", task_kwargs=dict(
             random=4, n_hazards=0, edge_visible=edge, observation_backend=backend,
-            spawn_half_extent=240.0, fovy=120.0))
+            spawn_half_extent=240.0, fovy=120.0, edge_in_reward=in_reward))
         ts = env.reset()
-        frames[edge] = (ts.observation["frames"][-1], env.task.info.get("r_bar"))
+        env.step(np.zeros(2))
+        ts = env.step(np.zeros(2))
+        frames[edge, in_reward] = ts.observation["frames"][-1]
+        r_bar[edge, in_reward] = env.task.info["r_bar"]
         phys, cfg = env.physics, env.task.config
         c, heading = phys.confluence_position(), phys.heading()
-    plain, shown = frames[False][0], frames[True][0]
+    assert np.array_equal(frames[True, True], frames[True, False])
+    assert r_bar[True, False] == r_bar[False, True] < r_bar[True, True]
+    plain, shown = frames[False, True], frames[True, True]
     outside = outside_world(cfg.image_size, cfg.fovy, c, heading, cfg.world_half_extent)
     pts = ground_points(cfg.image_size, cfg.fovy, c, heading)
     assert outside is not None and 0 < outside.sum() < outside.size
@@ -274,6 +280,7 @@ def test_actions_clipped_and_counted_non_finite_refused():
         (dict(steering_penalty=math.nan), "steering_penalty"),
         (dict(touchdown_margin=math.inf), "touchdown_margin"),
         (dict(edge_visible=1), "edge_visible"),
+        (dict(edge_in_reward="no"), "edge_in_reward"),
         (dict(initial_velocity="air"), "initial_velocity.*'trim-air'"),
         (dict(warp_speed=9), "warp_speed"),
     ],

@@ -67,6 +67,9 @@ class TaskConfig:
                          18's measure, as a field bounded by ground that cannot be landed on;
                          without it that ground looks clear, and a wide camera (fovy) shows
                          more of it (session 18).  Leaving the world stays out_of_bounds
+    edge_in_reward       with edge_visible, whether the ground drawn beyond the edge counts in
+                         eq. 18's measure (True, session 18's task) or the measure reads the
+                         hazards alone while the frames still show the edge (False; session 22)
     frame_stack          n_o frames stacked on the channel axis (eq. 17: 4)
     control_timestep     agent step [s] (0.1: about 400 steps from 150 m); must be a whole
                          number of physics steps
@@ -127,6 +130,7 @@ class TaskConfig:
     steering_penalty: float = 0.1
     touchdown_margin: float = 0.0
     edge_visible: bool = False
+    edge_in_reward: bool = True
     frame_stack: int = 4
     control_timestep: float = 0.1
     physics_timestep: float = 0.02
@@ -313,6 +317,7 @@ _FIELD_CHECKS = {
     "wind_reference_height": _real(lambda v: v > 0, "must be > 0 [m]"),
     "turbulence_w20": _real(lambda v: v >= 0, "must be >= 0 [m/s]"),
     "edge_visible": _flag,
+    "edge_in_reward": _flag,
 }
 
 

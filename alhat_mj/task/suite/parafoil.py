@@ -249,7 +249,7 @@ class HazardLanding(base.Task):
         frame = self.stack.advance()
         r_bar = camera.frame_measure(scene, c, heading, h_bar, cfg.eta, frame,
                                      self.stack.latest_address, self.measure)
-        if self._show_edge(frame, c, heading, h_bar):
+        if self._show_edge(frame, c, heading, h_bar) and cfg.edge_in_reward:
             r_bar = self.measure(frame)
         shaping = logistic(r_bar, cfg.epsilon, cfg.logistic_scale, cfg.logistic_slope)
         penalty = 0.0
