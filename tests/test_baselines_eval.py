@@ -440,19 +440,25 @@ def test_returns_by_outcome_groups_an_evaluations_records(tmp_path, capsys):
     spec = importlib.util.spec_from_file_location("returns_by_outcome", path)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
-    records = [dict(outcome="safe_landing", episode_return=-100.0, length=100),
-               dict(outcome="safe_landing", episode_return=-300.0, length=300),
-               dict(outcome="safe_landing", episode_return=50.0, length=50),
-               dict(outcome="flipped", episode_return=-200.0, length=40)]
+    records = [dict(outcome="safe_landing", episode_return=-100.0, length=100,
+                    touchdown_clearance=4.0),
+               dict(outcome="safe_landing", episode_return=-300.0, length=300,
+                    touchdown_clearance=12.0),
+               dict(outcome="safe_landing", episode_return=50.0, length=50,
+                    touchdown_clearance=5.0),
+               dict(outcome="flipped", episode_return=-200.0, length=40,
+                    touchdown_clearance=None)]
     table = module.by_outcome(records)
     assert list(table) == ["safe_landing", "flipped"]
     assert table["safe_landing"] == pytest.approx(dict(
         episodes=3, mean=-350 / 3, median=-100.0, low=-300.0, high=50.0, length=150.0,
-        per_step=-1 / 3))
-    assert table["flipped"]["per_step"] == -5.0
+        per_step=-1 / 3, clearance=5.0))
+    assert table["flipped"]["per_step"] == -5.0 and table["flipped"]["clearance"] is None
     saved = tmp_path / "eval.json"
     saved.write_text(json.dumps({"policy": "sac", "records": records}))
     assert module.main([str(saved)]) == 0
-    assert "| flipped | 1 | -200 | -200 | -200 to -200 | 40 | -5.00 |" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "| flipped | 1 | -200 | -200 | -200 to -200 | 40 | -5.00 |  |" in out
+    assert "| safe_landing | 3 | -117 | -100 | -300 to 50 | 150 | -0.33 | 5.0 |" in out
     with pytest.raises(SystemExit):
         module.main([str(tmp_path / "missing.json")])
