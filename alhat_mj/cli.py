@@ -435,7 +435,7 @@ def _add_tool_commands(sub) -> None:
 def _add_robustness_command(sub) -> None:
     """robustness: every baseline and the shipped policy in every condition."""
     rb = sub.add_parser("robustness", help="every baseline and the shipped policy in calm air, "
-                        "with aerodynamic coefficients +-20 %, breezy and windy (resumable)")
+                        "with aerodynamic coefficients +-20 %%, breezy and windy (resumable)")
     _add_test_episodes(rb, "cell")
     rb.add_argument("--policy", default=None, help="the SAC policy (default: shipped)")
     rb.add_argument("--policies", nargs="+", default=None, metavar="NAME_OR_PATH",

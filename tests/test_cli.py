@@ -181,3 +181,18 @@ def test_robustness_with_workers_gives_the_serial_cells(tmp_path):
     assert runs["1"].keys() == runs["2"].keys() and len(runs["1"]) == 4
     for key in runs["1"]:
         assert runs["1"][key]["records"] == runs["2"][key]["records"]
+
+
+def test_every_help_prints(capsys):
+    """`alhat --help` and each command's --help print and exit 0 (argparse %-formats every help
+    string: a bare "%" in one broke the top-level help)."""
+    import argparse
+
+    from alhat_mj.cli import build_parser
+    sub = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
+    assert {"train", "evaluate", "robustness", "results", "bench"} <= set(sub.choices)
+    for argv in ([], *([name] for name in sub.choices)):
+        with pytest.raises(SystemExit) as exit_:
+            main([*argv, "--help"])
+        assert exit_.value.code == 0, argv
+        assert "usage: alhat" in capsys.readouterr().out
