@@ -111,7 +111,6 @@ def trained_in_wind(recipes: dict[str, tuple[Path, dict]]) -> set[str]:
 
 def compare_recipes(recipes: dict[str, tuple[Path, dict]]) -> str:
     """A Markdown table of the validation curves: best and last rate, where, and on what."""
-    from .task import TaskConfig
     lines = ["| recipe | validation episodes | env steps | best validation % (at env steps) "
              "| range after the first validation % | last validation % |",
              "|---|---|---|---|---|---|"]
@@ -119,58 +118,73 @@ def compare_recipes(recipes: dict[str, tuple[Path, dict]]) -> str:
         rows = _read_curve(curve)
         best = max(rows, key=lambda r: float(r["safe_landing"]))
         last = rows[-1]
-        demo = (f", demonstrations: {config['demo_episodes']} x {config['demo_policy']}"
-                if config.get("demo_policy") else "")
-        if config.get("demo_policy_calm"):
-            demo += f" ({config['demo_policy_calm']} in calm air)"
-        if config.get("demo_safe_only"):
-            demo += " (safe ones kept)"
-        env = config.get("env") or {}
-        if env.get("condition", "calm") != "calm":
-            demo += f", trained {env['condition']}"
-            if env.get("calm_fraction"):
-                demo += f" with {100 * env['calm_fraction']:g} % of episodes calm"
-        demo += (f", {env['fovy']:g}° camera" if env.get("fovy") else "") + (
-            ", world edge visible" if env.get("edge_visible") else "")
-        if env.get("edge_visible") and env.get("edge_in_reward") is False:
-            demo += " (not in the reward)"
-        if env.get("initial_velocity") == "trim-air":     # recipes before it started "trim"
-            demo += ", air-relative start"
-        if env.get("touchdown_margin"):
-            demo += f", touchdown margin {env['touchdown_margin']:g} m"
-        if env.get("steering_penalty", TaskConfig.steering_penalty) != TaskConfig.steering_penalty:
-            demo += f", flips and exits cost {env['steering_penalty']:g} r_fail"
-        if config.get("bc_weight"):
-            demo += f", BC weight {config['bc_weight']}"
-        if config.get("init_policy"):
-            demo += f", started from {config['init_policy']}"
-        if config.get("drq") is False:
-            demo += ", DrQ off"
-        if config.get("history"):
-            dt = float(env.get("control_timestep", TaskConfig.control_timestep))
-            demo += f", frames of {', '.join(f'{k * dt:g}' for k in config['history'])} s ago kept"
-        if config.get("wind_estimate"):
-            demo += ", own wind estimate seen"
-            params = config.get("wind_estimate_params") or {}
-            if params:
-                from .baselines.drift import DriftEstimate
-                demo += (" (refined: STEADY)" if params == DriftEstimate.STEADY else
-                         " (" + ", ".join(f"{k} {v}" for k, v in params.items()) + ")")
-        if config.get("last_action"):
-            demo += ", last command seen"
-        if config.get("critic_state"):
-            demo += ", critic sees the state"
-        if config.get("residual"):
-            demo += f", corrects {config['residual']} (scale {config['residual_scale']:g})"
-        if config.get("seed"):
-            demo += f", seed {config['seed']}"
         lines.append(
-            f"| {name} (action repeat {config.get('action_repeat', '?')}{demo}) "
+            f"| {name} (action repeat {config.get('action_repeat', '?')}"
+            f"{_recipe_label(config)}) "
             f"| {config.get('eval_episodes', '?')} | {last['env_steps']} "
             f"| {100 * float(best['safe_landing']):.0f} ({best['env_steps']}) "
             f"| {_range(rows[1:])} | {100 * float(last['safe_landing']):.0f} |"
         )
     return "\n".join(lines)
+
+
+def _recipe_label(config: dict) -> str:
+    """What a recipe (a saved ``TrainConfig`` dict) changes, as ", ..." clauses."""
+    from .task import TaskConfig
+    demo = (f", demonstrations: {config['demo_episodes']} x {config['demo_policy']}"
+            if config.get("demo_policy") else "")
+    if config.get("demo_policy_calm"):
+        demo += f" ({config['demo_policy_calm']} in calm air)"
+    if config.get("demo_safe_only"):
+        demo += " (safe ones kept)"
+    env = config.get("env") or {}
+    demo += _env_label(env)
+    if config.get("bc_weight"):
+        demo += f", BC weight {config['bc_weight']}"
+    if config.get("init_policy"):
+        demo += f", started from {config['init_policy']}"
+    if config.get("drq") is False:
+        demo += ", DrQ off"
+    if config.get("history"):
+        dt = float(env.get("control_timestep", TaskConfig.control_timestep))
+        demo += f", frames of {', '.join(f'{k * dt:g}' for k in config['history'])} s ago kept"
+    if config.get("wind_estimate"):
+        demo += ", own wind estimate seen"
+        params = config.get("wind_estimate_params") or {}
+        if params:
+            from .baselines.drift import DriftEstimate
+            demo += (" (refined: STEADY)" if params == DriftEstimate.STEADY else
+                     " (" + ", ".join(f"{k} {v}" for k, v in params.items()) + ")")
+    if config.get("last_action"):
+        demo += ", last command seen"
+    if config.get("critic_state"):
+        demo += ", critic sees the state"
+    if config.get("residual"):
+        demo += f", corrects {config['residual']} (scale {config['residual_scale']:g})"
+    if config.get("seed"):
+        demo += f", seed {config['seed']}"
+    return demo
+
+
+def _env_label(env: dict) -> str:
+    """The training task's parameters that a recipe changes (its ``env`` table), as clauses."""
+    from .task import TaskConfig
+    label = ""
+    if env.get("condition", "calm") != "calm":
+        label += f", trained {env['condition']}"
+        if env.get("calm_fraction"):
+            label += f" with {100 * env['calm_fraction']:g} % of episodes calm"
+    label += (f", {env['fovy']:g}° camera" if env.get("fovy") else "") + (
+        ", world edge visible" if env.get("edge_visible") else "")
+    if env.get("edge_visible") and env.get("edge_in_reward") is False:
+        label += " (not in the reward)"
+    if env.get("initial_velocity") == "trim-air":     # recipes before it started "trim"
+        label += ", air-relative start"
+    if env.get("touchdown_margin"):
+        label += f", touchdown margin {env['touchdown_margin']:g} m"
+    if env.get("steering_penalty", TaskConfig.steering_penalty) != TaskConfig.steering_penalty:
+        label += f", flips and exits cost {env['steering_penalty']:g} r_fail"
+    return label
 
 
 def run_results(policy_dir: Path | None, episodes: int = TEST.count, seed: int = TEST.start,

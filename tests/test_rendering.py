@@ -178,6 +178,13 @@ def test_recipe_comparison_from_archived_curves(tmp_path):
     assert "| margin (action repeat 2, touchdown margin 10 m) | 7 |" in compare_recipes(
         recipe_curves(tmp_path / "curves")
     )
+    (run / "config.json").write_text(
+        '{"action_repeat": 2, "eval_episodes": 7, "env": {"fovy": 120.0, "edge_visible": true, '
+        '"edge_in_reward": false, "steering_penalty": 1.0}}')
+    archive_curve(run, "edge", tmp_path / "curves")
+    assert ("| edge (action repeat 2, 120° camera, world edge visible (not in the reward), "
+            "flips and exits cost 1 r_fail) | 7 |") in compare_recipes(
+        recipe_curves(tmp_path / "curves"))
     with pytest.raises(ValueError, match="no curve.csv"):
         archive_curve(tmp_path, "x", tmp_path / "curves")
 
