@@ -455,7 +455,9 @@ def _add_robustness_command(sub) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="alhat", description=__doc__)
+    parser = argparse.ArgumentParser(
+        prog="alhat", description="alhat-mj: a parafoil landing clear of ground hazards — the "
+        "flight model, the task, training and evaluation. `alhat COMMAND --help` for each.")
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
     _add_flight_commands(sub)
