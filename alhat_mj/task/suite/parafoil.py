@@ -8,7 +8,9 @@ values raise ``ValueError``).  Reward: eq. 20 (logistic of the weighted hazard m
 the latest frame), replaced per eq. 22 by r_fail for a touchdown in a hazard and by r_fail/10
 for a flip or for leaving the world (``steering_penalty`` x r_fail, 0.1 by default); with
 ``touchdown_margin`` d > 0 (a training shaping, off by default) a safe touchdown at clearance
-c < d adds r_fail (1 - c / d) (``margin_penalty``).
+c < d adds r_fail (1 - c / d) (``margin_penalty``).  With ``edge_visible`` the ground drawn
+beyond the world edge counts in r_bar unless ``edge_in_reward`` is false (the frames show it
+either way).
 
 Leaving the world is terminal with the flip penalty: like a flip it is a failure of the steering
 rather than a landing.  Where the shaping is positive (at most +2.55 per step, about 1000 over
