@@ -190,7 +190,9 @@ def cmd_compare(args) -> int:
     print(f"{r['episodes']} shared episodes: {r['first']} {r['first_safe']} safe, "
           f"{r['second']} {r['second_safe']} safe; only {r['first']}: {r['only_first_safe']}, "
           f"only {r['second']}: {r['only_second_safe']}; difference "
-          f"{r['difference_pp']:+.1f} points, exact McNemar p = {r['mcnemar_p']:.3g}")
+          f"{r['difference_pp']:+.1f} points, exact McNemar p = {r['mcnemar_p']:.3g}\n"
+          f"either lands {r['either_safe']} ({100.0 * r['either_safe'] / r['episodes']:.1f} %), "
+          f"neither {r['neither_safe']}")
     return 0
 
 
@@ -394,14 +396,8 @@ def _add_results_commands(sub) -> None:
     rn.add_argument(
         "--plot", default=None, metavar="FILE.png", help="also draw the 2D/3D trajectory"
     )
-    rn.add_argument(
-        "--size",
-        nargs=2,
-        type=int,
-        default=[360, 480],
-        metavar=("H", "W"),
-        help="chase view size in pixels (default 360 480)",
-    )
+    rn.add_argument("--size", nargs=2, type=int, default=[360, 480], metavar=("H", "W"),
+                    help="chase view size in pixels (default 360 480)")
     _add_task_options(rn, backend=False)
     rn.set_defaults(func=cmd_render)
 

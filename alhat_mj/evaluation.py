@@ -72,7 +72,9 @@ def mcnemar_exact(b: int, c: int) -> float:
 
 def paired_comparison(first, second) -> dict:
     """Safe landings of two ``EvaluationResult`` on the seeds both flew: counts, the
-    discordant pairs, the difference [percentage points] and the exact McNemar p-value."""
+    discordant pairs, the episodes at least one of them landed (``either_safe``, the union) and
+    neither landed (``neither_safe``), the difference [percentage points] and the exact McNemar
+    p-value."""
     a = {r.seed: r.outcome == "safe_landing" for r in first.records}
     b = {r.seed: r.outcome == "safe_landing" for r in second.records}
     shared = sorted(set(a) & set(b))
@@ -83,6 +85,8 @@ def paired_comparison(first, second) -> dict:
     return dict(first=first.policy, second=second.policy, episodes=len(shared),
                 first_safe=sum(a[s] for s in shared), second_safe=sum(b[s] for s in shared),
                 only_first_safe=only_first, only_second_safe=only_second,
+                either_safe=sum(a[s] or b[s] for s in shared),
+                neither_safe=sum(not (a[s] or b[s]) for s in shared),
                 difference_pp=100.0 * (only_first - only_second) / len(shared),
                 mcnemar_p=mcnemar_exact(only_first, only_second))
 

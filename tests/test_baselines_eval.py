@@ -426,20 +426,30 @@ def test_paired_comparison_counts_the_discordant_episodes_on_shared_seeds():
     r = paired_comparison(a, b)
     assert (r["episodes"], r["first_safe"], r["second_safe"]) == (4, 3, 2)
     assert (r["only_first_safe"], r["only_second_safe"]) == (2, 1)
+    assert (r["either_safe"], r["neither_safe"]) == (4, 0)  # seed 2 b lands, 3 a lands
+    both_fail = paired_comparison(result("a", ["flipped", "safe_landing", "hazard_landing"]),
+                                  result("b", ["hazard_landing", "flipped", "safe_landing"]))
+    assert (both_fail["either_safe"], both_fail["neither_safe"]) == (2, 1)
     assert r["difference_pp"] == pytest.approx(25.0) and r["mcnemar_p"] == pytest.approx(1.0)
     with pytest.raises(ValueError, match="share no seed"):
         paired_comparison(a, result("c", ["safe_landing"], first_seed=10))
 
 
+def _diagnostic(name):
+    """A module of training/diagnostics/ by file name (they are scripts, not a package)."""
+    import importlib.util
+    import pathlib
+    path = pathlib.Path(__file__).parents[1] / f"training/diagnostics/{name}.py"
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
 def test_returns_by_outcome_groups_an_evaluations_records(tmp_path, capsys):
     """training/diagnostics/returns_by_outcome.py: per outcome, the count, mean / median / range
     of the return and the mean return per env step, from an ``alhat evaluate --json`` file."""
-    import importlib.util
-    import pathlib
-    path = pathlib.Path(__file__).parents[1] / "training/diagnostics/returns_by_outcome.py"
-    spec = importlib.util.spec_from_file_location("returns_by_outcome", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
+    module = _diagnostic("returns_by_outcome")
     records = [dict(outcome="safe_landing", episode_return=-100.0, length=100,
                     touchdown_clearance=4.0),
                dict(outcome="safe_landing", episode_return=-300.0, length=300,
@@ -462,3 +472,46 @@ def test_returns_by_outcome_groups_an_evaluations_records(tmp_path, capsys):
     assert "| safe_landing | 3 | -117 | -100 | -300 to 50 | 150 | -0.33 | 5.0 |" in out
     with pytest.raises(SystemExit):
         module.main([str(tmp_path / "missing.json")])
+
+
+def test_failure_anatomy_files_each_failure_under_one_kind():
+    """training/diagnostics/failure_anatomy.py: a hazard landing by where its ground point was
+    LOOKBACK s before touchdown, a flip by its brakes over the last BRAKE_WINDOW s."""
+    module = _diagnostic("failure_anatomy")
+    dt, n = 0.1, 200
+    brakes = np.zeros((n, 2))
+    late = np.where(np.arange(n) < n - 50, 5.0, -1.0)       # clear until 5 s before the end
+    early = np.where(np.arange(n) < n - 150, 5.0, -1.0)     # inside since 15 s before it
+    assert module.classify("safe_landing", late, brakes, dt) is None
+    assert module.classify("hazard_landing", late, brakes, dt) == "hazard, entered in the last 10 s"
+    assert module.classify("hazard_landing", early, brakes, dt) == "hazard, over it 10 s before"
+    spiral = brakes.copy()
+    spiral[-20:] = (1.0, 0.1)                              # the last 2 s: one brake down
+    assert module.classify("flipped", late, spiral, dt) == "flip, one-sided brake"
+    spiral[-10:] = 0.0                                     # only 1 s of it: mean 0.45 < 0.5
+    assert module.classify("flipped", late, spiral, dt) == "flip, other"
+    deep = brakes.copy()
+    deep[-20:] = (0.95, 0.8)
+    assert module.classify("flipped", late, deep, dt) == "flip, deep brake"
+    assert module.classify("out_of_bounds", late, brakes, dt) == "out of bounds"
+    assert module.classify("time_limit", late, brakes, dt) == "time limit"
+
+
+def test_failure_anatomy_report_pairs_two_policies_on_their_seeds():
+    module = _diagnostic("failure_anatomy")
+
+    def row(seed, outcome, kind, wind=2.0, height=0.3):
+        return dict(seed=seed, outcome=outcome, kind=kind, wind_speed=wind, end_height=height)
+    a = [row(0, "safe_landing", None), row(1, "flipped", "flip, deep brake", 4.0, 7.0),
+         row(2, "hazard_landing", "hazard, entered in the last 10 s", 3.0),
+         row(3, "hazard_landing", "hazard, entered in the last 10 s", 1.0)]
+    b = [row(0, "hazard_landing", "hazard, over it 10 s before"), row(1, "safe_landing", None),
+         row(2, "safe_landing", None), row(3, "out_of_bounds", "out of bounds")]
+    text = module.report(a, b)
+    assert text.startswith("safe landings 1 / 4")
+    assert "| hazard, entered in the last 10 s | 2 | 2.0 | 0.3 | 1 |" in text
+    assert "| flip, deep brake | 1 | 4.0 | 7.0 | 1 |" in text
+    assert "either policy lands 3 / 4 (75.0 %), neither 1" in text
+    assert "the other landed" not in module.report(a)
+    with pytest.raises(ValueError, match="same seeds"):
+        module.report(a, b[:3])
