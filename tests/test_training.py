@@ -542,7 +542,7 @@ def test_defaults_are_the_base_recipe_and_every_recipe_loads():
     [("critic_state", True), ("last_action", True), ("residual", "circle-heuristic")],
 )
 def test_removed_experiments_are_refused_by_name_and_off_values_load(field, value):
-    with pytest.raises(ValueError, match=f"{field}.*archive/experiments-before-layout"):
+    with pytest.raises(ValueError, match=f"{field}.*commit 2c5a766: git show 2c5a766:PATH"):
         TrainConfig.from_dict({field: value})
     off = dict(critic_state=False, last_action=False, residual="", residual_scale=0.5)
     assert TrainConfig.from_dict(off) == TrainConfig()

@@ -27,11 +27,11 @@ from ..task import seeds
 
 __all__ = ["TrainConfig", "REMOVED_FIELDS"]
 
-#: fields of earlier versions whose experiments were removed from the code (git tag
-#: ``archive/experiments-before-layout``), with the value that means "off": a saved config
+#: fields of earlier versions whose experiments were removed from the code (their code is at
+#: commit 2c5a766, in main's history), with the value that means "off": a saved config
 #: holding that value still loads, another value is refused
 REMOVED_FIELDS = {"last_action": False, "critic_state": False, "residual": ""}
-_ARCHIVE_TAG = "archive/experiments-before-layout"
+_ARCHIVE_COMMIT = "2c5a766"
 
 
 @dataclass(frozen=True)
@@ -166,7 +166,8 @@ class TrainConfig:
         for name, off in REMOVED_FIELDS.items():
             if name in data and data.pop(name) != off:
                 raise ValueError(f"{source}: parameter {name} belongs to an experiment removed "
-                                 f"from the code (find it at git tag {_ARCHIVE_TAG})")
+                                 f"from the code (find it at commit {_ARCHIVE_COMMIT}: "
+                                 f"git show {_ARCHIVE_COMMIT}:PATH)")
         known = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(data) - known)
         if unknown:
