@@ -23,8 +23,8 @@ import numpy as np
 from .atomic import atomic_write_text
 from .task import ENV_ID, OUTCOMES
 
-__all__ = ["wilson_interval", "mcnemar_exact", "paired_comparison", "EpisodeRecord",
-           "EvaluationResult", "evaluate", "format_table"]
+__all__ = ["wilson_interval", "mcnemar_exact", "paired_comparison", "SampledPolicy",
+           "EpisodeRecord", "EvaluationResult", "evaluate", "format_table"]
 
 
 def wilson_interval(successes: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
@@ -89,6 +89,26 @@ def paired_comparison(first, second) -> dict:
                 neither_safe=sum(not (a[s] or b[s]) for s in shared),
                 difference_pp=100.0 * (only_first - only_second) / len(shared),
                 mcnemar_p=mcnemar_exact(only_first, only_second))
+
+
+class SampledPolicy:
+    """``agent`` (a policy: ``name``, ``reset(env)``, ``act(obs, env)``) that also keeps
+    ``sample(env)`` of the unwrapped env before every action: ``tracks`` holds one list per
+    episode (each ``reset`` starts the next), for diagnostics that read the simulator's truth
+    along the flights an ``evaluate`` runs."""
+
+    def __init__(self, agent, sample):
+        self.agent, self.sample = agent, sample
+        self.name = getattr(agent, "name", type(agent).__name__)
+        self.tracks: list[list] = []
+
+    def reset(self, env=None) -> None:
+        self.agent.reset(env)
+        self.tracks.append([])
+
+    def act(self, obs, env=None):
+        self.tracks[-1].append(self.sample(env))
+        return self.agent.act(obs, env)
 
 
 @dataclass(frozen=True)

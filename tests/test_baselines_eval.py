@@ -515,3 +515,15 @@ def test_failure_anatomy_report_pairs_two_policies_on_their_seeds():
     assert "the other landed" not in module.report(a)
     with pytest.raises(ValueError, match="same seeds"):
         module.report(a, b[:3])
+
+
+def test_sampled_policy_keeps_one_sample_per_action_and_acts_as_its_agent():
+    from alhat_mj.evaluation import SampledPolicy
+    kwargs = dict(observation_backend="analytic")
+    plain = evaluate(make_baseline("straight"), episodes=2, seed=7, env_kwargs=kwargs)
+    sampled = SampledPolicy(make_baseline("straight"), lambda env: float(env.physics.data.time))
+    result = evaluate(sampled, episodes=2, seed=7, env_kwargs=kwargs)
+    assert sampled.name == "straight" and len(sampled.tracks) == 2
+    for track, record, same in zip(sampled.tracks, result.records, plain.records):
+        assert len(track) == record.length and record == same     # flights unchanged
+        assert track[0] == 0.0 and np.all(np.diff(track) > 0)      # before each action

@@ -23,33 +23,22 @@ import json
 import numpy as np
 
 from alhat_mj.cli import _add_task_options, _task_kwargs
-from alhat_mj.evaluation import evaluate
+from alhat_mj.evaluation import SampledPolicy, evaluate
 from alhat_mj.results import policy_named, policy_task
 
 HEIGHTS = (40, 30, 20, 10, 5, 2)
 
 
-class Track:
-    """A policy that records (x, y, height, clearance) of the payload at every decision."""
-
-    def __init__(self, agent):
-        self.agent, self.name = agent, getattr(agent, "name", type(agent).__name__)
-        self.tracks: list[list[tuple]] = []
-
-    def reset(self, env=None) -> None:
-        self.agent.reset(env)
-        self.tracks.append([])
-
-    def act(self, obs, env=None):
-        p = env.physics.payload_position()
-        self.tracks[-1].append((p[0], p[1], p[2], env.task.hazards.clearance(p[:2])))
-        return self.agent.act(obs, env)
+def payload_sample(env) -> tuple:
+    """(x, y, height, clearance) [m] of the payload (world frame) at one decision."""
+    p = env.physics.payload_position()
+    return (p[0], p[1], p[2], env.task.hazards.clearance(p[:2]))
 
 
 def clearance_at_heights(policy: str, env_kwargs: dict, seed: int, episodes: int) -> list[dict]:
     """One row per episode: its outcome and the clearance at each of ``HEIGHTS``."""
     env_kwargs = policy_task(policy, env_kwargs)          # a saved policy's own camera
-    recorder = Track(policy_named(policy, env_kwargs))
+    recorder = SampledPolicy(policy_named(policy, env_kwargs), payload_sample)
     result = evaluate(recorder, episodes, seed, env_kwargs=env_kwargs, progress=True)
     rows = []
     for record, track in zip(result.records, recorder.tracks):

@@ -39,7 +39,7 @@ from concurrent.futures import ProcessPoolExecutor
 import numpy as np
 
 from alhat_mj.cli import _add_task_options, _task_kwargs
-from alhat_mj.evaluation import check_writable, evaluate
+from alhat_mj.evaluation import SampledPolicy, check_writable, evaluate
 from alhat_mj.parallel import chunks
 from alhat_mj.results import policy_named, policy_task
 
@@ -76,23 +76,12 @@ def classify(outcome: str, clearance: np.ndarray, brakes: np.ndarray, dt: float)
     return KINDS[6]
 
 
-class Recorder:
-    """A policy that records (height, clearance, left brake, right brake) of the payload at
-    every control step, then acts as ``agent`` does."""
-
-    def __init__(self, agent):
-        self.agent, self.name = agent, getattr(agent, "name", type(agent).__name__)
-        self.tracks: list[list[tuple]] = []
-
-    def reset(self, env=None) -> None:
-        self.agent.reset(env)
-        self.tracks.append([])
-
-    def act(self, obs, env=None):
-        p = env.physics.payload_position()
-        left, right = np.asarray(env.physics.brake_deflection(), dtype=float).reshape(2)
-        self.tracks[-1].append((p[2], env.task.hazards.clearance(p[:2]), left, right))
-        return self.agent.act(obs, env)
+def step_sample(env) -> tuple:
+    """(height [m], clearance [m], left brake, right brake) of the payload at one control step
+    (world frame; brakes the actual deflections, 0..1)."""
+    p = env.physics.payload_position()
+    left, right = np.asarray(env.physics.brake_deflection(), dtype=float).reshape(2)
+    return (p[2], env.task.hazards.clearance(p[:2]), left, right)
 
 
 def fly(policy: str, env_kwargs: dict, seed: int, episodes: int) -> list[dict]:
@@ -101,7 +90,7 @@ def fly(policy: str, env_kwargs: dict, seed: int, episodes: int) -> list[dict]:
     import torch
     torch.set_num_threads(1)
     env_kwargs = policy_task(policy, env_kwargs)          # a saved policy's own camera
-    recorder = Recorder(policy_named(policy, env_kwargs))
+    recorder = SampledPolicy(policy_named(policy, env_kwargs), step_sample)
     result = evaluate(recorder, episodes, seed, env_kwargs=env_kwargs)
     dt = float(result.task["control_timestep"])
     rows = []
