@@ -517,6 +517,21 @@ def test_failure_anatomy_report_pairs_two_policies_on_their_seeds():
         module.report(a, b[:3])
 
 
+def test_failure_anatomy_checks_against_before_it_flies(tmp_path, capsys):
+    """A missing --against file or one of other seeds is refused before any episode is flown
+    (a parser error naming --against, exit 2), not after the flights."""
+    module = _diagnostic("failure_anatomy")
+    other = tmp_path / "other.json"
+    other.write_text(json.dumps([dict(seed=s, outcome="safe_landing", kind=None,
+                                      wind_speed=0.0, end_height=0.0) for s in (5, 6)]))
+    for path, message in ((tmp_path / "missing.json", "not a --json file"),
+                          (other, "holds other seeds than --seed 7 --episodes 2")):
+        with pytest.raises(SystemExit) as exit_:
+            module.main(["--policy", "no-such-policy", "--seed", "7", "--episodes", "2",
+                         "--against", str(path)])
+        assert exit_.value.code == 2 and message in capsys.readouterr().err
+
+
 def test_sampled_policy_keeps_one_sample_per_action_and_acts_as_its_agent():
     from alhat_mj.evaluation import SampledPolicy
     kwargs = dict(observation_backend="analytic")

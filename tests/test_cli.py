@@ -110,7 +110,7 @@ def test_compare_pairs_two_evaluations_on_their_shared_seeds(tmp_path, capsys):
     assert out.startswith("2 shared episodes: calm ") and "only windy:" in out
     assert "exact McNemar p = " in out
     either = int(out.split("either lands ")[1].split()[0])
-    neither = int(out.split("neither ")[1].split(":")[0])
+    neither = int(out.split("neither ")[1].split()[0])
     assert either + neither == 2
     assert main(["compare", str(a), str(tmp_path / "missing.json")]) == 2
     assert "is not an `alhat evaluate --json` file" in capsys.readouterr().err

@@ -35,9 +35,11 @@ import argparse
 import json
 import multiprocessing
 from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
 
 import numpy as np
 
+from alhat_mj.atomic import atomic_write_text
 from alhat_mj.cli import _add_task_options, _task_kwargs
 from alhat_mj.evaluation import SampledPolicy, check_writable, evaluate
 from alhat_mj.parallel import chunks
@@ -160,14 +162,19 @@ def main(argv=None) -> int:
         parser.error(f"--workers must be >= 1, got {args.workers}")
     if args.json:
         check_writable(args.json)
+    against = None
+    if args.against:                      # read and checked before the flights, not after
+        try:
+            against = json.loads(Path(args.against).read_text())
+            seeds = {int(r["seed"]) for r in against}
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            parser.error(f"--against {args.against!r}: not a --json file of this script ({exc})")
+        if seeds != set(range(args.seed, args.seed + args.episodes)):
+            parser.error(f"--against {args.against!r} holds other seeds than --seed {args.seed} "
+                         f"--episodes {args.episodes}")
     rows = fly_parallel(args.policy, _task_kwargs(args), args.seed, args.episodes, args.workers)
     if args.json:
-        with open(args.json, "w") as f:
-            json.dump(rows, f, indent=1)
-    against = None
-    if args.against:
-        with open(args.against) as f:
-            against = json.load(f)
+        atomic_write_text(args.json, json.dumps(rows, indent=1))
     print(report(rows, against))
     return 0
 
