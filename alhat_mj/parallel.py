@@ -19,11 +19,12 @@ from __future__ import annotations
 import multiprocessing
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
+from functools import partial
 
 from .evaluation import EpisodeRecord, EvaluationResult
 
-__all__ = ["evaluate_parallel", "evaluate_named", "chunks", "progress_bar", "gathered",
-           "ENGINES"]
+__all__ = ["evaluate_parallel", "evaluate_named", "map_chunks", "chunks", "progress_bar",
+           "gathered", "ENGINES"]
 
 
 def chunks(episodes: int, seed: int, workers: int) -> list[tuple[int, int]]:
@@ -62,34 +63,49 @@ def _run_chunk(name, start: int, count: int, env_kwargs: dict):
     return result.policy, result.task, [r.__dict__.copy() for r in result.records]
 
 
-def evaluate_parallel(name, episodes: int, seed: int, env_kwargs: dict | None = None,
-                      workers: int = 2, progress: bool = True) -> EvaluationResult:
-    """``evaluate(policy_named(name), episodes, seed, env_kwargs)`` over ``workers`` local
-    processes; the same result as the serial run."""
+def map_chunks(run, episodes: int, seed: int, workers: int, bar: str | None = None,
+               what: str = "evaluate") -> list:
+    """``run(start, count)`` (a picklable callable: a module-level function or a
+    ``functools.partial`` of one) for every chunk of ``chunks(episodes, seed, workers)``, over
+    ``workers`` local processes from a fork server; the results in chunk order.  ``bar``: the
+    name on a progress bar over the episodes (``progress_bar``), None for none.  A worker that dies
+    fails the whole run with a ``RuntimeError`` (``what`` names the run) saying how many
+    episodes were not run: never a partial result."""
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
-    env_kwargs = dict(env_kwargs or {})
     parts = chunks(episodes, seed, workers)
     context = multiprocessing.get_context("forkserver")
     context.set_forkserver_preload(["alhat_mj", "alhat_mj.evaluation"])
-    bar = progress_bar(name, episodes, f"{workers} workers") if progress else None
-    records, policy, task, done = [], None, None, 0
+    results, done = [None] * len(parts), 0
+    if bar is not None:
+        bar = progress_bar(bar, episodes, f"{workers} workers")
     try:
         with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
-            futures = {pool.submit(_run_chunk, name, start, count, env_kwargs): count
-                       for start, count in parts}
+            futures = {pool.submit(run, start, count): k for k, (start, count) in enumerate(parts)}
             for future in as_completed(futures):
-                policy, task, rows = future.result()
-                records.extend(rows)
-                done += futures[future]
+                k = futures[future]
+                results[k] = future.result()
+                done += parts[k][1]
                 if bar is not None:
-                    bar.update(futures[future])
+                    bar.update(parts[k][1])
     except BrokenProcessPool:
-        raise RuntimeError(f"evaluate: a worker process died; {episodes - done} of {episodes} "
+        raise RuntimeError(f"{what}: a worker process died; {episodes - done} of {episodes} "
                            f"episodes were not run (no partial result is reported)") from None
     finally:
         if bar is not None:
             bar.close()
+    return results
+
+
+def evaluate_parallel(name, episodes: int, seed: int, env_kwargs: dict | None = None,
+                      workers: int = 2, progress: bool = True) -> EvaluationResult:
+    """``evaluate(policy_named(name), episodes, seed, env_kwargs)`` over ``workers`` local
+    processes (``map_chunks``); the same result as the serial run."""
+    env_kwargs = dict(env_kwargs or {})
+    parts = map_chunks(partial(_run_chunk, name, env_kwargs=env_kwargs), episodes, seed,
+                       workers, bar=(name or "sac") if progress else None)
+    records = [row for _, _, rows in parts for row in rows]
+    policy, task = parts[-1][0], parts[-1][1]
     return gathered(records, policy, seed, episodes, task)
 
 

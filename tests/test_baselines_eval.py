@@ -532,6 +532,26 @@ def test_failure_anatomy_checks_against_before_it_flies(tmp_path, capsys):
         assert exit_.value.code == 2 and message in capsys.readouterr().err
 
 
+def test_failure_anatomy_with_workers_gives_the_serial_rows(tmp_path):
+    """--workers 2 (alhat_mj.parallel.map_chunks) writes the rows of the serial run, in seed
+    order (run as the script it is: its workers import it as the main module)."""
+    import pathlib
+    import subprocess
+    import sys
+    script = pathlib.Path(__file__).parents[1] / "training/diagnostics/failure_anatomy.py"
+    rows = {}
+    for workers in ("1", "2"):
+        out = tmp_path / f"w{workers}.json"
+        proc = subprocess.run([sys.executable, str(script), "--policy", "straight",
+                               "--backend", "analytic", "--seed", "25400", "--episodes", "5",
+                               "--workers", workers, "--json", str(out)],
+                              capture_output=True, text=True, timeout=600)
+        assert proc.returncode == 0, proc.stderr
+        rows[workers] = json.loads(out.read_text())
+    assert [r["seed"] for r in rows["2"]] == list(range(25400, 25405))
+    assert rows["1"] == rows["2"]
+
+
 def test_sampled_policy_keeps_one_sample_per_action_and_acts_as_its_agent():
     from alhat_mj.evaluation import SampledPolicy
     kwargs = dict(observation_backend="analytic")

@@ -33,8 +33,7 @@ from __future__ import annotations
 
 import argparse
 import json
-import multiprocessing
-from concurrent.futures import ProcessPoolExecutor
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -42,7 +41,7 @@ import numpy as np
 from alhat_mj.atomic import atomic_write_text
 from alhat_mj.cli import _add_task_options, _task_kwargs
 from alhat_mj.evaluation import SampledPolicy, check_writable, evaluate
-from alhat_mj.parallel import chunks
+from alhat_mj.parallel import map_chunks
 from alhat_mj.results import policy_named, policy_task
 
 #: seconds before touchdown at which a hazard landing's ground point is looked at
@@ -106,15 +105,13 @@ def fly(policy: str, env_kwargs: dict, seed: int, episodes: int) -> list[dict]:
 
 def fly_parallel(policy: str, env_kwargs: dict, seed: int, episodes: int,
                  workers: int) -> list[dict]:
-    """``fly`` over ``workers`` local processes, rows in seed order."""
+    """``fly`` over ``workers`` local processes (``alhat_mj.parallel.map_chunks``), rows in seed
+    order."""
     if workers == 1:
         return fly(policy, env_kwargs, seed, episodes)
-    context = multiprocessing.get_context("forkserver")
-    with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
-        parts = [pool.submit(fly, policy, env_kwargs, start, count)
-                 for start, count in chunks(episodes, seed, workers)]
-        rows = [row for part in parts for row in part.result()]
-    return sorted(rows, key=lambda r: r["seed"])
+    parts = map_chunks(partial(fly, policy, env_kwargs), episodes, seed, workers,
+                       bar=policy, what="failure_anatomy")
+    return sorted((row for part in parts for row in part), key=lambda r: r["seed"])
 
 
 def report(rows: list[dict], against: list[dict] | None = None) -> str:
