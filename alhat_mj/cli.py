@@ -177,22 +177,23 @@ def cmd_results(args) -> int:
 def cmd_compare(args) -> int:
     import json as _json
 
-    from .evaluation import EvaluationResult, paired_comparison
-    results = []
-    for path in (args.first, args.second):
+    from . import evaluation as ev
+    if len(args.files) % 2:
+        raise ValueError(f"compare: files come in pairs (A B [A2 B2 ...]), got {len(args.files)}")
+    results, pairs = [], []
+    for path in args.files:
         try:
-            results.append(EvaluationResult.from_dict(_json.loads(Path(path).read_text())))
+            results.append(ev.EvaluationResult.from_dict(_json.loads(Path(path).read_text())))
         except (OSError, ValueError, KeyError, TypeError) as exc:
             raise ValueError(f"{path} is not an `alhat evaluate --json` file ({exc})") from None
-    r = paired_comparison(*results)
-    if r["first"] == r["second"]:            # two runs of one policy name: name them by file
-        r["first"], r["second"] = Path(args.first).stem, Path(args.second).stem
-    print(f"{r['episodes']} shared episodes: {r['first']} {r['first_safe']} safe, "
-          f"{r['second']} {r['second_safe']} safe; only {r['first']}: {r['only_first_safe']}, "
-          f"only {r['second']}: {r['only_second_safe']}; difference "
-          f"{r['difference_pp']:+.1f} points, exact McNemar p = {r['mcnemar_p']:.3g}\n"
-          f"either lands {r['either_safe']} ({100.0 * r['either_safe'] / r['episodes']:.1f} %), "
-          f"neither {r['neither_safe']}")
+    for k in range(0, len(results), 2):
+        pairs.append(r := ev.paired_comparison(results[k], results[k + 1]))
+        if r["first"] == r["second"]:        # two runs of one policy name: name them by file
+            r["first"], r["second"] = Path(args.files[k]).stem, Path(args.files[k + 1]).stem
+        print(ev.comparison_text(r))
+    if len(pairs) > 1:
+        r = ev.pooled_comparison(pairs)
+        print(ev.comparison_text(r, f"pooled over {len(pairs)} pairs, {r['episodes']} episodes"))
     return 0
 
 
@@ -461,9 +462,9 @@ def build_parser() -> argparse.ArgumentParser:
     _add_results_commands(sub)
     _add_robustness_command(sub)
     cp = sub.add_parser("compare", help="paired comparison of two evaluations on their shared "
-                        "seeds (exact McNemar test)")
-    cp.add_argument("first", help="an `alhat evaluate --json` file")
-    cp.add_argument("second", help="another, on the same seeds")
+                        "seeds (exact McNemar test); more pairs are also pooled")
+    cp.add_argument("files", nargs="+", metavar="A B", help="`alhat evaluate --json` files in "
+                    "pairs on the same seeds (A B [A2 B2 ...], e.g. one pair per condition)")
     cp.set_defaults(func=cmd_compare)
     _add_tool_commands(sub)
     from .cli_learning import add_learning_commands

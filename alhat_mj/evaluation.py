@@ -23,7 +23,8 @@ import numpy as np
 from .atomic import atomic_write_text
 from .task import ENV_ID, OUTCOMES
 
-__all__ = ["wilson_interval", "mcnemar_exact", "paired_comparison", "SampledPolicy",
+__all__ = ["wilson_interval", "mcnemar_exact", "paired_comparison", "pooled_comparison",
+           "comparison_text", "SampledPolicy",
            "EpisodeRecord", "EvaluationResult", "evaluate", "format_table"]
 
 
@@ -89,6 +90,33 @@ def paired_comparison(first, second) -> dict:
                 neither_safe=sum(not (a[s] or b[s]) for s in shared),
                 difference_pp=100.0 * (only_first - only_second) / len(shared),
                 mcnemar_p=mcnemar_exact(only_first, only_second))
+
+
+def pooled_comparison(comparisons: list[dict]) -> dict:
+    """``paired_comparison`` dicts of several pairs (e.g. one per condition, each on its own
+    episodes) summed into one: the counts and discordant pairs added, the difference and the
+    exact McNemar p-value from the sums (the pooled test the selection rules use)."""
+    if not comparisons:
+        raise ValueError("pooled_comparison: no comparison to pool")
+    keys = ("episodes", "first_safe", "second_safe", "only_first_safe", "only_second_safe",
+            "either_safe", "neither_safe")
+    r = {k: sum(c[k] for c in comparisons) for k in keys}
+    r.update(first=comparisons[0]["first"], second=comparisons[0]["second"],
+             difference_pp=100.0 * (r["only_first_safe"] - r["only_second_safe"]) / r["episodes"],
+             mcnemar_p=mcnemar_exact(r["only_first_safe"], r["only_second_safe"]))
+    return r
+
+
+def comparison_text(r: dict, head: str | None = None) -> str:
+    """Two lines for a ``paired_comparison`` (or ``pooled_comparison``) dict, as ``alhat
+    compare`` prints them; ``head`` replaces the opening "N shared episodes"."""
+    head = head or f"{r['episodes']} shared episodes"
+    return (f"{head}: {r['first']} {r['first_safe']} safe, "
+            f"{r['second']} {r['second_safe']} safe; only {r['first']}: {r['only_first_safe']}, "
+            f"only {r['second']}: {r['only_second_safe']}; difference "
+            f"{r['difference_pp']:+.1f} points, exact McNemar p = {r['mcnemar_p']:.3g}\n"
+            f"either lands {r['either_safe']} ({100.0 * r['either_safe'] / r['episodes']:.1f} %), "
+            f"neither {r['neither_safe']}")
 
 
 class SampledPolicy:

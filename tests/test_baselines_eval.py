@@ -474,6 +474,21 @@ def test_returns_by_outcome_groups_an_evaluations_records(tmp_path, capsys):
         module.main([str(tmp_path / "missing.json")])
 
 
+def test_pooled_comparison_sums_the_pairs_and_tests_the_sums():
+    from alhat_mj.evaluation import mcnemar_exact, pooled_comparison
+    one = dict(first="a", second="b", episodes=10, first_safe=9, second_safe=7,
+               only_first_safe=3, only_second_safe=1, either_safe=10, neither_safe=0)
+    two = dict(one, episodes=5, first_safe=4, second_safe=5, only_first_safe=0,
+               only_second_safe=1, either_safe=5)
+    r = pooled_comparison([one, two])
+    assert (r["episodes"], r["first_safe"], r["second_safe"]) == (15, 13, 12)
+    assert (r["only_first_safe"], r["only_second_safe"], r["either_safe"]) == (3, 2, 15)
+    assert r["difference_pp"] == pytest.approx(100 / 15)
+    assert r["mcnemar_p"] == mcnemar_exact(3, 2) and (r["first"], r["second"]) == ("a", "b")
+    with pytest.raises(ValueError, match="no comparison"):
+        pooled_comparison([])
+
+
 def test_failure_anatomy_files_each_failure_under_one_kind():
     """training/diagnostics/failure_anatomy.py: a hazard landing by where its ground point was
     LOOKBACK s before touchdown, a flip by its brakes over the last BRAKE_WINDOW s."""

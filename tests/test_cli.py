@@ -114,6 +114,14 @@ def test_compare_pairs_two_evaluations_on_their_shared_seeds(tmp_path, capsys):
     assert either + neither == 2
     assert main(["compare", str(a), str(tmp_path / "missing.json")]) == 2
     assert "is not an `alhat evaluate --json` file" in capsys.readouterr().err
+    # more pairs: each pair's lines, then the pooled counts (the same pair twice: doubled)
+    assert main(["compare", str(a), str(b), str(a), str(b)]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert len(lines) == 6 and lines[0] == lines[2] == out.splitlines()[0]
+    assert lines[4].startswith("pooled over 2 pairs, 4 episodes: calm ")
+    assert f"either lands {2 * either} " in lines[5]
+    assert main(["compare", str(a), str(b), str(a)]) == 2
+    assert "files come in pairs (A B [A2 B2 ...]), got 3" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("engine", ["processes", "ray"])
