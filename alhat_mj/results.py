@@ -141,6 +141,9 @@ def _recipe_label(config: dict) -> str:
     demo += _env_label(env)
     if config.get("bc_weight"):
         demo += f", BC weight {config['bc_weight']}"
+    from .learning.config import TrainConfig
+    if config.get("gamma", TrainConfig.gamma) != TrainConfig.gamma:   # the base recipe's
+        demo += f", discount {config['gamma']:g} per decision"
     if config.get("init_policy"):
         demo += f", started from {config['init_policy']}"
     if config.get("drq") is False:

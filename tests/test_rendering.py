@@ -172,6 +172,11 @@ def test_recipe_comparison_from_archived_curves(tmp_path):
     assert "| seeded (action repeat 2, seed 3) | 7 |" in compare_recipes(
         recipe_curves(tmp_path / "curves")
     )
+    (run / "config.json").write_text('{"action_repeat": 2, "eval_episodes": 7, "gamma": 0.995}')
+    archive_curve(run, "horizon", tmp_path / "curves")
+    assert "| horizon (action repeat 2, discount 0.995 per decision) | 7 |" in compare_recipes(
+        recipe_curves(tmp_path / "curves")
+    )
     (run / "config.json").write_text(
         '{"action_repeat": 2, "eval_episodes": 7, "env": {"touchdown_margin": 10.0}}')
     archive_curve(run, "margin", tmp_path / "curves")
