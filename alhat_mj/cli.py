@@ -464,7 +464,8 @@ def build_parser() -> argparse.ArgumentParser:
     cp = sub.add_parser("compare", help="paired comparison of two evaluations on their shared "
                         "seeds (exact McNemar test); more pairs are also pooled")
     cp.add_argument("files", nargs="+", metavar="A B", help="`alhat evaluate --json` files in "
-                    "pairs on the same seeds (A B [A2 B2 ...], e.g. one pair per condition)")
+                    "pairs on the same seeds, one policy first in every pair (A B [A2 B2 ...], "
+                    "e.g. a pair per condition)")
     cp.set_defaults(func=cmd_compare)
     _add_tool_commands(sub)
     from .cli_learning import add_learning_commands
