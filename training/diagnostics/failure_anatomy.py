@@ -106,12 +106,12 @@ def fly(policy: str, env_kwargs: dict, seed: int, episodes: int) -> list[dict]:
 def fly_parallel(policy: str, env_kwargs: dict, seed: int, episodes: int,
                  workers: int) -> list[dict]:
     """``fly`` over ``workers`` local processes (``alhat_mj.parallel.map_chunks``), rows in seed
-    order."""
+    order (the chunks are contiguous seed ranges, returned in order)."""
     if workers == 1:
         return fly(policy, env_kwargs, seed, episodes)
     parts = map_chunks(partial(fly, policy, env_kwargs), episodes, seed, workers,
                        bar=policy, what="failure_anatomy")
-    return sorted((row for part in parts for row in part), key=lambda r: r["seed"])
+    return [row for part in parts for row in part]
 
 
 def report(rows: list[dict], against: list[dict] | None = None) -> str:
