@@ -158,6 +158,8 @@ def _recipe_label(config: dict) -> str:
             from .baselines.drift import DriftEstimate
             demo += (" (refined: STEADY)" if params == DriftEstimate.STEADY else
                      " (" + ", ".join(f"{k} {v}" for k, v in params.items()) + ")")
+    if config.get("ground_map"):
+        demo += ", own map of the ground seen"
     if config.get("last_action"):
         demo += ", last command seen"
     if config.get("critic_state"):

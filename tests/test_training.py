@@ -456,7 +456,7 @@ def test_init_policy_widens_the_calm_air_network_for_the_wind_planes():
     import torch as th
 
     from alhat_mj.learning import build_model
-    from alhat_mj.learning.policies import _widen_for_wind_planes, init_from_policy
+    from alhat_mj.learning.policies import _widen_for_planes, init_from_policy
     from alhat_mj.learning.view import make_train_env
     cfg = TrainConfig(env={"observation_backend": "analytic"}, torch_threads=1,
                       wind_estimate=True, init_policy="sac_calm")
@@ -473,7 +473,7 @@ def test_init_policy_widens_the_calm_air_network_for_the_wind_planes():
     first = model.policy.actor.features_extractor.convs[0].weight
     assert first.shape[1] == 10 and th.count_nonzero(first[:, :2]) == 0 and first.requires_grad
     with pytest.raises(ValueError, match="init_policy: w has shape"):
-        _widen_for_wind_planes({"w": th.zeros(4, 8, 3, 3)}, {"w": th.zeros(4, 11, 3, 3)})
+        _widen_for_planes({"w": th.zeros(4, 8, 3, 3)}, {"w": th.zeros(4, 11, 3, 3)}, 2)
 
 
 def test_wind_estimate_reads_only_frames_and_commands():

@@ -319,7 +319,7 @@ class DriftEstimate:
         previous = np.zeros(2) if self.wind is None else self.wind
         self.wind = (1 - weight) * previous + weight * sample
 
-    def _air(self, u: float, s: float) -> np.ndarray:
+    def air(self, u: float, s: float) -> np.ndarray:
         """The modelled air velocity (ahead, right) [m/s] of turn command u and symmetric
         brake s, in the heading frame of the moment it is flown (class docstring)."""
         return np.array([self.airspeed - self.sym_slowdown * s - self.turn_slowdown * abs(u),
@@ -328,14 +328,14 @@ class DriftEstimate:
     def _air_velocity(self) -> np.ndarray:
         """The modelled mean air velocity over the baseline, in the heading frame now."""
         if not self.arc_air:
-            return self._air(float(np.mean(self._turns[-self.memory:])),
+            return self.air(float(np.mean(self._turns[-self.memory:])),
                              float(np.mean(self._symmetric[-self.memory:])))
         rate = math.radians(self.turn_rate) * self.period
         turns, symmetric = self._turns[-self.lag:], self._symmetric[-self.lag:]
         total, after = np.zeros(2), 0.0
         for u, s in zip(reversed(turns), reversed(symmetric)):
             delta = rate * (after + 0.5 * u)     # heading change since this command's midpoint
-            ahead, right = self._air(u, s)
+            ahead, right = self.air(u, s)
             c, sn = math.cos(delta), math.sin(delta)
             total += (c * ahead - sn * right, sn * ahead + c * right)
             after += u

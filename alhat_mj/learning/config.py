@@ -55,6 +55,10 @@ class TrainConfig:
     wind_estimate_params  keyword arguments of that estimate (``DriftEstimate``; {} = the drift
                       heuristic's own, as the session-15 policy; ``DriftEstimate.STEADY`` =
                       the refined one: longer baseline, frame values, turning air velocity)
+    ground_map        the agent also sees its map of the ground its frames have shown: one
+                      plane in front of the wind planes (``seen_ground.GroundMap``: placed by
+                      dead reckoning on its wind estimate and its own commands; needs
+                      wind_estimate)
     buffer_size       replay buffer transitions
     batch_size        transitions per gradient step
     learning_rate     Adam step size of actor, critics and temperature
@@ -116,6 +120,7 @@ class TrainConfig:
     history: tuple[int, ...] = (10, 30, 60, 100)
     wind_estimate: bool = False
     wind_estimate_params: dict = field(default_factory=dict)
+    ground_map: bool = False
     buffer_size: int = 100_000
     batch_size: int = 128
     learning_rate: float = 3e-4
@@ -315,6 +320,7 @@ _FIELD_CHECKS: dict[str, Callable] = {
     "demo_safe_only": _boolean,
     "wind_estimate": _boolean,
     "wind_estimate_params": _estimate_params,
+    "ground_map": _boolean,
     "env": _table,
     "demo_policy": _demo_policy,
     "demo_policy_calm": _demo_policy,
@@ -349,6 +355,9 @@ def _cross_checks(c: TrainConfig):
          f"{seeds.TEST}"),
         (not c.wind_estimate_params or c.wind_estimate,
          f"wind_estimate_params {c.wind_estimate_params!r} needs wind_estimate = true"),
+        (not c.ground_map or c.wind_estimate,
+         "ground_map = true needs wind_estimate = true (the map is placed by the wind "
+         "estimate's dead reckoning)"),
         (not seeds.SeedRange("validation", c.eval_seed, c.eval_episodes).overlaps(
             c.demo_seed, demos),
          f"demo_seed {c.demo_seed} (with demo_episodes {c.demo_episodes}) overlaps the "

@@ -30,7 +30,7 @@ from .ensemble import ensemble_members, is_ensemble, load_ensemble
 from .gated import is_gated, load_gated
 from .guided import guided_policy, is_guided, load_guided
 from .policy_file import WEIGHTS_FILE, read_policy, write_policy
-from .view import agent_view, frame_space
+from .view import GroundMap, WindPlanes, agent_view, frame_space
 
 __all__ = ["PolicyLoadError", "SHIPPED_POLICY", "DEFAULT_RECIPE", "load_policy", "run_metadata",
            "policy_camera", "trained_camera", "CAMERA_FIELDS",
@@ -277,7 +277,7 @@ def convert_policy(folder: str | Path) -> Path:
 #: the fields that shape the network and its input: a policy whose weights start a run
 #: (``TrainConfig.init_policy``) must have the run's values of all of them
 NETWORK_FIELDS = ("channels", "features_dim", "net_arch", "drq", "history", "pool",
-                  "action_repeat", "wind_estimate")
+                  "action_repeat", "wind_estimate", "ground_map")
 
 
 def init_from_policy(model, config: TrainConfig) -> dict:
@@ -287,9 +287,10 @@ def init_from_policy(model, config: TrainConfig) -> dict:
     safetensors format is read (it runs no code).  A folder that is not a policy, a hash or
     header that does not match, or a network or observation layout other than ``config``'s is
     a ValueError naming ``init_policy``.  One difference is bridged: a policy without the wind
-    planes starts a run with them (``wind_estimate``) — its first convolutions gain zero
-    weights for the two planes (``_widen_for_wind_planes``), so the new network acts exactly
-    as the saved one until training moves them.  Returns what was loaded (folder, SHA-256, the
+    planes or the seen-ground plane starts a run with them (``wind_estimate``,
+    ``ground_map``) — its first convolutions gain zero weights for the planes
+    (``_widen_for_planes``), so the new network acts exactly as the saved one until training
+    moves them.  Returns what was loaded (folder, SHA-256, the
     config's training recipe, whether it was widened) for the run's state."""
     name = config.init_policy
     folder = policy_path(name)
@@ -303,10 +304,12 @@ def init_from_policy(model, config: TrainConfig) -> dict:
         saved = TrainConfig.from_dict(meta.get("config") or {}, source=f"{folder}/metadata.json")
     except (ValueError, TypeError) as exc:
         raise ValueError(f"{where}: {exc}") from None
-    widen = config.wind_estimate and not saved.wind_estimate
+    added = {k: n for k, n in (("wind_estimate", WindPlanes.PLANES),
+                               ("ground_map", GroundMap.PLANES))
+             if getattr(config, k) and not getattr(saved, k)}
     differ = [f"{k} {getattr(saved, k)!r} (this run: {getattr(config, k)!r})"
               for k in NETWORK_FIELDS if getattr(saved, k) != getattr(config, k)
-              and not (k == "wind_estimate" and widen)]
+              and k not in added]
     if differ:
         raise ValueError(f"{where}: its network differs from this run's in "
                          + ", ".join(differ))
@@ -315,22 +318,21 @@ def init_from_policy(model, config: TrainConfig) -> dict:
     except ValueError as exc:
         raise ValueError(f"{where}: {exc}") from None
     weights = policy.state_dict()
-    if widen:
-        weights = _widen_for_wind_planes(weights, model.policy.state_dict())
+    if added:
+        weights = _widen_for_planes(weights, model.policy.state_dict(), sum(added.values()))
     model.policy.load_state_dict(weights, strict=True)
-    return dict(folder=str(folder), sha256=meta["weights"]["sha256"], widened=widen,
+    return dict(folder=str(folder), sha256=meta["weights"]["sha256"], widened=bool(added),
                 trained_on=saved.env, trained_decisions=meta.get("trained_decisions"))
 
 
-def _widen_for_wind_planes(weights: dict, target: dict) -> dict:
-    """``weights`` of a network without the wind planes, shaped for ``target`` (the same network
-    with them): every tensor that takes the observation (the encoders' first convolutions,
-    (out, c, 3, 3)) gains zero weights for the planes in front of the frames
-    (``view.WindPlanes``, channels 0 and 1); every other tensor must already match."""
+def _widen_for_planes(weights: dict, target: dict, planes: int) -> dict:
+    """``weights`` of a network without the first ``planes`` input planes of ``target`` (the
+    same network with them: ``view.GroundMap``'s, ``view.WindPlanes``', in front of the
+    frames): every tensor that takes the observation (the encoders' first convolutions,
+    (out, c, 3, 3)) gains zero weights for channels 0 .. planes - 1; every other tensor must
+    already match."""
     import torch as th
 
-    from .view import WindPlanes
-    planes = WindPlanes.PLANES
     out = {}
     for key, value in weights.items():
         want = tuple(target[key].shape)

@@ -66,6 +66,8 @@ def observation_layout(config: TrainConfig, space: gym.spaces.Box) -> dict:
                   action_low=ACTION_SPACE.low.tolist(), action_high=ACTION_SPACE.high.tolist())
     if config.wind_estimate:        # only then: older policies' layouts stay what they were
         layout["wind_estimate"] = "2 planes in front of the frames (view.WindPlanes)"
+    if config.ground_map:
+        layout["ground_map"] = "1 plane in front of the wind planes (seen_ground.GroundMap)"
     return layout
 
 

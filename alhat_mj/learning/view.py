@@ -13,7 +13,10 @@ The env gives uint8 frame stacks (n_o, V, U) every 0.1 s control step (eq. 17). 
    planes (ahead, right in the heading frame) of ``baselines.drift.DriftEstimate`` — the
    drift heuristic's estimate from the ground's motion between its own (pooled) frames and
    its own commands, nothing else (``WindPlanes``; the view is told each decision's command
-   by ``record``).
+   by ``record``);
+5. with ``ground_map`` (which needs ``wind_estimate``), also sees, in front of those, its map of
+   the ground its frames have shown, placed by dead reckoning on that estimate and its own
+   commands (``seen_ground.GroundMap``: one plane, heading up, twice the camera's reach).
 
 ``make_train_env`` wraps the registered env in ``AgentObservation`` (the view as a Gymnasium
 wrapper); ``agent.SACAgent`` drives the same ``AgentView`` step by step inside evaluation; and
@@ -30,6 +33,7 @@ import numpy as np
 
 from ..task import ENV_ID
 from ..task.config import TaskConfig
+from .seen_ground import GroundMap
 
 __all__ = ["pool_frames", "FrameHistory", "WindPlanes", "AgentView", "agent_view",
            "frame_space", "AgentObservation", "make_train_env"]
@@ -117,14 +121,15 @@ class AgentView:
     """What the agent sees of env frame stacks from ``frame_space``: ``reset(obs)`` after each
     env reset, ``push(obs)`` after every env step, ``observation(obs)`` at a decision (the
     memory's frames in front of ``obs``, pooled; with ``wind_estimate`` the two planes of
-    ``WindPlanes`` in front of those), ``record(action)`` with the command the decision flies
-    (read only by the wind estimate).  ``observation_space``: the agent's; ``frame_space``: the
+    ``WindPlanes`` in front of those; with ``ground_map`` the plane of ``GroundMap`` in front of
+    all), ``record(action)`` with the command the decision flies (read only by the wind
+    estimate and the map).  ``observation_space``: the agent's; ``frame_space``: the
     env's it takes.  ``task``: the ``TaskConfig`` whose camera the estimate reads (None: the
     default's; ``set_task`` changes it); ``estimate_params``: the wind estimate's arguments."""
 
     def __init__(self, frame_space: gym.spaces.Box, history=(), pool: int = 1,
                  action_repeat: int = 1, wind_estimate: bool = False, task=None,
-                 estimate_params: dict | None = None):
+                 estimate_params: dict | None = None, ground_map: bool = False):
         c, h, w = frame_space.shape
         if h % pool or w % pool:
             raise ValueError(f"pool factor {pool} must divide the image size {h} x {w}")
@@ -133,9 +138,16 @@ class AgentView:
         self.pool = int(pool)
         self.action_repeat = int(action_repeat)
         self.wind = None
+        self.ground, self._map = None, None
         if wind_estimate:
             self.wind = WindPlanes(self.action_repeat, task, estimate_params)
-        extra = WindPlanes.PLANES if self.wind else 0
+        if ground_map:
+            if self.wind is None:
+                raise ValueError("ground_map needs wind_estimate (the map is placed by the "
+                                 "wind estimate's dead reckoning)")
+            self.ground = GroundMap(self.wind.estimate)
+        extra = ((WindPlanes.PLANES if self.wind else 0)
+                 + (GroundMap.PLANES if self.ground else 0))
         self.observation_space = gym.spaces.Box(
             0, 255, (extra + c + len(self.history.lags), h // pool, w // pool), np.uint8)
 
@@ -148,21 +160,32 @@ class AgentView:
         self.history.reset(obs)
         if self.wind is not None:
             self.wind.reset()
+        if self.ground is not None:
+            self.ground.reset()
+        self._map = None
 
     def push(self, obs: np.ndarray) -> None:
         self.history.push(obs)
         if self.wind is not None:
             self.wind.push()
+        self._map = None
 
     def observation(self, obs: np.ndarray) -> np.ndarray:
         frames = pool_frames(self.history.observation(obs), self.pool)
         if self.wind is None:
             return frames
-        return np.concatenate([self.wind.planes(frames[-1]), frames])
+        planes = [self.wind.planes(frames[-1]), frames]
+        if self.ground is not None:
+            if self._map is None:           # once per new frame, as the wind planes
+                self._map = self.ground.plane(frames[-1])
+            planes.insert(0, self._map)
+        return np.concatenate(planes)
 
     def record(self, action) -> None:
         if self.wind is not None:
             self.wind.record(action)
+        if self.ground is not None:
+            self.ground.record(np.clip(np.asarray(action, dtype=float), 0.0, 1.0))
 
 
 def frame_space(env_kwargs: dict | None = None) -> gym.spaces.Box:
@@ -177,7 +200,8 @@ def agent_view(config, space: gym.spaces.Box | None = None) -> AgentView:
     space = frame_space(config.env) if space is None else space
     task = TaskConfig.from_kwargs(**config.env) if config.wind_estimate else None
     return AgentView(space, config.history, config.pool, config.action_repeat,
-                     config.wind_estimate, task, config.wind_estimate_params)
+                     config.wind_estimate, task, config.wind_estimate_params,
+                     config.ground_map)
 
 
 class AgentObservation(gym.Wrapper):
