@@ -35,7 +35,7 @@ def test_arc_air_is_the_plain_model_in_straight_flight_and_turns_with_a_turn():
     u = 0.8
     estimate = _with_commands([u] * 6, [0.0] * 6, baseline=1.2, arc_air=True)
     n, a = estimate.lag, math.radians(estimate.turn_rate) * u * 0.2
-    now = estimate._air(u, 0.0)
+    now = estimate.air(u, 0.0)
     mean = estimate._air_velocity()
     turned = math.atan2(mean[1], mean[0]) - math.atan2(now[1], now[0])
     assert n == 6

@@ -1,0 +1,146 @@
+"""The seen-ground plane (``alhat_mj.learning.seen_ground.GroundMap``, ``TrainConfig.ground_map``):
+geometry of the dead reckoning and the plane, the registration on frames, bad arguments, and
+the agent's view and widened network with it."""
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from alhat_mj.learning.config import TrainConfig
+from alhat_mj.learning.seen_ground import GroundMap
+from alhat_mj.task.observation import focal_length
+
+SHAPE = (32, 32)
+
+
+def _estimate(height=50.0, wind=None):
+    """A stand-in for ``DriftEstimate`` with what ``GroundMap`` reads: a 120 deg camera, 0.2 s
+    decisions, 30 deg/s per unit turn command, an air velocity of 7 m/s ahead."""
+    return SimpleNamespace(height=height, fovy=120.0, period=0.2, turn_rate=30.0, wind=wind,
+                           air=lambda u, s: np.array([7.0, 0.0]))
+
+
+def _rows_of(plane, value=GroundMap.HAZARD):
+    rows, _ = np.nonzero(plane == value)
+    return rows
+
+
+def test_a_hazard_seen_ahead_moves_behind_as_the_vehicle_flies_on():
+    """A hazard in the frame's top rows is drawn in the plane's matching rows at once (the
+    plane's central half is the frame at half resolution), and after 2 s of straight flight at
+    7 m/s it lies 14 m further back: 14 / (2 h / f) plane rows lower."""
+    est = _estimate()
+    ground = GroundMap(est, registration=False)
+    frame = np.ones(SHAPE, np.uint8)
+    frame[0:4, 12:20] = 200                       # ahead of the vehicle, centred
+    plane = ground.plane(frame)[0]
+    assert plane.dtype == np.uint8 and plane.shape == SHAPE
+    assert set(np.unique(plane)) == {GroundMap.UNSEEN, GroundMap.CLEAR, GroundMap.HAZARD}
+    before = _rows_of(plane).mean()
+    assert 8 <= before <= 10                      # frame rows 0-3 -> plane rows 8-9
+    for _ in range(10):
+        ground.record((0.0, 0.0))
+    np.testing.assert_allclose(ground.position, (14.0, 0.0), atol=1e-9)
+    step = 2.0 * est.height / focal_length(SHAPE[0], est.fovy)   # metres per plane row
+    after = _rows_of(ground.view(SHAPE)).mean()
+    assert after - before == pytest.approx(14.0 / step, abs=0.6)
+    cols = np.nonzero(ground.view(SHAPE) == GroundMap.HAZARD)[1]
+    assert 12 <= cols.mean() <= 20 - 1            # still straight ahead-behind
+
+
+def test_a_left_turn_puts_what_was_ahead_to_the_right():
+    """A quarter turn to the left (left brake: u > 0, heading counter-clockwise) on the spot
+    (no air velocity) turns the plane: the hazard seen ahead is now to the right."""
+    est = _estimate()
+    est.air = lambda u, s: np.zeros(2)
+    ground = GroundMap(est, registration=False)
+    frame = np.ones(SHAPE, np.uint8)
+    frame[0:4, 12:20] = 200
+    ground.plane(frame)
+    for _ in range(15):                           # 15 x 0.2 s x 30 deg/s = 90 deg
+        ground.record((1.0, 0.0))
+    assert ground.heading == pytest.approx(np.pi / 2)
+    rows, cols = np.nonzero(ground.view(SHAPE) == GroundMap.HAZARD)
+    assert 13 <= rows.mean() <= 18 and cols.mean() > 21
+
+
+def test_the_wind_estimate_carries_the_dead_reckoning():
+    """Ground velocity = air velocity + the estimate's wind (heading frame: ahead, right)."""
+    est = _estimate(wind=np.array([-2.0, 1.0]))
+    ground = GroundMap(est, registration=False)
+    ground.plane(np.ones(SHAPE, np.uint8))
+    ground.record((0.0, 0.0))
+    np.testing.assert_allclose(ground.position, (5.0 * 0.2, -1.0 * 0.2))   # right = -y
+
+
+def test_registration_takes_back_a_dead_reckoning_error():
+    """The pose set 12 m off (2.2 pixels) after a distinctive frame was written is brought back
+    by the same frame (the map's prediction matched with it) to within half a pixel: a hazard
+    mask's edges move by whole pixels, so that is all a match of masks resolves."""
+    rng = np.random.default_rng(3)
+    frame = np.ones(SHAPE, np.uint8)
+    for _ in range(6):
+        i, j = rng.integers(4, 26, 2)
+        frame[i:i + 4, j:j + 3] = 180
+    est = _estimate()
+    ground = GroundMap(est)
+    ground.plane(frame)
+    pixel = est.height / focal_length(SHAPE[0], est.fovy)
+    ground.position = np.array([10.0, -6.0])
+    ground.register(frame)
+    assert np.abs(ground.position).max() < pixel / 2
+    off = GroundMap(est, registration=False)
+    off.plane(frame)
+    off.position = np.array([10.0, -6.0])
+    off.plane(frame)                              # without registration nothing corrects it
+    np.testing.assert_allclose(off.position, (10.0, -6.0))
+
+
+def test_bad_map_arguments_are_refused_by_name():
+    with pytest.raises(ValueError, match="GroundMap cell must be finite and > 0, got 0.0"):
+        GroundMap(_estimate(), cell=0)
+    with pytest.raises(ValueError, match="GroundMap gain must be finite and >= 0, got -1.0"):
+        GroundMap(_estimate(), gain=-1)
+    with pytest.raises(ValueError, match="reach must be finite and > 0, got nan"):
+        GroundMap(_estimate(), reach=float("nan"))
+    with pytest.raises(TypeError, match=r"unknown argument\(s\) \['spacing'\]"):
+        GroundMap(_estimate(), spacing=1.0)
+
+
+def test_ground_map_needs_the_wind_estimate():
+    with pytest.raises(ValueError, match="ground_map = true needs wind_estimate = true"):
+        TrainConfig(ground_map=True)
+    with pytest.raises(ValueError, match="ground_map must be"):
+        TrainConfig(ground_map="yes", wind_estimate=True)
+
+
+def test_the_shipped_network_widened_for_the_plane_acts_as_the_shipped_policy():
+    """``ground_map`` on a run started from the shipped policy (which has the wind planes):
+    the agent's observation gains one plane in front, its first convolutions zero weights for
+    it, so the new network's actions are the shipped policy's whatever the plane holds."""
+    import torch as th
+
+    from alhat_mj.learning import build_model
+    from alhat_mj.learning.policies import init_from_policy, load_policy
+    from alhat_mj.learning.view import make_train_env
+    env = {"observation_backend": "analytic", "fovy": 120.0, "edge_visible": True}
+    cfg = TrainConfig(env=env, torch_threads=1, wind_estimate=True, ground_map=True,
+                      init_policy="shipped")
+    train_env = make_train_env(cfg)
+    obs, _ = train_env.reset(seed=4)
+    assert obs.shape == (11, 32, 32)
+    assert set(np.unique(obs[0])) <= {GroundMap.UNSEEN, GroundMap.CLEAR, GroundMap.HAZARD}
+    model = build_model(cfg, train_env)
+    loaded = init_from_policy(model, cfg)
+    assert loaded["widened"]
+    shipped = load_policy("shipped", env).model
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        rest = rng.integers(0, 256, (10, 32, 32), dtype=np.uint8)
+        plane = rng.choice([0, 64, 255], (1, 32, 32)).astype(np.uint8)
+        new, _ = model.predict(np.concatenate([plane, rest]), deterministic=True)
+        old, _ = shipped.predict(rest, deterministic=True)
+        np.testing.assert_allclose(new, old, atol=1e-6)
+    first = model.policy.actor.features_extractor.convs[0].weight
+    assert first.shape[1] == 11 and th.count_nonzero(first[:, :1]) == 0
