@@ -11,7 +11,10 @@ lies beyond the world edge.  Pixels are split into the latest frame's footprint 
 central half) and the rest (memory).  Also: the dead-reckoned displacement over the last 10 s
 against the true one, as a share of the height (the plane's scale).
 
-    python training/diagnostics/ground_map_truth.py --condition windy --seed 30700 --episodes 20
+    python training/diagnostics/ground_map_truth.py --condition windy --seed 30700 --episodes 8
+
+``--figure F.png`` also draws the first episode at four heights: the latest pooled frame, the
+plane, and the truth at the plane's pixels (where the plane has seen ground).
 """
 
 import argparse
@@ -57,7 +60,7 @@ def fly(condition: str, seed: int, episodes: int, policy=None, extra: dict | Non
     meta = json.loads((policy_path(policy or SHIPPED_NAME) / "metadata.json").read_text())
     view = agent_view(TrainConfig.from_dict({**meta["config"], "ground_map": True}))
     view.ground = GroundMap(view.wind.estimate, **(map_params or {}))
-    rows = []
+    rows, snaps = [], []
     for e in tqdm(range(episodes), desc=f"flights ({condition})", unit="episode"):
         obs, _ = env.reset(seed=seed + e)
         agent.reset(env.unwrapped)
@@ -93,6 +96,8 @@ def fly(condition: str, seed: int, episodes: int, policy=None, extra: dict | Non
                     d = c1[:2] - c0[:2]
                     true = np.array([ct * d[0] - st * d[1], st * d[0] + ct * d[1]])
                     drift = float(np.linalg.norm(est - true) / max(1.0, c[2]))
+                if e == 0 and (not snaps or c[2] < 0.5 * snaps[-1][0]):
+                    snaps.append((float(c[2]), pool_latest(obs, view), plane.copy(), real))
                 mem = marked & ~centre
                 rows.append((agree[marked & centre].mean() if (marked & centre).any() else math.nan,
                              agree[mem].mean() if mem.any() else math.nan,
@@ -102,7 +107,39 @@ def fly(condition: str, seed: int, episodes: int, policy=None, extra: dict | Non
             obs, _, terminated, truncated, _ = env.step(action)
             done, k = terminated or truncated, k + 1
     env.close()
-    return np.array(rows, dtype=float)
+    return np.array(rows, dtype=float), snaps
+
+
+def pool_latest(obs: np.ndarray, view) -> np.ndarray:
+    """The latest frame as the view pools it."""
+    from alhat_mj.learning.view import pool_frames
+    return pool_frames(obs[-1:], view.pool)[0]
+
+
+def draw(snaps, path: str) -> None:
+    """Frame, plane and truth at each snapshot's height (module docstring)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, axes = plt.subplots(len(snaps), 3, figsize=(7.5, 2.5 * len(snaps)), squeeze=False)
+    for row, (h, frame, plane, real) in zip(axes, snaps):
+        truth_img = np.where(plane == GroundMap.UNSEEN, GroundMap.UNSEEN,
+                             np.where(real, GroundMap.HAZARD, GroundMap.CLEAR))
+        q = plane.shape[0] // 4
+        for ax, img, title in zip(row, (frame, plane, truth_img),
+                                  (f"latest frame, h = {h:.0f} m", "seen-ground plane",
+                                   "truth where seen")):
+            ax.imshow(img, cmap="gray", vmin=0, vmax=255)
+            ax.set_title(title, fontsize=9)
+            ax.set_xticks([])
+            ax.set_yticks([])
+            if ax is not row[0]:
+                ax.add_patch(matplotlib.patches.Rectangle((q - 0.5, q - 0.5), 2 * q, 2 * q,
+                                                          fill=False, ec="tab:orange", lw=1))
+    fig.suptitle("heading up; the orange square is the latest frame's footprint", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
 
 
 def main():
@@ -112,6 +149,7 @@ def main():
     parser.add_argument("--episodes", type=int, default=20)
     parser.add_argument("--policy", default=None,
                         help="a policy with wind_estimate (default: the shipped one)")
+    parser.add_argument("--figure", default=None, help="draw the first episode into this PNG")
     parser.add_argument("--map", nargs="*", default=[], metavar="KEY=VALUE",
                         help="GroundMap arguments other than its defaults (numbers; "
                              "registration=0 turns the registration off)")
@@ -120,8 +158,10 @@ def main():
     for item in args.map:
         key, _, value = item.partition("=")
         params[key] = int(value) if key in ("registration", "rotation_steps") else float(value)
-    r = fly(args.condition, args.seed, args.episodes, args.policy, {"edge_visible": True},
-            params)
+    r, snaps = fly(args.condition, args.seed, args.episodes, args.policy,
+                   {"edge_visible": True}, params)
+    if args.figure:
+        draw(snaps[:4], args.figure)
     for lo, hi in ((60, 200), (30, 60), (10, 30), (0, 10)):
         s = r[(r[:, 5] >= lo) & (r[:, 5] < hi)]
         if not len(s):
