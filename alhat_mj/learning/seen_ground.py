@@ -119,15 +119,15 @@ class GroundMap:
             return
         x = (np.arange(c0, c1) + 0.5) * self.cell - self.half_extent - self.position[0]
         y = (np.arange(r0, r1) + 0.5) * self.cell - self.half_extent - self.position[1]
-        dx, dy = np.meshgrid(x, y)                              # [row: y, column: x]
+        dx, dy = x[None, :], y[:, None]                         # [row: y, column: x]
         c, s = math.cos(self.heading), math.sin(self.heading)
         ahead, right = dx * c + dy * s, dx * s - dy * c
         i = np.floor(rows / 2.0 - ahead / scale).astype(int)
         j = np.floor(right / scale + cols / 2.0).astype(int)
         seen = (i >= 0) & (i < rows) & (j >= 0) & (j < cols)
-        hazard = frame[np.clip(i, 0, rows - 1), np.clip(j, 0, cols - 1)] > 1
+        hazard = frame.ravel()[i[seen] * cols + j[seen]] > 1
         block = self.grid[r0:r1, c0:c1]
-        block[seen] = np.where(hazard[seen], self.HAZARD, self.CLEAR)
+        block[seen] = np.where(hazard, self.HAZARD, self.CLEAR)
 
     def view(self, shape, reach: float | None = None) -> np.ndarray:
         """The plane: the grid at ``reach`` (default: the map's) x the pixel offsets of a frame
