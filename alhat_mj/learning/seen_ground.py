@@ -1,6 +1,7 @@
 """The agent's map of the ground it has seen: ``GroundMap`` places every decision's latest
-(pooled) frame on a grid by frames-only dead reckoning and shows the agent one more plane, that
-grid around its estimated position, heading up, reaching twice as far as the camera.
+(pooled) frame on a grid by frames-only dead reckoning, registered on the frames themselves, and
+shows the agent one more plane, that grid around its estimated position, heading up, reaching
+twice as far as the camera.
 
 Why (training/EXPERIMENTS.md, "Session 25"): the ground a straight glide lands on lies 1.86 h
 ahead and the 120 deg camera sees 1.73 h ahead, so the touchdown point is never in the latest
@@ -20,7 +21,11 @@ table of docs/validation.md) + the wind estimate (heading frame, ahead and right
 the heading at the decision's midpoint.  Height: the estimate's (eq. 16's hazard values and the
 modelled sink).  Frame pixel (i, j) of a V x U frame lies (ahead, right) = (V/2 - i - 1/2,
 j + 1/2 - U/2) h / f [m] from the vehicle (f = ``focal_length(V, fovy)`` [px]; the camera is
-taken as pointing straight down: attitude is not estimated).
+taken as pointing straight down: attitude is not estimated).  Before a frame is written the
+pose is registered on it (``GroundMap.register``): the map's prediction of the frame is matched
+with the frame's hazard mask, which takes out most of the dead reckoning's drift wherever the
+footprint shows hazard edges it saw before (measured: ``training/diagnostics/ground_map_truth.py``,
+docs/task.md).
 
 Cells are ``CLEAR`` or ``HAZARD`` as the latest frame that covered them showed them (a pooled
 pixel holding any hazard, value > 1, is hazard; with the task's ``edge_visible`` the ground
