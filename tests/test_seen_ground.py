@@ -1,14 +1,15 @@
-"""The seen-ground plane (``alhat_mj.learning.seen_ground.GroundMap``, ``TrainConfig.ground_map``):
-geometry of the dead reckoning and the plane, the registration on frames, bad arguments, and
-the agent's view and widened network with it."""
+"""The seen-ground map (``alhat_mj.baselines.seen_ground.GroundMap``): geometry of the dead
+reckoning and the plane, the registration on frames, bad arguments; the agent's view and
+widened network with it (``TrainConfig.ground_map``); the map heuristic that steers on it
+(``alhat_mj.baselines.map_heuristic``)."""
 
 from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
+from alhat_mj.baselines.seen_ground import GroundMap
 from alhat_mj.learning.config import TrainConfig
-from alhat_mj.learning.seen_ground import GroundMap
 from alhat_mj.task.observation import focal_length
 
 SHAPE = (32, 32)
@@ -144,3 +145,64 @@ def test_the_shipped_network_widened_for_the_plane_acts_as_the_shipped_policy():
         np.testing.assert_allclose(new, old, atol=1e-6)
     first = model.policy.actor.features_extractor.convs[0].weight
     assert first.shape[1] == 11 and th.count_nonzero(first[:, :1]) == 0
+
+
+# -- the map heuristic -------------------------------------------------------------------------
+def _heuristic_over(grid_value, blocks=(), height=50.0):
+    """A ``map-heuristic`` at the origin heading +x, 50 m up in calm air, its map all
+    ``grid_value`` but ``blocks`` ((rows: y, cols: x) slices of the grid, value) pairs)."""
+    from alhat_mj.baselines.map_heuristic import MapHeuristicPolicy
+    policy = MapHeuristicPolicy()
+    policy.reset(None)
+    policy.estimate.height = height
+    policy.map.grid.fill(grid_value)
+    for (rows, cols), value in blocks:
+        policy.map.grid[rows, cols] = value
+    return policy
+
+
+def _slice_of(ground, lo, hi):
+    """Grid index slice of map coordinates [lo, hi) [m]."""
+    return slice(int((lo + ground.half_extent) / ground.cell),
+                 int((hi + ground.half_extent) / ground.cell))
+
+
+def test_map_heuristic_flies_on_over_clear_ground_and_turns_off_a_hazard():
+    """Its straight touchdown point lies (h / sink) x airspeed ahead; seen clear there it flies
+    straight; with a hazard there and to the right of the track it turns left, with the ground
+    to the left blocked it turns right."""
+    from alhat_mj.baselines.map_heuristic import MapHeuristicPolicy
+    policy = _heuristic_over(GroundMap.CLEAR)
+    ahead = 50.0 / policy.estimate.sink * policy.estimate.airspeed
+    np.testing.assert_allclose(policy.touchdowns(np.zeros(1))[0], (ahead, 0.0))
+    assert policy.turn() == 0.0
+    g = policy.map
+    hazard_right = [((_slice_of(g, -400, 5), _slice_of(g, 0, 400)), GroundMap.HAZARD)]
+    policy = _heuristic_over(GroundMap.CLEAR, hazard_right)
+    assert policy.turn() > 0                       # left: y > 0 is clear
+    hazard_left = [((_slice_of(g, -5, 400), _slice_of(g, 0, 400)), GroundMap.HAZARD)]
+    policy = _heuristic_over(GroundMap.CLEAR, hazard_left)
+    assert policy.turn() < 0
+    left, right = policy.act(np.ones((4, 64, 64), np.uint8))
+    assert right > 0 and left == 0                 # the right brake turns it right
+    with pytest.raises(ValueError, match="margin must be finite and >= 0, got -1.0"):
+        MapHeuristicPolicy(margin=-1)
+    with pytest.raises(ValueError, match="every must be an integer >= 1, got 0"):
+        MapHeuristicPolicy(every=0)
+
+
+def test_map_heuristic_counts_unseen_ground_as_blocked_and_holds_between_decisions():
+    """Only a patch seen clear behind it: it turns (round to it) rather than glide onto ground
+    no frame showed; nothing seen anywhere: it flies straight.  Between its decisions (every
+    2 control steps) it holds the brakes it chose."""
+    g = GroundMap(_estimate())
+    behind = [((_slice_of(g, -20, 20), _slice_of(g, -55, -20)), GroundMap.CLEAR)]
+    policy = _heuristic_over(GroundMap.UNSEEN, behind, height=20.0)
+    assert abs(policy.turn()) >= np.radians(90)
+    assert _heuristic_over(GroundMap.UNSEEN).turn() == 0.0
+    policy = _heuristic_over(GroundMap.CLEAR)
+    frame = np.ones((4, 64, 64), np.uint8)
+    first = policy.act(frame)
+    before = policy.map.position.copy()
+    np.testing.assert_array_equal(policy.act(frame), first)
+    np.testing.assert_array_equal(policy.map.position, before)   # no decision, no dead reckoning

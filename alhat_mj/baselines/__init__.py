@@ -17,12 +17,17 @@ Policies (module)
 * ``DriftHeuristicPolicy`` ("drift-heuristic"): sees only the frames: estimates the wind from
   the ground's motion between its frames and, in a wind, holds into it on symmetric brakes
   (avoiding as the image heuristic does) instead of circling downwind.
+* ``MapHeuristicPolicy`` ("map-heuristic"): sees only the frames: keeps a map of the ground
+  they have shown, placed by its own dead reckoning registered on its frames
+  (``seen_ground.GroundMap``), and turns its straight-glide touchdown point onto ground seen
+  clear.
 * ``SeenMapVectorFieldPolicy`` ("vector-field-seen") and ``SeenGroundVectorFieldPolicy``
   ("vector-field-seen-ground"): diagnostics, not contenders: the vector-field law knowing only
   what the episode's frames have shown, placed with the true pose.
 
 ``simple`` holds straight and random, ``vector_field`` the vector-field law and its
-diagnostics, ``heuristics`` the image and circle heuristics, ``drift`` the drift heuristic.
+diagnostics, ``heuristics`` the image and circle heuristics, ``drift`` the drift heuristic and
+its wind estimate, ``seen_ground`` the map of seen ground, ``map_heuristic`` the map heuristic.
 
 ``BASELINES`` maps each name to a factory ``f(seed=0)``; ``make_baseline(name, seed)`` builds
 one.
@@ -35,13 +40,14 @@ from collections.abc import Callable
 from .base import Policy, differential_brakes
 from .drift import DriftHeuristicPolicy
 from .heuristics import CircleHeuristicPolicy, ImageHeuristicPolicy
+from .map_heuristic import MapHeuristicPolicy
 from .simple import RandomPolicy, StraightPolicy
 from .vector_field import SeenGroundVectorFieldPolicy, SeenMapVectorFieldPolicy, VectorFieldPolicy
 
 __all__ = ["Policy", "StraightPolicy", "RandomPolicy", "VectorFieldPolicy",
            "SeenMapVectorFieldPolicy", "SeenGroundVectorFieldPolicy", "ImageHeuristicPolicy",
-           "CircleHeuristicPolicy", "DriftHeuristicPolicy", "BASELINES", "make_baseline",
-           "differential_brakes"]
+           "CircleHeuristicPolicy", "DriftHeuristicPolicy", "MapHeuristicPolicy", "BASELINES",
+           "make_baseline", "differential_brakes"]
 
 
 BASELINES: dict[str, Callable[..., Policy]] = {
@@ -53,6 +59,7 @@ BASELINES: dict[str, Callable[..., Policy]] = {
     ImageHeuristicPolicy.name: ImageHeuristicPolicy,
     CircleHeuristicPolicy.name: CircleHeuristicPolicy,
     DriftHeuristicPolicy.name: DriftHeuristicPolicy,
+    MapHeuristicPolicy.name: MapHeuristicPolicy,
 }
 
 

@@ -56,9 +56,9 @@ class TrainConfig:
                       heuristic's own, as the session-15 policy; ``DriftEstimate.STEADY`` =
                       the refined one: longer baseline, frame values, turning air velocity)
     ground_map        the agent also sees its map of the ground its frames have shown: one
-                      plane in front of the wind planes (``seen_ground.GroundMap``: placed by
-                      dead reckoning on its wind estimate and its own commands, registered on
-                      its frames; needs wind_estimate)
+                      plane in front of the wind planes (``baselines.seen_ground.GroundMap``:
+                      placed by dead reckoning on its wind estimate and its own commands,
+                      registered on its frames; needs wind_estimate)
     buffer_size       replay buffer transitions
     batch_size        transitions per gradient step
     learning_rate     Adam step size of actor, critics and temperature

@@ -67,7 +67,8 @@ def observation_layout(config: TrainConfig, space: gym.spaces.Box) -> dict:
     if config.wind_estimate:        # only then: older policies' layouts stay what they were
         layout["wind_estimate"] = "2 planes in front of the frames (view.WindPlanes)"
     if config.ground_map:
-        layout["ground_map"] = "1 plane in front of the wind planes (seen_ground.GroundMap)"
+        layout["ground_map"] = ("1 plane in front of the wind planes "
+                                "(baselines.seen_ground.GroundMap)")
     return layout
 
 

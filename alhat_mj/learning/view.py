@@ -16,7 +16,8 @@ The env gives uint8 frame stacks (n_o, V, U) every 0.1 s control step (eq. 17). 
    by ``record``);
 5. with ``ground_map`` (which needs ``wind_estimate``), also sees, in front of those, its map of
    the ground its frames have shown, placed by dead reckoning on that estimate and its own
-   commands (``seen_ground.GroundMap``: one plane, heading up, twice the camera's reach).
+   commands (``baselines.seen_ground.GroundMap``: one plane, heading up, twice the camera's
+   reach).
 
 ``make_train_env`` wraps the registered env in ``AgentObservation`` (the view as a Gymnasium
 wrapper); ``agent.SACAgent`` drives the same ``AgentView`` step by step inside evaluation; and
@@ -31,21 +32,13 @@ import collections
 import gymnasium as gym
 import numpy as np
 
+from ..baselines.seen_ground import GroundMap
 from ..task import ENV_ID
 from ..task.config import TaskConfig
-from .seen_ground import GroundMap
+from ..task.observation import pool_frames
 
 __all__ = ["pool_frames", "FrameHistory", "WindPlanes", "AgentView", "agent_view",
            "frame_space", "AgentObservation", "make_train_env"]
-
-
-def pool_frames(obs: np.ndarray, factor: int) -> np.ndarray:
-    """(c, h, w) uint8 -> (c, h/f, w/f) uint8 by block means (rounded)."""
-    if factor == 1:
-        return obs
-    c, h, w = obs.shape
-    blocks = obs.reshape(c, h // factor, factor, w // factor, factor).astype(np.float32)
-    return np.rint(blocks.mean(axis=(2, 4))).astype(np.uint8)
 
 
 class FrameHistory:

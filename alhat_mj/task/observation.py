@@ -31,8 +31,8 @@ from .hazards import HazardField
 
 _GEOM = int(mujoco.mjtObj.mjOBJ_GEOM)   # a plain int: comparing arrays with the enum is slow
 
-__all__ = ["ground_points", "ground_footprint", "footprint_reach", "footprint_candidates",
-           "frame_from_mask", "outside_world",
+__all__ = ["pool_frames", "ground_points", "ground_footprint", "footprint_reach",
+           "footprint_candidates", "frame_from_mask", "outside_world",
            "frame_value",
            "AnalyticCamera", "MujocoCamera", "FrameStack", "heading_vector"]
 
@@ -98,6 +98,16 @@ def outside_world(size: tuple[int, int], fovy_deg: float, position, heading,
         return None
     pts = ground_points(size, fovy_deg, position, heading)
     return np.abs(pts).max(axis=-1) > half_extent
+
+
+def pool_frames(obs: np.ndarray, factor: int) -> np.ndarray:
+    """(c, h, w) uint8 -> (c, h/f, w/f) uint8 by block means (rounded): the agent's view of
+    the frames (``learning.view``) and the map heuristic's."""
+    if factor == 1:
+        return obs
+    c, h, w = obs.shape
+    blocks = obs.reshape(c, h // factor, factor, w // factor, factor).astype(np.float32)
+    return np.rint(blocks.mean(axis=(2, 4))).astype(np.uint8)
 
 
 def frame_value(h_bar: float, eta: float) -> int:

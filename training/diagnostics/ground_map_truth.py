@@ -1,5 +1,5 @@
 """Diagnostic (it chooses nothing; it reads the simulator for the truth only): how right the
-seen-ground plane (``alhat_mj.learning.seen_ground.GroundMap``) is on a policy's flights.
+seen-ground plane (``alhat_mj.baselines.seen_ground.GroundMap``) is on a policy's flights.
 
 A policy flies (default: the shipped one); beside it a view with ``ground_map`` (the policy's
 own recipe plus the map) takes the same frames and commands, so its wind estimate is the
@@ -26,9 +26,9 @@ import numpy as np
 from tqdm import tqdm
 
 import alhat_mj
+from alhat_mj.baselines.seen_ground import GroundMap
 from alhat_mj.learning.config import TrainConfig
 from alhat_mj.learning.policies import load_policy
-from alhat_mj.learning.seen_ground import GroundMap
 from alhat_mj.learning.view import agent_view
 from alhat_mj.resources import SHIPPED_NAME, policy_path
 from alhat_mj.results import policy_task

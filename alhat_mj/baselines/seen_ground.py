@@ -40,8 +40,8 @@ import math
 
 import numpy as np
 
-from ..baselines.drift import ImageMotion
 from ..task.observation import focal_length
+from .drift import ImageMotion
 
 __all__ = ["GroundMap"]
 
@@ -101,7 +101,7 @@ class GroundMap:
         return (self.position[0] + ahead * c + right * s,
                 self.position[1] + ahead * s - right * c)
 
-    def _cells(self, x, y):
+    def cells(self, x, y):
         """(row, column, inside the grid) of map points (x, y) [m]."""
         col = np.floor((x + self.half_extent) / self.cell).astype(int)
         row = np.floor((y + self.half_extent) / self.cell).astype(int)
@@ -142,7 +142,7 @@ class GroundMap:
         ahead = (rows / 2.0 - np.arange(rows) - 0.5)[:, None] * step
         right = (np.arange(cols) + 0.5 - cols / 2.0)[None, :] * step
         x, y = self._to_map(ahead, right)
-        row, col, inside = self._cells(x, y)
+        row, col, inside = self.cells(x, y)
         return np.where(inside, self.grid[row, col], self.UNSEEN).astype(np.uint8)
 
     def register(self, frame: np.ndarray) -> None:
@@ -180,12 +180,18 @@ class GroundMap:
         self.position = self.position + shift
         self.bias = self.bias + self.velocity_gain * shift / self.estimate.period
 
-    def plane(self, frame: np.ndarray) -> np.ndarray:
-        """(1, V, U) uint8: the map after writing the decision's latest frame ``frame``."""
+    def take(self, frame: np.ndarray) -> None:
+        """The decision's latest frame (uint8 (V, U)): register the pose on it (with
+        ``registration``), then write it."""
         frame = np.asarray(frame)
         if self.registration:
             self.register(frame)
         self.write(frame)
+
+    def plane(self, frame: np.ndarray) -> np.ndarray:
+        """(1, V, U) uint8: the map after taking the decision's latest frame ``frame``."""
+        frame = np.asarray(frame)
+        self.take(frame)
         return self.view(frame.shape)[None]
 
     def record(self, action) -> None:
