@@ -23,7 +23,7 @@ __all__ = ["run_results", "plot_curve", "archive_curve", "recipe_curves", "train
 
 BASELINE_ORDER = ("straight", "random", "vector-field", "vector-field-seen",
                   "vector-field-seen-ground", "image-heuristic", "circle-heuristic",
-                  "drift-heuristic")
+                  "drift-heuristic", "map-heuristic")
 #: validation curves (``NAME_curve.csv``) and configs (``NAME_config.json``) of the recipes
 #: compared with the shipped one
 CURVES_DIR = Path(__file__).resolve().parent.parent / "training" / "curves"
