@@ -105,6 +105,8 @@ def test_bad_map_arguments_are_refused_by_name():
         GroundMap(_estimate(), gain=-1)
     with pytest.raises(ValueError, match="reach must be finite and > 0, got nan"):
         GroundMap(_estimate(), reach=float("nan"))
+    with pytest.raises(ValueError, match="rotation_steps must be an integer >= 0, got -1"):
+        GroundMap(_estimate(), rotation_steps=-1)
     with pytest.raises(TypeError, match=r"unknown argument\(s\) \['spacing'\]"):
         GroundMap(_estimate(), spacing=1.0)
 

@@ -47,14 +47,19 @@ __all__ = ["GroundMap"]
 
 
 class GroundMap:
-    """The seen-ground plane of an agent with a wind estimate (``TrainConfig.ground_map``).
+    """The map of seen ground: the plane of an agent with a wind estimate
+    (``TrainConfig.ground_map``) and the map the ``map-heuristic`` steers on.
 
-    ``estimate``: the ``baselines.drift.DriftEstimate`` the agent's wind planes read (reset and
-    updated by them; this map only reads it).  ``cell``: grid spacing [m]; ``half_extent``: the
+    ``estimate``: the ``baselines.drift.DriftEstimate`` of the agent's wind planes or of the
+    heuristic (reset and updated by its owner; this map only reads it).  ``cell``: grid spacing [m]; ``half_extent``: the
     grid covers [-E, E]^2 around the release [m] (ground beyond stays ``UNSEEN``); ``reach``:
-    the plane's extent as a multiple of the camera's.  Use: ``reset()`` at an episode's start
-    (after the estimate's), ``plane(frame)`` at each decision once the estimate has taken the
-    frame, ``record(action)`` with the command flown (after the estimate's)."""
+    the plane's extent as a multiple of the camera's; ``registration`` (on by default),
+    ``rotation_steps``, ``rotation_step`` [deg], ``min_seen``, ``min_quality``, ``max_shift``
+    [px], ``gain``, ``velocity_gain``: the registration's (``register``; defaults chosen with
+    ``training/diagnostics/ground_map_truth.py``, EXPERIMENTS session 25).  Use: ``reset()`` at
+    an episode's start (after the estimate's), ``plane(frame)`` (or ``take(frame)`` without the
+    plane) at each decision once the estimate has taken the frame, ``record(action)`` with the
+    command flown (after the estimate's)."""
 
     PLANES = 1
     #: plane values
@@ -76,6 +81,10 @@ class GroundMap:
                 raise ValueError(f"GroundMap {key} must be finite and "
                                  f"{'> 0' if key in self.POSITIVE else '>= 0'}, got {value!r}")
             setattr(self, key, value)
+        if isinstance(rotation_steps, bool) or not isinstance(rotation_steps, (int, np.integer)) \
+                or rotation_steps < 0:
+            raise ValueError(f"GroundMap rotation_steps must be an integer >= 0, got "
+                             f"{rotation_steps!r}")
         self.estimate = estimate
         self.registration, self.rotation_steps = bool(registration), int(rotation_steps)
         self._motion: ImageMotion | None = None
