@@ -51,15 +51,15 @@ class GroundMap:
     (``TrainConfig.ground_map``) and the map the ``map-heuristic`` steers on.
 
     ``estimate``: the ``baselines.drift.DriftEstimate`` of the agent's wind planes or of the
-    heuristic (reset and updated by its owner; this map only reads it).  ``cell``: grid
-    spacing [m]; ``half_extent``: the grid covers [-E, E]^2 around the release [m] (ground beyond stays ``UNSEEN``); ``reach``:
-    the plane's extent as a multiple of the camera's; ``registration`` (on by default),
-    ``rotation_steps``, ``rotation_step`` [deg], ``min_seen``, ``min_quality``, ``max_shift``
-    [px], ``gain``, ``velocity_gain``: the registration's (``register``; defaults chosen with
-    ``training/diagnostics/ground_map_truth.py``, EXPERIMENTS session 25).  Use: ``reset()`` at
-    an episode's start (after the estimate's), ``plane(frame)`` (or ``take(frame)`` without the
-    plane) at each decision once the estimate has taken the frame, ``record(action)`` with the
-    command flown (after the estimate's)."""
+    heuristic (reset and updated by its owner; this map only reads it). ``cell``: grid spacing
+    [m]; ``half_extent``: the grid covers [-E, E]^2 around the release [m] (ground beyond stays
+    ``UNSEEN``); ``reach``: the plane's extent as a multiple of the camera's; ``registration``
+    (on by default), ``rotation_steps``, ``rotation_step`` [deg], ``min_seen``, ``min_quality``,
+    ``max_shift`` [px], ``gain``, ``velocity_gain``: the registration's (``register``; defaults
+    chosen with ``training/diagnostics/ground_map_truth.py``, EXPERIMENTS session 25). Use:
+    ``reset()`` at an episode's start (after the estimate's), ``plane(frame)`` (or
+    ``take(frame)`` without the plane) at each decision once the estimate has taken the frame,
+    ``record(action)`` with the command flown (after the estimate's)."""
 
     PLANES = 1
     #: plane values
