@@ -189,8 +189,10 @@ def test_map_heuristic_flies_on_over_clear_ground_and_turns_off_a_hazard():
     assert right > 0 and left == 0                 # the right brake turns it right
     with pytest.raises(ValueError, match="margin must be finite and >= 0, got -1.0"):
         MapHeuristicPolicy(margin=-1)
-    with pytest.raises(ValueError, match="every must be an integer >= 1, got 0"):
-        MapHeuristicPolicy(every=0)
+    with pytest.raises(ValueError, match="frame_size must be an integer >= 1, got 0"):
+        MapHeuristicPolicy(frame_size=0)
+    with pytest.raises(ValueError, match="frame_size 24 must divide the frames' size 64 x 64"):
+        MapHeuristicPolicy(frame_size=24).act(np.ones((4, 64, 64), np.uint8))
 
 
 def test_map_heuristic_counts_unseen_ground_as_blocked_and_holds_between_decisions():
@@ -208,3 +210,31 @@ def test_map_heuristic_counts_unseen_ground_as_blocked_and_holds_between_decisio
     before = policy.map.position.copy()
     np.testing.assert_array_equal(policy.act(frame), first)
     np.testing.assert_array_equal(policy.map.position, before)   # no decision, no dead reckoning
+
+
+def test_map_heuristic_flies_alike_in_the_env_and_in_a_training_env():
+    """Called every 0.1 s control step with the env's 64 x 64 frames, or once per 0.2 s
+    decision with a training env's pooled 32 x 32 view (its demonstrations), it decides on the
+    same frames at the same moments: the same episode lands at the same point."""
+    import gymnasium as gym
+
+    from alhat_mj.baselines.map_heuristic import MapHeuristicPolicy
+    from alhat_mj.learning.view import make_train_env
+    from alhat_mj.task import ENV_ID
+    env_kwargs = {"observation_backend": "analytic", "fovy": 120.0, "edge_visible": True,
+                  "condition": "breezy"}
+    touchdowns = []
+    for env in (gym.make(ENV_ID, **env_kwargs),
+                make_train_env(TrainConfig(env=env_kwargs, wind_estimate=True,
+                                           ground_map=True, torch_threads=1))):
+        policy = MapHeuristicPolicy()
+        obs, _ = env.reset(seed=30790)
+        policy.reset(env)
+        done = False
+        while not done:
+            obs, _, terminated, truncated, info = env.step(policy.act(obs, env))
+            done = terminated or truncated
+        touchdowns.append(np.asarray(info["touchdown_position"], float))
+        env.close()
+    assert np.all(np.isfinite(touchdowns[0])) and touchdowns[0].shape[-1] >= 2
+    np.testing.assert_allclose(touchdowns[0], touchdowns[1], atol=1e-6)

@@ -25,13 +25,16 @@ __all__ = ["MapHeuristicPolicy"]
 class MapHeuristicPolicy:
     """Reads nothing but its frames and its own commands.
 
-    It decides every ``every`` control steps (holding its brakes in between) on the latest
-    frame average-pooled by ``pool`` — by default what the learnt agent has: a 32 x 32 frame
-    every 0.2 s.  Every decision it gives that frame to its ``DriftEstimate`` (height from eq. 16's
-    hazard values, wind from the ground's motion) and to its ``GroundMap`` (pose registered on
-    the frame, then the frame written into the map; the map's frame: the release, x the heading
-    then, y to its left [m]).  Then, with h the estimated height [m], psi the map heading [rad]
-    and w the wind estimate turned into the map frame [m/s]:
+    It decides every ``decision_period`` [s] (holding its brakes in between) on the latest
+    frame average-pooled to ``frame_size`` pixels a side — by default what the learnt agent
+    has: a 32 x 32 frame every 0.2 s, whether it is called every control step with the
+    env's 64 x 64 frames or once per decision with the agent's pooled ones (a training
+    env's demonstrations).  Every decision it gives that frame to its ``DriftEstimate``
+    (height from eq. 16's hazard values, wind from the ground's motion) and to its
+    ``GroundMap`` (pose registered on the frame, then the frame written into the map; the
+    map's frame: the release, x the heading then, y to its left [m]).  Then, with h the
+    estimated height [m], psi the map heading [rad] and w the wind estimate turned into the
+    map frame [m/s]:
 
     1. the straight-glide touchdown point after a heading change delta [rad] (> 0 left) is
        p(delta) = P + (h / v_s) (V_a (cos(psi + delta), sin(psi + delta)) + w), P the map
@@ -49,20 +52,21 @@ class MapHeuristicPolicy:
 
     Arguments (defaults chosen on tuning episodes of the analytic backend, seeds 30720-30799;
     ``training/EXPERIMENTS.md``, session 25): ``margin``, ``turn_step``, ``hysteresis``,
-    ``low``, ``heading_gain`` [1/rad], ``rate_gain`` [s/rad], ``pool``, ``every``; the
-    estimate's and the map's arguments stay their defaults.
+    ``low``, ``heading_gain`` [1/rad], ``rate_gain`` [s/rad], ``decision_period``,
+    ``frame_size``; the estimate's and the map's arguments stay their defaults.
     """
 
     name = "map-heuristic"
 
     def __init__(self, seed: int = 0, *, margin: float = 8.0, turn_step: float = 10.0,
                  hysteresis: float = 30.0, low: float = 8.0, heading_gain: float = 1.5,
-                 rate_gain: float = 0.5, pool: int = 2, every: int = 2):
+                 rate_gain: float = 0.5, decision_period: float = 0.2, frame_size: int = 32):
         del seed
-        for key, value in (("pool", pool), ("every", every)):
-            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-                raise ValueError(f"{key} must be an integer >= 1, got {value!r}")
-        self.pool, self.every = int(pool), int(every)
+        if (isinstance(frame_size, bool) or not isinstance(frame_size, (int, np.integer))
+                or frame_size < 1):
+            raise ValueError(f"frame_size must be an integer >= 1, got {frame_size!r}")
+        self.frame_size = int(frame_size)
+        self.decision_period = _finite("decision_period", decision_period, positive=True)
         self.margin = _finite("margin", margin)
         self.turn_step = _finite("turn_step", turn_step, positive=True)
         self.hysteresis = math.radians(_finite("hysteresis", hysteresis))
@@ -83,6 +87,7 @@ class MapHeuristicPolicy:
         """Read the camera and task constants of ``env`` and the decision period
         (``Policy.reset``); forget the episode."""
         cfg, period = task_and_period(env, repeat)
+        self.every = max(1, int(round(self.decision_period / period)))
         self.estimate.reset(cfg, period * self.every)
         self.map.reset()
         self._count = 0
@@ -139,7 +144,12 @@ class MapHeuristicPolicy:
         self._count += 1
         if not due:
             return self._action
-        frame = pool_frames(np.asarray(obs)[-1:], self.pool)[0]
+        latest = np.asarray(obs)[-1:]
+        pool = latest.shape[1] // self.frame_size
+        if pool < 1 or latest.shape[1] % self.frame_size or latest.shape[2] % self.frame_size:
+            raise ValueError(f"frame_size {self.frame_size} must divide the frames' size "
+                             f"{latest.shape[1]} x {latest.shape[2]}")
+        frame = pool_frames(latest, pool)[0]
         self.estimate.update(frame)
         self.map.take(frame)
         self.last_turn = self.turn()
