@@ -17,7 +17,7 @@ import numpy as np
 from ..task.observation import pool_frames
 from .base import differential_brakes, task_and_period, wrap_angle
 from .drift import DriftEstimate, _finite
-from .seen_ground import GroundMap
+from .seen_ground import GroundMap, map_vector
 
 __all__ = ["MapHeuristicPolicy"]
 
@@ -101,9 +101,8 @@ class MapHeuristicPolicy:
         est, ground = self.estimate, self.map
         t = max(0.0, float(est.height or 0.0)) / est.sink
         psi = ground.heading
-        c, s = math.cos(psi), math.sin(psi)
         ahead, right = (0.0, 0.0) if est.wind is None else est.wind
-        wind = np.array([ahead * c + right * s, ahead * s - right * c])
+        wind = np.array(map_vector(ahead, right, psi))
         angles = psi + turns
         air = est.airspeed * np.stack([np.cos(angles), np.sin(angles)], axis=1)
         return ground.position[None] + t * (air + wind)

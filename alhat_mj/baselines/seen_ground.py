@@ -43,7 +43,14 @@ import numpy as np
 from ..task.observation import focal_length
 from .drift import ImageMotion
 
-__all__ = ["GroundMap"]
+__all__ = ["GroundMap", "map_vector"]
+
+
+def map_vector(ahead, right, heading: float):
+    """(x, y) in the map's frame of a vector (ahead, right) in the heading frame of the map
+    heading ``heading`` [rad, counter-clockwise from x] (any unit; scalars or arrays)."""
+    c, s = math.cos(heading), math.sin(heading)
+    return ahead * c + right * s, ahead * s - right * c
 
 
 class GroundMap:
@@ -162,7 +169,6 @@ class GroundMap:
         camera displacement it finds, and the dead reckoning's velocity by ``velocity_gain`` x
         that correction per decision period.  Needs a prediction ``min_seen`` seen and
         both masks showing hazard and clear ground."""
-        rows, cols = frame.shape
         predicted = self.view(frame.shape, 1.0)
         seen = predicted != self.UNSEEN
         hazard = frame > 1
@@ -184,8 +190,7 @@ class GroundMap:
             return
         self.heading += self.gain * k * step
         scale = self._pixel_scale(frame.shape)
-        c, s = math.cos(self.heading), math.sin(self.heading)
-        shift = self.gain * scale * np.array([ahead * c + right * s, ahead * s - right * c])
+        shift = self.gain * scale * np.array(map_vector(ahead, right, self.heading))
         self.position = self.position + shift
         self.bias = self.bias + self.velocity_gain * shift / self.estimate.period
 
@@ -212,9 +217,7 @@ class GroundMap:
         ground = est.air(u, float(min(action[0], action[1])))
         if est.wind is not None:
             ground = ground + est.wind
-        mid = self.heading + 0.5 * turn
-        c, s = math.cos(mid), math.sin(mid)
-        ahead, right = ground * est.period
-        self.position = (self.position + (ahead * c + right * s, ahead * s - right * c)
+        ahead, right = ground * est.period          # along the heading at the period's midpoint
+        self.position = (self.position + map_vector(ahead, right, self.heading + 0.5 * turn)
                          + self.bias * est.period)
         self.heading += turn
