@@ -160,3 +160,37 @@ def test_a_full_disk_costs_the_checkpoint_not_the_run(tmp_path, monkeypatch, cap
     assert names == ["step_180", "step_60"]                     # nothing half-written left
     assert (out / "final_model.zip").is_file() and (out / "model_120.zip").is_file()
     assert latest_checkpoint(out, report=lambda line: None)[0].parent.name == "step_180"
+
+
+def test_a_run_killed_after_its_demonstrations_resumes_without_collecting_them_again(
+        tmp_path, monkeypatch):
+    from stable_baselines3 import SAC
+
+    train_module = sys.modules["alhat_mj.learning.train"]     # the module, not the function
+    cfg = TrainConfig(**dict(CONFIG, total_steps=60, demo_policy="image-heuristic",
+                             demo_episodes=1))
+
+    def killed(self, *args, **kwargs):
+        raise KeyboardInterrupt            # stopped before the first checkpoint_every
+
+    monkeypatch.setattr(SAC, "learn", killed)
+    out = tmp_path / "run"
+    with pytest.raises(KeyboardInterrupt):
+        train(cfg, out, progress=False)
+    _, _, state = latest_checkpoint(out)
+    assert state["num_timesteps"] == 0
+    collected = state["demonstrations"]["transitions"]
+    assert collected > 20
+    monkeypatch.undo()
+
+    def not_again(*args, **kwargs):
+        raise AssertionError("demonstrations collected a second time")
+
+    monkeypatch.setattr(train_module, "add_demonstrations", not_again)
+    model = train(cfg, out, resume=True, progress=False)
+    assert model.num_timesteps == 60 and model.replay_buffer.size() == 60
+    assert model.replay_buffer.demos.size() == collected
+    final = json.loads((out / "state.json").read_text())
+    assert final["demonstrations"]["transitions"] == collected
+    assert final["resumed"][0]["at_decisions"] == 0
+    assert sorted(p.name for p in (out / "checkpoints").iterdir()) == ["step_0", "step_60"]

@@ -26,8 +26,8 @@ from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from ..atomic import atomic_write
 from .checkpoints import DISK_FULL, save_checkpoint
 
-__all__ = ["ProgressMonitor", "ValidationMonitor", "CheckpointMonitor", "training_monitors",
-           "write_curve"]
+__all__ = ["ProgressMonitor", "ValidationMonitor", "CheckpointMonitor", "checkpoint_or_warn",
+           "training_monitors", "write_curve"]
 
 
 class ProgressMonitor(BaseCallback):
@@ -143,17 +143,26 @@ class CheckpointMonitor(BaseCallback):
         if not self.due:
             return
         self.due = False
-        try:
-            save_checkpoint(self.model, self.out, self.state)
-        except OSError as exc:
-            if exc.errno not in DISK_FULL:
-                raise
-            n = int(self.model.num_timesteps)
-            self.state.setdefault("checkpoint_failures", []).append(
-                dict(decisions=n, error=str(exc)))
-            self.report(f"warning: the checkpoint at {n} decisions was not written ({exc}); "
-                        f"training goes on, --resume would start from the previous one — "
-                        f"free disk space in {self.out}")
+        checkpoint_or_warn(self.model, self.out, self.state, self.report)
+
+
+def checkpoint_or_warn(model, out: Path, state: dict, report=None) -> bool:
+    """``save_checkpoint``; one that fails for want of disk space is reported through
+    ``report`` (stderr by default) and listed in ``state["checkpoint_failures"]`` instead of
+    stopping the run (any other error is raised).  True if it was written."""
+    report = report or (lambda line: print(line, file=sys.stderr))
+    try:
+        save_checkpoint(model, out, state)
+        return True
+    except OSError as exc:
+        if exc.errno not in DISK_FULL:
+            raise
+        n = int(model.num_timesteps)
+        state.setdefault("checkpoint_failures", []).append(dict(decisions=n, error=str(exc)))
+        report(f"warning: the checkpoint at {n} decisions was not written ({exc}); "
+               f"training goes on, --resume would start from the previous one — "
+               f"free disk space in {out}")
+        return False
 
 
 def training_monitors(config, out: Path, state: dict, progress: bool,

@@ -2,7 +2,8 @@
 the folder ``out``.
 
 ``out`` receives: config.json, tensorboard/, checkpoints/step_N/ (model, replay buffer and
-loop state as one unit, every ``checkpoint_every`` decisions and at the end, with the pointer
+loop state as one unit, every ``checkpoint_every`` decisions, at the end, and at 0 decisions
+once the demonstrations are collected (they take minutes to tens of minutes), with the pointer
 checkpoint.json and a copy of the newest state.json; ``checkpoints``), model_N.zip (the model
 validated at N decisions, one per point of the curve), best_model.zip (best validation
 safe-landing rate, ties broken by mean return), curve.csv (validation curve), final_model.zip.
@@ -38,7 +39,7 @@ from .checkpoints import (
 )
 from .config import TrainConfig
 from .demonstrations import add_demonstrations
-from .monitors import training_monitors, write_curve
+from .monitors import checkpoint_or_warn, training_monitors, write_curve
 from .policies import init_from_policy
 from .replay import BehaviourCloning
 from .view import make_train_vec_env
@@ -94,6 +95,7 @@ def _start(config: TrainConfig, out: Path, env, progress: bool):
                   f"safe landings {d['safe_landing']:.0%}")
             for name, n in (d.get("by_policy") or {}).items():
                 print(f"  {name}: {n['episodes']} episodes, {n['safe']} landed safely")
+        checkpoint_or_warn(model, out, state)   # step_0: a kill from here on keeps them
     return model, state
 
 
