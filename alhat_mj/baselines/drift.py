@@ -19,7 +19,8 @@ from ..task.observation import focal_length
 from .base import task_and_period
 from .heuristics import ImageHeuristicPolicy, height_ratio
 
-__all__ = ["heading_frame", "ImageMotion", "DriftEstimate", "DriftHeuristicPolicy"]
+__all__ = ["heading_frame", "ImageMotion", "DriftEstimate", "DriftHeuristicPolicy",
+           "finite_parameter"]
 
 
 def heading_frame(vector, heading) -> np.ndarray:
@@ -30,7 +31,7 @@ def heading_frame(vector, heading) -> np.ndarray:
     return np.array([vector[0] * hx + vector[1] * hy, vector[0] * hy - vector[1] * hx])
 
 
-def _finite(key: str, value, positive: bool = False) -> float:
+def finite_parameter(key: str, value, positive: bool = False) -> float:
     """``value`` as a float, finite and >= 0 (> 0 with ``positive``), else a ValueError naming
     ``key``."""
     value = float(value)
@@ -204,7 +205,8 @@ class DriftEstimate:
         if unknown:
             raise TypeError(f"DriftEstimate: unknown argument(s) {unknown}")
         for key, default in {**self.POSITIVE, **self.NON_NEGATIVE}.items():
-            setattr(self, key, _finite(key, params.get(key, default), key in self.POSITIVE))
+            setattr(self, key,
+                    finite_parameter(key, params.get(key, default), key in self.POSITIVE))
         for key, default in self.SWITCHES.items():
             value = params.get(key, default)
             if not isinstance(value, (bool, np.bool_)):
@@ -382,7 +384,7 @@ class DriftHeuristicPolicy(ImageHeuristicPolicy):
         steering = dict(hover_wind=hover_wind, hover_band=hover_band, hover_brake=hover_brake,
                         vane_gain=vane_gain, vane_max=vane_max)
         for key, value in steering.items():
-            setattr(self, key, _finite(key, value))
+            setattr(self, key, finite_parameter(key, value))
         if self.hover_brake > 1.0 or self.vane_max > 1.0:
             raise ValueError(f"hover_brake and vane_max must lie in [0, 1], got "
                              f"{self.hover_brake!r} and {self.vane_max!r}")

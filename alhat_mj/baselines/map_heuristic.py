@@ -16,7 +16,7 @@ import numpy as np
 
 from ..task.observation import pool_frames
 from .base import differential_brakes, task_and_period, wrap_angle
-from .drift import DriftEstimate, _finite
+from .drift import DriftEstimate, finite_parameter
 from .seen_ground import GroundMap, map_vector
 
 __all__ = ["MapHeuristicPolicy"]
@@ -66,13 +66,13 @@ class MapHeuristicPolicy:
                 or frame_size < 1):
             raise ValueError(f"frame_size must be an integer >= 1, got {frame_size!r}")
         self.frame_size = int(frame_size)
-        self.decision_period = _finite("decision_period", decision_period, positive=True)
-        self.margin = _finite("margin", margin)
-        self.turn_step = _finite("turn_step", turn_step, positive=True)
-        self.hysteresis = math.radians(_finite("hysteresis", hysteresis))
-        self.low = _finite("low", low)
-        self.heading_gain = _finite("heading_gain", heading_gain)
-        self.rate_gain = _finite("rate_gain", rate_gain)
+        self.decision_period = finite_parameter("decision_period", decision_period, positive=True)
+        self.margin = finite_parameter("margin", margin)
+        self.turn_step = finite_parameter("turn_step", turn_step, positive=True)
+        self.hysteresis = math.radians(finite_parameter("hysteresis", hysteresis))
+        self.low = finite_parameter("low", low)
+        self.heading_gain = finite_parameter("heading_gain", heading_gain)
+        self.rate_gain = finite_parameter("rate_gain", rate_gain)
         turns = np.radians(np.arange(self.turn_step, 180.0 + 1e-9, self.turn_step))
         self._turns = np.concatenate([[0.0], turns, -turns])
         self.estimate = DriftEstimate()
