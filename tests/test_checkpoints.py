@@ -194,3 +194,53 @@ def test_a_run_killed_after_its_demonstrations_resumes_without_collecting_them_a
     assert final["demonstrations"]["transitions"] == collected
     assert final["resumed"][0]["at_decisions"] == 0
     assert sorted(p.name for p in (out / "checkpoints").iterdir()) == ["step_0", "step_60"]
+
+
+def test_a_run_stopped_during_its_demonstrations_takes_them_up_where_they_stopped(
+        tmp_path, monkeypatch):
+    from alhat_mj.learning.demonstrations import collect_demonstrations, parts_summary
+
+    demonstrations = sys.modules["alhat_mj.learning.demonstrations"]
+    monkeypatch.setattr(demonstrations, "PART_EPISODES", 4)
+    cfg = TrainConfig(**dict(CONFIG, total_steps=60, demo_policy="image-heuristic",
+                             demo_episodes=12))
+    save = demonstrations._save_part
+
+    def save_then_stop(parts, index, *args):
+        save(parts, index, *args)
+        if index == 1:
+            raise KeyboardInterrupt         # stopped after 8 of the 12 episodes
+
+    monkeypatch.setattr(demonstrations, "_save_part", save_then_stop)
+    out = tmp_path / "run"
+    with pytest.raises(KeyboardInterrupt):
+        train(cfg, out, progress=False)
+    assert parts_summary(out / "demonstrations")[0] == 8
+    with pytest.raises(ValueError, match=r"stopped during its demonstrations \(8 episodes"):
+        train(cfg, out, progress=False)                  # not started afresh over them
+    monkeypatch.setattr(demonstrations, "_save_part", save)
+    seeds, make = [], demonstrations.make_train_env
+
+    def recording(config):
+        env = make(config)
+        reset = env.reset
+
+        def reset_recorded(*, seed=None, **kwargs):
+            seeds.append(seed)
+            return reset(seed=seed, **kwargs)
+        env.reset = reset_recorded
+        return env
+
+    monkeypatch.setattr(demonstrations, "make_train_env", recording)
+    model = train(cfg, out, resume=True, progress=False)
+    assert seeds == [cfg.demo_seed + i for i in range(8, 12)]     # only the 4 not flown
+    state = json.loads((out / "state.json").read_text())
+    assert state["demonstrations"]["episodes"] == 12 and state["demonstrations"]["taken_up"] == 8
+    assert state["resumed"][0]["demonstration_episodes"] == 8
+    assert model.num_timesteps == 60 and not (out / "demonstrations").exists()
+    # exactly the transitions of a collection that ran through
+    through, _, _ = collect_demonstrations(cfg, model, progress=False)
+    demos, n = model.replay_buffer.demos, through.size()
+    assert demos.size() == n > 0
+    for field in ("observations", "next_observations", "actions", "rewards", "dones"):
+        assert np.array_equal(getattr(demos, field)[:n], getattr(through, field)[:n]), field

@@ -3,7 +3,9 @@ the folder ``out``.
 
 ``out`` receives: config.json, tensorboard/, checkpoints/step_N/ (model, replay buffer and
 loop state as one unit, every ``checkpoint_every`` decisions, at the end, and at 0 decisions
-once the demonstrations are collected (they take minutes to tens of minutes), with the pointer
+once the demonstrations are collected (they take minutes to tens of minutes; while they are,
+demonstrations/part_N.npz hold them 25 episodes at a time, and a run stopped then takes them
+up where they stopped on ``--resume``, ``demonstrations``), with the pointer
 checkpoint.json and a copy of the newest state.json; ``checkpoints``), model_N.zip (the model
 validated at N decisions, one per point of the curve), best_model.zip (best validation
 safe-landing rate, ties broken by mean return), curve.csv (validation curve), final_model.zip.
@@ -38,7 +40,7 @@ from .checkpoints import (
     save_checkpoint,
 )
 from .config import TrainConfig
-from .demonstrations import add_demonstrations
+from .demonstrations import add_demonstrations, parts_summary
 from .monitors import checkpoint_or_warn, training_monitors, write_curve
 from .policies import init_from_policy
 from .replay import BehaviourCloning
@@ -48,6 +50,8 @@ __all__ = ["train", "provenance", "RESUME_MAY_CHANGE"]
 
 #: the config fields a resumed run may change: its length (--steps) and where it computes
 RESUME_MAY_CHANGE = ("total_steps", "device")
+#: the folder of a run's demonstrations while they are collected (``demonstrations``)
+DEMONSTRATIONS = "demonstrations"
 
 
 def provenance() -> dict:
@@ -73,12 +77,24 @@ def provenance() -> dict:
                 torch=th.__version__, python=platform.python_version())
 
 
-def _start(config: TrainConfig, out: Path, env, progress: bool):
-    """A new run in ``out``: config.json, the model, its demonstrations; (model, state)."""
+def _start(config: TrainConfig, out: Path, env, progress: bool, taking_up: bool = False):
+    """A new run in ``out``: config.json, the model, its demonstrations; (model, state).
+    ``taking_up``: the run in ``out`` stopped during its demonstrations (``--resume``): the
+    same start, the episodes saved in ``out/demonstrations/`` not flown again."""
     if (out / "checkpoint.zip").exists() or (out / CHECKPOINTS).exists():
         raise ValueError(f"{out} already holds a run; use --resume or another --out")
+    flown, _ = parts_summary(out / DEMONSTRATIONS)
+    if flown and not taking_up:
+        raise ValueError(f"{out} holds a run stopped during its demonstrations ({flown} "
+                         f"episodes flown); use --resume or another --out")
     out.mkdir(parents=True, exist_ok=True)
     state = dict(provenance=provenance(), task=_task(config))
+    if taking_up:                   # the run's own record, and this start's
+        earlier = json.loads((out / "state.json").read_text())
+        state = dict(earlier, resumed=[*earlier.get("resumed", []), dict(
+            at_decisions=0, demonstration_episodes=flown, provenance=state["provenance"])])
+    else:                           # what the run is, for a --resume during demonstrations
+        atomic_write_text(out / "state.json", json.dumps(state, indent=1, default=str))
     (out / "config.json").write_text(json.dumps(config.to_dict(), indent=1))
     model = build_model(config, env, tensorboard_log=str(out / "tensorboard"))
     if config.init_policy:
@@ -86,16 +102,18 @@ def _start(config: TrainConfig, out: Path, env, progress: bool):
         if progress:
             print(f"initial weights: {init['folder']} (sha256 {init['sha256'][:12]}...)")
     if config.demo_policy:
-        t0 = time.time()
-        state["demonstrations"] = d = add_demonstrations(config, model, progress)
-        d["wall_s"] = time.time() - t0           # not in the run's wall_s (the learning's)
+        state["demonstrations"] = d = add_demonstrations(config, model, progress,
+                                                         parts=out / DEMONSTRATIONS)
         if progress:
             print(f"demonstrations: {d['episodes']} episodes of {d['policy']} "
                   f"({d['kept']} kept), {d['transitions']} transitions, "
-                  f"safe landings {d['safe_landing']:.0%}")
+                  f"safe landings {d['safe_landing']:.0%}"
+                  + (f"; {d['taken_up']} of the episodes flown before the run stopped"
+                     if d.get("taken_up") else ""))
             for name, n in (d.get("by_policy") or {}).items():
                 print(f"  {name}: {n['episodes']} episodes, {n['safe']} landed safely")
-        checkpoint_or_warn(model, out, state)   # step_0: a kill from here on keeps them
+        if checkpoint_or_warn(model, out, state):   # step_0: holds them from here on
+            shutil.rmtree(out / DEMONSTRATIONS, ignore_errors=True)
     return model, state
 
 
@@ -128,12 +146,12 @@ def check_task(state: dict, config: TrainConfig, out: Path) -> None:
                          + "; start a new run")
 
 
-def _resume(config: TrainConfig, out: Path, env):
-    """The run in ``out`` from its newest complete checkpoint (only ``total_steps`` may differ
-    from the run's config); (model, state)."""
+def _same_run(config: TrainConfig, out: Path, state: dict) -> tuple[dict, dict]:
+    """Refuse to resume the run in ``out`` with ``config`` if any field but
+    ``RESUME_MAY_CHANGE`` differs from its config.json, or its task (``state``'s) from today's;
+    (its config, ``config``) as dicts."""
     if not (out / "config.json").is_file():
         raise ValueError(f"--resume: no run in {out} (config.json is missing)")
-    model_file, buffer_file, state = latest_checkpoint(out)
     saved = TrainConfig.from_dict(json.loads((out / "config.json").read_text()),
                                   source=f"--resume: {out}/config.json").to_dict()
     wanted = config.to_dict()
@@ -142,6 +160,21 @@ def _resume(config: TrainConfig, out: Path, env):
         raise ValueError(f"--resume: the run in {out} was started with other values of "
                          f"{changed}; only {', '.join(RESUME_MAY_CHANGE)} may change on resume")
     check_task(state, config, out)
+    return saved, wanted
+
+
+def _stopped_in_demonstrations(out: Path) -> bool:
+    """Whether the run in ``out`` stopped during its demonstrations (saved parts of them, no
+    checkpoint yet)."""
+    return (not (out / CHECKPOINTS).exists() and not (out / "checkpoint.zip").exists()
+            and parts_summary(out / DEMONSTRATIONS)[0] > 0)
+
+
+def _resume(config: TrainConfig, out: Path, env):
+    """The run in ``out`` from its newest complete checkpoint (only ``total_steps`` may differ
+    from the run's config); (model, state)."""
+    model_file, buffer_file, state = latest_checkpoint(out)
+    saved, wanted = _same_run(config, out, state)
     done = int(state.get("num_timesteps", 0))
     if config.total_steps < done:
         raise ValueError(f"--resume: total_steps {config.total_steps} is below the {done} "
@@ -204,8 +237,12 @@ def _train(config: TrainConfig, out: Path, resume: bool, progress: bool, on_vali
     else:
         env.seed(config.seed)
         env.reset()
-    model, state = (_resume(config, out, env) if resume else
-                    _start(config, out, env, progress))
+    if resume and _stopped_in_demonstrations(out):
+        _same_run(config, out, json.loads((out / "state.json").read_text()))
+        model, state = _start(config, out, env, progress, taking_up=True)
+    else:
+        model, state = (_resume(config, out, env) if resume else
+                        _start(config, out, env, progress))
     if config.bc_weight > 0:                 # a hook on the optimizer: not saved, so set each time
         BehaviourCloning(model, config.bc_weight)
     remaining = config.total_steps - model.num_timesteps
