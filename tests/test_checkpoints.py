@@ -244,3 +244,27 @@ def test_a_run_stopped_during_its_demonstrations_takes_them_up_where_they_stoppe
     assert demos.size() == n > 0
     for field in ("observations", "next_observations", "actions", "rewards", "dones"):
         assert np.array_equal(getattr(demos, field)[:n], getattr(through, field)[:n]), field
+
+
+def test_resume_of_a_run_stopped_before_it_saved_anything_starts_it(tmp_path, monkeypatch,
+                                                                      capsys):
+    demonstrations = sys.modules["alhat_mj.learning.demonstrations"]
+    cfg = TrainConfig(**dict(CONFIG, total_steps=60, demo_policy="image-heuristic",
+                             demo_episodes=2))
+
+    def stop(*args):
+        raise KeyboardInterrupt              # in the first demonstration part, nothing saved
+
+    monkeypatch.setattr(demonstrations, "_save_part", stop)
+    out = tmp_path / "run"
+    with pytest.raises(KeyboardInterrupt):
+        train(cfg, out, progress=False)
+    monkeypatch.undo()
+    with pytest.raises(ValueError, match="only total_steps, device may change"):
+        train(cfg.replace(seed=1), out, resume=True, progress=False)
+    model = train(cfg, out, resume=True, progress=True)
+    assert "stopped before it saved anything; it starts from its beginning" in \
+        capsys.readouterr().out
+    assert model.num_timesteps == 60
+    state = json.loads((out / "state.json").read_text())
+    assert state["demonstrations"]["episodes"] == 2 and "taken_up" not in state["demonstrations"]

@@ -79,8 +79,8 @@ def provenance() -> dict:
 
 def _start(config: TrainConfig, out: Path, env, progress: bool, taking_up: bool = False):
     """A new run in ``out``: config.json, the model, its demonstrations; (model, state).
-    ``taking_up``: the run in ``out`` stopped during its demonstrations (``--resume``): the
-    same start, the episodes saved in ``out/demonstrations/`` not flown again."""
+    ``taking_up``: the run in ``out`` stopped before its first checkpoint (``--resume``): the
+    same start, the demonstration episodes saved in ``out/demonstrations/`` not flown again."""
     if (out / "checkpoint.zip").exists() or (out / CHECKPOINTS).exists():
         raise ValueError(f"{out} already holds a run; use --resume or another --out")
     flown, _ = parts_summary(out / DEMONSTRATIONS)
@@ -163,11 +163,11 @@ def _same_run(config: TrainConfig, out: Path, state: dict) -> tuple[dict, dict]:
     return saved, wanted
 
 
-def _stopped_in_demonstrations(out: Path) -> bool:
-    """Whether the run in ``out`` stopped during its demonstrations (saved parts of them, no
-    checkpoint yet)."""
+def _before_first_checkpoint(out: Path) -> bool:
+    """Whether the run in ``out`` stopped before its first checkpoint (during its
+    demonstrations, or before them): its state.json written at its start, no checkpoint."""
     return (not (out / CHECKPOINTS).exists() and not (out / "checkpoint.zip").exists()
-            and parts_summary(out / DEMONSTRATIONS)[0] > 0)
+            and (out / "state.json").is_file())
 
 
 def _resume(config: TrainConfig, out: Path, env):
@@ -237,8 +237,11 @@ def _train(config: TrainConfig, out: Path, resume: bool, progress: bool, on_vali
     else:
         env.seed(config.seed)
         env.reset()
-    if resume and _stopped_in_demonstrations(out):
+    if resume and _before_first_checkpoint(out):
         _same_run(config, out, json.loads((out / "state.json").read_text()))
+        if not parts_summary(out / DEMONSTRATIONS)[0] and progress:
+            print(f"--resume: the run in {out} stopped before it saved anything; it starts "
+                  f"from its beginning")
         model, state = _start(config, out, env, progress, taking_up=True)
     else:
         model, state = (_resume(config, out, env) if resume else
