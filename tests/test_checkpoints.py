@@ -268,3 +268,16 @@ def test_resume_of_a_run_stopped_before_it_saved_anything_starts_it(tmp_path, mo
     assert model.num_timesteps == 60
     state = json.loads((out / "state.json").read_text())
     assert state["demonstrations"]["episodes"] == 2 and "taken_up" not in state["demonstrations"]
+
+
+def test_saved_demonstration_parts_must_run_without_a_gap(tmp_path):
+    from alhat_mj.learning.demonstrations import saved_parts
+
+    for name in ("part_0000.npz", "part_0002.npz", ".part_0001.123.tmp.npz"):
+        (tmp_path / name).write_bytes(b"")
+    with pytest.raises(ValueError, match=r"not part_0000 \.\.\. part_0001 .*part_0002"):
+        saved_parts(tmp_path)
+    assert not (tmp_path / ".part_0001.123.tmp.npz").exists()   # a half write, removed
+    (tmp_path / "part_0002.npz").rename(tmp_path / "part_0001.npz")
+    assert [p.name for p in saved_parts(tmp_path)] == ["part_0000.npz", "part_0001.npz"]
+    assert saved_parts(tmp_path / "none") == [] and saved_parts(None) == []

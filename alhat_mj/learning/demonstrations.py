@@ -81,7 +81,12 @@ def saved_parts(parts: Path | None) -> list[Path]:
         return []
     for stale in Path(parts).glob(".*"):
         stale.unlink(missing_ok=True)
-    return sorted(Path(parts).glob("part_*.npz"))
+    files = sorted(Path(parts).glob("part_*.npz"))
+    if [p.name for p in files] != [f"part_{i:04d}.npz" for i in range(len(files))]:
+        raise ValueError(f"{parts}: the saved demonstration parts are not part_0000 ... "
+                         f"part_{len(files) - 1:04d} ({[p.name for p in files]}); delete the "
+                         f"folder to fly the demonstrations again")
+    return files
 
 
 def _block(episode_rows) -> dict:
@@ -91,6 +96,8 @@ def _block(episode_rows) -> dict:
 
 
 def _save_part(parts: Path, index: int, rows, outcomes, pilots, wall_s: float) -> None:
+    """Part ``index`` of a collection: its kept transitions ``rows``, its episodes' outcomes
+    and teachers, its wall time [s], written atomically into the folder ``parts``."""
     parts.mkdir(parents=True, exist_ok=True)
     block = _block(rows)
 

@@ -146,12 +146,17 @@ def check_task(state: dict, config: TrainConfig, out: Path) -> None:
                          + "; start a new run")
 
 
+def _has_config(out: Path) -> None:
+    """Refuse a ``--resume`` of ``out`` that holds no run (no config.json)."""
+    if not (out / "config.json").is_file():
+        raise ValueError(f"--resume: no run in {out} (config.json is missing)")
+
+
 def _same_run(config: TrainConfig, out: Path, state: dict) -> tuple[dict, dict]:
     """Refuse to resume the run in ``out`` with ``config`` if any field but
     ``RESUME_MAY_CHANGE`` differs from its config.json, or its task (``state``'s) from today's;
     (its config, ``config``) as dicts."""
-    if not (out / "config.json").is_file():
-        raise ValueError(f"--resume: no run in {out} (config.json is missing)")
+    _has_config(out)
     saved = TrainConfig.from_dict(json.loads((out / "config.json").read_text()),
                                   source=f"--resume: {out}/config.json").to_dict()
     wanted = config.to_dict()
@@ -173,6 +178,7 @@ def _before_first_checkpoint(out: Path) -> bool:
 def _resume(config: TrainConfig, out: Path, env):
     """The run in ``out`` from its newest complete checkpoint (only ``total_steps`` may differ
     from the run's config); (model, state)."""
+    _has_config(out)
     model_file, buffer_file, state = latest_checkpoint(out)
     saved, wanted = _same_run(config, out, state)
     done = int(state.get("num_timesteps", 0))
