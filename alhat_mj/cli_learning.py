@@ -1,5 +1,6 @@
-"""The learning commands of ``alhat``: ``train`` (one run, checkpoints, ``--resume``) and
-``sweep`` (a recipe over seeds and field values as Ray Tune trials, ``alhat_mj.sweep``)."""
+"""The learning commands of ``alhat``: ``train`` (one run, checkpoints, ``--resume``),
+``sweep`` (a recipe over seeds and field values as Ray Tune trials, ``alhat_mj.sweep``) and
+``rule`` (a candidate against a policy by a selection rule written before, ``alhat_mj.rules``)."""
 
 from __future__ import annotations
 
@@ -7,7 +8,7 @@ from pathlib import Path
 
 from .task.seeds import COMPARISON
 
-__all__ = ["add_learning_commands", "cmd_train", "cmd_sweep"]
+__all__ = ["add_learning_commands", "cmd_train", "cmd_sweep", "cmd_rule"]
 
 
 def _recipe(name: str | None):
@@ -52,6 +53,33 @@ def cmd_sweep(args) -> int:
     print(format_summary(summary))
     print(f"written to {Path(args.out) / 'summary.md'} (and summary.json, curves.png)")
     return 1 if summary["missing"] else 0
+
+
+def cmd_rule(args) -> int:
+    from .rules import apply_rule, load_rule
+
+    if args.workers < 1:
+        raise ValueError(f"--workers must be >= 1, got {args.workers}")
+    rule = load_rule(args.rule)
+    out = Path(args.out) if args.out else Path("runs") / "rules" / Path(args.rule).stem
+    record = apply_rule(rule, args.candidate, out, workers=args.workers,
+                        progress=not args.no_progress)
+    print(f"written to {out / 'verdict.json'} (and each flight's evaluation JSON)")
+    return 0 if record["passes"] else 1
+
+
+def _add_rule(sub) -> None:
+    ru = sub.add_parser("rule", help="fly a candidate and the policy to beat on a selection "
+                        "rule's seeds and decide by it (exact McNemar, pooled wind; calm kept)")
+    ru.add_argument("rule", help="the rule's TOML file (alhat_mj.rules: against, alpha, "
+                    "calm_slack, task, wind and calm blocks of condition, seed, episodes)")
+    ru.add_argument("--candidate", required=True, help="the candidate policy (a run's model, "
+                    "a policy folder, a baseline name)")
+    ru.add_argument("--out", default=None, help="folder of the flights and verdict.json "
+                    "(default runs/rules/RULE_NAME); flights found there are reused")
+    ru.add_argument("--workers", type=int, default=1, help="evaluation workers (default 1)")
+    ru.add_argument("--no-progress", action="store_true", help="no progress bars")
+    ru.set_defaults(func=cmd_rule)
 
 
 def _add_train(sub) -> None:
@@ -106,6 +134,7 @@ def _add_sweep(sub) -> None:
 
 
 def add_learning_commands(sub) -> None:
-    """train, sweep."""
+    """train, sweep, rule."""
     _add_train(sub)
     _add_sweep(sub)
+    _add_rule(sub)
