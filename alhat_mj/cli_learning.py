@@ -56,12 +56,19 @@ def cmd_sweep(args) -> int:
 
 
 def cmd_rule(args) -> int:
-    from .rules import apply_rule, load_rule
+    from .rules import apply_rule, fly_against, load_rule
 
     if args.workers < 1:
         raise ValueError(f"--workers must be >= 1, got {args.workers}")
+    if (args.candidate is None) != args.against_only:
+        raise ValueError("rule: give --candidate, or --against-only to fly only the policy "
+                         "to beat")
     rule = load_rule(args.rule)
     out = Path(args.out) if args.out else Path("runs") / "rules" / Path(args.rule).stem
+    if args.against_only:
+        fly_against(rule, out, workers=args.workers, progress=not args.no_progress)
+        print(f"{rule.against} flown on every block of {args.rule}; its flights in {out}")
+        return 0
     record = apply_rule(rule, args.candidate, out, workers=args.workers,
                         progress=not args.no_progress)
     print(f"written to {out / 'verdict.json'} (and each flight's evaluation JSON)")
@@ -73,8 +80,10 @@ def _add_rule(sub) -> None:
                         "rule's seeds and decide by it (exact McNemar, pooled wind; calm kept)")
     ru.add_argument("rule", help="the rule's TOML file (alhat_mj.rules: against, alpha, "
                     "calm_slack, task, wind and calm blocks of condition, seed, episodes)")
-    ru.add_argument("--candidate", required=True, help="the candidate policy (a run's model, "
+    ru.add_argument("--candidate", default=None, help="the candidate policy (a run's model, "
                     "a policy folder, a baseline name)")
+    ru.add_argument("--against-only", action="store_true", help="fly only the policy to beat "
+                    "(e.g. while the candidate trains); a later run with --candidate reuses it")
     ru.add_argument("--out", default=None, help="folder of the flights and verdict.json "
                     "(default runs/rules/RULE_NAME); flights found there are reused")
     ru.add_argument("--workers", type=int, default=1, help="evaluation workers (default 1)")

@@ -36,7 +36,7 @@ from pathlib import Path
 from .atomic import atomic_write_text
 from .evaluation import EvaluationResult, comparison_text, paired_comparison, pooled_comparison
 
-__all__ = ["Rule", "Block", "load_rule", "verdict", "apply_rule"]
+__all__ = ["Rule", "Block", "load_rule", "verdict", "apply_rule", "fly_against"]
 
 _KEYS = {"against", "alpha", "calm_slack", "task", "wind", "calm"}
 
@@ -147,6 +147,15 @@ def _flight(policy: str, block: Block, rule: Rule, out: Path, role: str, workers
     manifest[path.name] = what
     atomic_write_text(manifest_file, json.dumps(manifest, indent=1))
     return result
+
+
+def fly_against(rule: Rule, out: str | Path, workers: int = 1, progress: bool = True) -> None:
+    """Only ``rule.against``'s flights (kept in ``out`` for ``apply_rule``): the side that does
+    not wait for the candidate, flown while it trains."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    for block in (*rule.wind, *rule.calm):
+        _flight(rule.against, block, rule, out, "against", workers, progress)
 
 
 def apply_rule(rule: Rule, candidate: str, out: str | Path, workers: int = 1,

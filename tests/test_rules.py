@@ -118,3 +118,22 @@ def test_alhat_rule_exits_by_the_verdict_and_reports_a_bad_file(tmp_path, capsys
     assert main(["rule", str(_rule(tmp_path, "alpha = 2\n" + RULE.replace("alpha = 0.05", ""))),
                  "--candidate", "straight"]) == 2
     assert "alpha must be in (0, 1), got 2" in capsys.readouterr().err
+
+
+def test_the_policy_to_beat_can_be_flown_first_and_is_then_reused(tmp_path, monkeypatch):
+    path, out = _rule(tmp_path), tmp_path / "o"
+    assert main(["rule", str(path), "--against-only", "--out", str(out), "--no-progress"]) == 0
+    assert sorted(p.name for p in out.iterdir()) == ["against_calm_7.json",
+                                                     "against_windy_7.json", "flights.json"]
+    import alhat_mj.parallel
+    flown = []
+    real = alhat_mj.parallel.evaluate_named
+
+    def recording(name, *args, **kwargs):
+        flown.append(name)
+        return real(name, *args, **kwargs)
+
+    monkeypatch.setattr(alhat_mj.parallel, "evaluate_named", recording)
+    main(["rule", str(path), "--candidate", "vector-field", "--out", str(out), "--no-progress"])
+    assert flown == ["vector-field", "vector-field"]          # the candidate's blocks only
+    assert main(["rule", str(path), "--out", str(out)]) == 2    # neither side named
