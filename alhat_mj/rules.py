@@ -28,7 +28,6 @@ fresh ``--out`` for a new candidate.
 from __future__ import annotations
 
 import json
-import math
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -188,11 +187,5 @@ def apply_rule(rule: Rule, candidate: str, out: str | Path, workers: int = 1,
            f"{rule.source}")
     record = dict(v, rule=rule.source, candidate=candidate, against=rule.against,
                   blocks={k: pairs[k] for k in pairs})
-    atomic_write_text(out / "verdict.json", json.dumps(record, indent=1, default=_plain))
+    atomic_write_text(out / "verdict.json", json.dumps(record, indent=1))
     return record
-
-
-def _plain(value):
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return str(value)

@@ -12,6 +12,7 @@ looks at.  Conventions: ``alhat_mj.baselines.base``.
 from __future__ import annotations
 
 import math
+import numbers
 
 import numpy as np
 
@@ -20,7 +21,7 @@ from .base import task_and_period
 from .heuristics import ImageHeuristicPolicy, height_ratio
 
 __all__ = ["heading_frame", "ImageMotion", "DriftEstimate", "DriftHeuristicPolicy",
-           "finite_parameter"]
+           "finite_parameter", "integer_parameter"]
 
 
 def heading_frame(vector, heading) -> np.ndarray:
@@ -39,6 +40,14 @@ def finite_parameter(key: str, value, positive: bool = False) -> float:
         raise ValueError(f"{key} must be finite and {'> 0' if positive else '>= 0'}, "
                          f"got {value!r}")
     return value
+
+
+def integer_parameter(key: str, value, minimum: int = 0) -> int:
+    """``value`` as an int, an integer (not a bool) >= ``minimum``, else a ValueError naming
+    ``key``."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < minimum:
+        raise ValueError(f"{key} must be an integer >= {minimum}, got {value!r}")
+    return int(value)
 
 
 class ImageMotion:
@@ -212,10 +221,8 @@ class DriftEstimate:
             if not isinstance(value, (bool, np.bool_)):
                 raise ValueError(f"{key} must be true or false, got {value!r}")
             setattr(self, key, bool(value))
-        value = params.get("rotation_steps", self.COUNTS["rotation_steps"])
-        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:
-            raise ValueError(f"rotation_steps must be an integer >= 0, got {value!r}")
-        self.rotation_steps = int(value)
+        self.rotation_steps = integer_parameter(
+            "rotation_steps", params.get("rotation_steps", self.COUNTS["rotation_steps"]))
         self.reset(None, 0.1)
 
     def reset(self, cfg, period: float) -> None:

@@ -16,7 +16,7 @@ import numpy as np
 
 from ..task.observation import pool_frames
 from .base import differential_brakes, task_and_period, wrap_angle
-from .drift import DriftEstimate, finite_parameter
+from .drift import DriftEstimate, finite_parameter, integer_parameter
 from .seen_ground import GroundMap, map_vector
 
 __all__ = ["MapHeuristicPolicy"]
@@ -62,10 +62,7 @@ class MapHeuristicPolicy:
                  hysteresis: float = 30.0, low: float = 8.0, heading_gain: float = 1.5,
                  rate_gain: float = 0.5, decision_period: float = 0.2, frame_size: int = 32):
         del seed
-        if (isinstance(frame_size, bool) or not isinstance(frame_size, (int, np.integer))
-                or frame_size < 1):
-            raise ValueError(f"frame_size must be an integer >= 1, got {frame_size!r}")
-        self.frame_size = int(frame_size)
+        self.frame_size = integer_parameter("frame_size", frame_size, 1)
         self.decision_period = finite_parameter("decision_period", decision_period, positive=True)
         self.margin = finite_parameter("margin", margin)
         self.turn_step = finite_parameter("turn_step", turn_step, positive=True)

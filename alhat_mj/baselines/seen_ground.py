@@ -41,7 +41,7 @@ import math
 import numpy as np
 
 from ..task.observation import focal_length
-from .drift import ImageMotion
+from .drift import ImageMotion, finite_parameter, integer_parameter
 
 __all__ = ["GroundMap", "map_vector"]
 
@@ -83,17 +83,11 @@ class GroundMap:
         if unknown:
             raise TypeError(f"GroundMap: unknown argument(s) {unknown}")
         for key, default in {**self.POSITIVE, **self.NON_NEGATIVE}.items():
-            value = float(params.get(key, default))
-            if not math.isfinite(value) or value < 0 or (key in self.POSITIVE and value == 0):
-                raise ValueError(f"GroundMap {key} must be finite and "
-                                 f"{'> 0' if key in self.POSITIVE else '>= 0'}, got {value!r}")
-            setattr(self, key, value)
-        if isinstance(rotation_steps, bool) or not isinstance(rotation_steps, (int, np.integer)) \
-                or rotation_steps < 0:
-            raise ValueError(f"GroundMap rotation_steps must be an integer >= 0, got "
-                             f"{rotation_steps!r}")
+            setattr(self, key, finite_parameter(f"GroundMap {key}", params.get(key, default),
+                                                key in self.POSITIVE))
+        self.rotation_steps = integer_parameter("GroundMap rotation_steps", rotation_steps)
         self.estimate = estimate
-        self.registration, self.rotation_steps = bool(registration), int(rotation_steps)
+        self.registration = bool(registration)
         self._motion: ImageMotion | None = None
         n = int(math.ceil(2.0 * self.half_extent / self.cell))
         self.grid = np.zeros((n, n), np.uint8)       # [row: y, column: x], UNSEEN

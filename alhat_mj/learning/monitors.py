@@ -131,7 +131,7 @@ class CheckpointMonitor(BaseCallback):
     def __init__(self, every: int, out: Path, state: dict, report=None):
         super().__init__()
         self.every, self.out, self.state = every, Path(out), state
-        self.report = report or (lambda line: print(line, file=sys.stderr))
+        self.report = report                    # None: stderr (``checkpoint_or_warn``)
         self.due = False
 
     def _on_step(self) -> bool:

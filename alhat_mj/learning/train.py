@@ -87,6 +87,9 @@ def _start(config: TrainConfig, out: Path, env, progress: bool, taking_up: bool 
     if flown and not taking_up:
         raise ValueError(f"{out} holds a run stopped during its demonstrations ({flown} "
                          f"episodes flown); use --resume or another --out")
+    if taking_up and not flown and progress:
+        print(f"--resume: the run in {out} stopped before it saved anything; it starts from "
+              f"its beginning")
     out.mkdir(parents=True, exist_ok=True)
     state = dict(provenance=provenance(), task=_task(config))
     if taking_up:                   # the run's own record, and this start's
@@ -245,9 +248,6 @@ def _train(config: TrainConfig, out: Path, resume: bool, progress: bool, on_vali
         env.reset()
     if resume and _before_first_checkpoint(out):
         _same_run(config, out, json.loads((out / "state.json").read_text()))
-        if not parts_summary(out / DEMONSTRATIONS)[0] and progress:
-            print(f"--resume: the run in {out} stopped before it saved anything; it starts "
-                  f"from its beginning")
         model, state = _start(config, out, env, progress, taking_up=True)
     else:
         model, state = (_resume(config, out, env) if resume else
