@@ -132,7 +132,7 @@ def build_model(config, env: gym.Env, tensorboard_log: str | None = None):
     vector env of ``config.n_envs`` envs, ``view.make_train_env``)."""
     from stable_baselines3 import SAC
     th.set_num_threads(config.torch_threads)
-    return SAC(
+    model = SAC(
         policy_class(config), env,
         learning_rate=config.learning_rate, buffer_size=config.buffer_size,
         learning_starts=config.learning_starts, batch_size=config.batch_size, tau=config.tau,
@@ -141,6 +141,9 @@ def build_model(config, env: gym.Env, tensorboard_log: str | None = None):
         replay_buffer_class=ShiftAugmentedReplayBuffer, replay_buffer_kwargs=buffer_kwargs(config),
         policy_kwargs=policy_kwargs(config), tensorboard_log=tensorboard_log, seed=config.seed,
         device=resolve_device(config.device), verbose=0)
+    if config.geometry_weight > 0:           # labels for the auxiliary loss (learning.auxiliary)
+        model.replay_buffer.keep_geometry()
+    return model
 
 
 def load_model(path: str | Path, config, env: gym.Env | None = None, device: str | None = None):

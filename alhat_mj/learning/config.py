@@ -104,6 +104,13 @@ class TrainConfig:
                       often, e.g. the image heuristic in wind
     bc_weight         weight of the behaviour-cloning term on the demonstration rows (0 = none;
                       0.4 is TD3+BC's alpha = 2.5)
+    geometry_weight   weight of the auxiliary loss on the actor's encoder: a head on its
+                      features regresses the simulator's touchdown geometry (hazard clearance
+                      and world-edge distance of the touchdown point after turns of 0, +-45,
+                      +-90 and 180 deg, wind drift included; the wind in the heading frame;
+                      the height), on the batch's own rows, with the behaviour-cloning term's
+                      mean|Q| normalisation (``learning.auxiliary``; 0 = none).  Training only:
+                      the policy still sees frames only
     init_policy       start from a saved policy's weights (actor, critics and target critics of a
                       policy folder in the safetensors format, e.g. ``policies/sac_default``,
                       or a committed policy's name, e.g. "sac_calm"; "shipped" = the shipped
@@ -150,6 +157,7 @@ class TrainConfig:
     demo_fraction: float = 0.5
     demo_safe_only: bool = False
     bc_weight: float = 0.4
+    geometry_weight: float = 0.0
     init_policy: str = ""
 
     def __post_init__(self):
@@ -313,6 +321,7 @@ _FIELD_CHECKS: dict[str, Callable] = {
     "gamma": _real(lambda v: 0 < v <= 1, "in (0, 1]"),
     "demo_fraction": _real(lambda v: 0 <= v < 1, "in [0, 1)"),
     "bc_weight": _real(lambda v: v >= 0, "a number >= 0"),
+    "geometry_weight": _real(lambda v: v >= 0, "a number >= 0"),
     "history": _history,
     "channels": _integers(3),
     "net_arch": _integers(None),

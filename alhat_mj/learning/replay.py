@@ -6,6 +6,8 @@
 * Demonstrations kept in their own buffer that is never overwritten; every sampled batch takes
   the fraction ``demo_fraction`` from it (symmetric sampling as in RLPD, Ball et al. 2023; the
   demonstration buffer of SACfD / DDPGfD, Vecerik et al. 2017).
+* Optionally, the ``auxiliary.touchdown_geometry`` labels of every stored observation, taken
+  from the step's info (``keep_geometry``), for the auxiliary loss of ``auxiliary.GeometryLoss``.
 * The behaviour-cloning term (``BehaviourCloning``): the actor loss of every update gains
   ``bc_weight * mean|Q| * mean((mu(s) - a)^2)`` over the batch's demonstration rows, mu the
   actor's deterministic action and a the teacher's (both in the [-1, 1] box), mean|Q| the
@@ -16,6 +18,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import torch as th
 from stable_baselines3.common.buffers import NStepReplayBuffer
 
@@ -28,11 +31,44 @@ class ShiftAugmentedReplayBuffer(NStepReplayBuffer):
     stable-baselines3's n-step returns; optionally a fraction of every batch from a separate
     demonstration buffer (``attach_demonstrations``)."""
 
+    #: class defaults, so that buffers pickled before these existed load: the labels kept
+    #: (``keep_geometry``), the last batch's, and the auxiliary head (``auxiliary.GeometryLoss``)
+    geometry: np.ndarray | None = None
+    _sampled = None
+    geometry_head = geometry_optimizer = None
+
     def __init__(self, *args, shift: int = 2, **kwargs):
         super().__init__(*args, **kwargs)
         self.shift = shift
         self.demos: NStepReplayBuffer | None = None
         self.demo_fraction = 0.0
+
+    def keep_geometry(self) -> None:
+        """Keep the ``auxiliary.touchdown_geometry`` labels of every observation stored from now
+        on (``info[auxiliary.GEOMETRY_KEY]`` of its step: ``auxiliary.GeometryLabels``), and
+        put those of each batch's own rows in ``last_geometry``."""
+        from .auxiliary import N_LABELS
+        if self.geometry is None:
+            self.geometry = np.zeros((self.buffer_size, self.n_envs, N_LABELS), np.float32)
+
+    def add(self, obs, next_obs, action, reward, done, infos) -> None:
+        if self.geometry is not None:
+            from .auxiliary import GEOMETRY_KEY
+            try:
+                self.geometry[self.pos] = [info[GEOMETRY_KEY] for info in infos]
+            except KeyError:
+                raise ValueError(f"the replay buffer keeps touchdown-geometry labels, but a "
+                                 f"step's info has no {GEOMETRY_KEY!r} (the training env "
+                                 f"needs the auxiliary.GeometryLabels wrapper)") from None
+        super().add(obs, next_obs, action, reward, done, infos)
+
+    def _get_samples(self, batch_inds, env=None):
+        if self.geometry is not None:      # the env indices NStepReplayBuffer will draw
+            state = np.random.get_state()
+            env_indices = np.random.randint(0, self.n_envs, size=batch_inds.shape)
+            np.random.set_state(state)
+            self._sampled = self.geometry[batch_inds, env_indices]
+        return super()._get_samples(batch_inds, env)
 
     def attach_demonstrations(self, demos: NStepReplayBuffer, fraction: float) -> None:
         """Draw ``fraction`` of every batch from ``demos`` (kept apart: never overwritten)."""
@@ -70,11 +106,18 @@ class ShiftAugmentedReplayBuffer(NStepReplayBuffer):
         #: the demonstration rows of the last batch (observations, actions), for BehaviourCloning
         self.last_demo = ((batch.observations[-n_demo:], batch.actions[-n_demo:]) if n_demo
                           else None)
+        #: the own rows of the last batch (observations, actions, geometry labels), for
+        #: auxiliary.GeometryLoss
+        n_own = batch_size - n_demo
+        self.last_geometry = None if self.geometry is None or n_own == 0 else (
+            batch.observations[:n_own], batch.actions[:n_own], self.to_torch(self._sampled))
         return batch
 
     def __getstate__(self):
         state = dict(self.__dict__)
-        state.pop("last_demo", None)          # a batch, not part of the buffer
+        state.pop("last_demo", None)          # batches, not part of the buffer
+        state.pop("last_geometry", None)
+        state["_sampled"] = None
         return state
 
 

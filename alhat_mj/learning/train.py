@@ -31,6 +31,7 @@ import torch as th
 
 from ..atomic import atomic_write, atomic_write_text
 from .agent import build_model, load_model
+from .auxiliary import GeometryLoss
 from .checkpoints import (
     CHECKPOINTS,
     RunLock,
@@ -254,6 +255,8 @@ def _train(config: TrainConfig, out: Path, resume: bool, progress: bool, on_vali
                         _start(config, out, env, progress))
     if config.bc_weight > 0:                 # a hook on the optimizer: not saved, so set each time
         BehaviourCloning(model, config.bc_weight)
+    if config.geometry_weight > 0:           # its head is kept in the replay buffer
+        GeometryLoss(model, config.geometry_weight, config.learning_rate)
     remaining = config.total_steps - model.num_timesteps
     if remaining > 0:
         t0 = time.time()

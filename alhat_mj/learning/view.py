@@ -255,9 +255,10 @@ def make_train_vec_env(config):
     for ``n_envs`` 1 (SB3 wraps it in a ``DummyVecEnv``), else a stable-baselines3
     ``SubprocVecEnv`` of ``n_envs`` of them, one process each (forkserver; each process
     renders with its own EGL context and computes with one torch thread).  SAC seeds env i
-    with ``config.seed + i``."""
+    with ``config.seed + i``.  With ``geometry_weight > 0`` each env puts the
+    ``auxiliary.touchdown_geometry`` labels in its infos."""
     if config.n_envs == 1:
-        return make_train_env(config)
+        return _stepped(config)
     from functools import partial
 
     from stable_baselines3.common.monitor import Monitor
@@ -269,4 +270,14 @@ def make_train_vec_env(config):
 def _monitored(config, monitor):
     import torch as th
     th.set_num_threads(1)
-    return monitor(make_train_env(config))
+    return monitor(_stepped(config))
+
+
+def _stepped(config) -> gym.Env:
+    """``make_train_env``, with the touchdown-geometry labels in its infos where the recipe's
+    auxiliary loss needs them (``geometry_weight > 0``: ``auxiliary.GeometryLabels``)."""
+    env = make_train_env(config)
+    if config.geometry_weight > 0:
+        from .auxiliary import GeometryLabels
+        env = GeometryLabels(env)
+    return env
