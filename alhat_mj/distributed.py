@@ -23,6 +23,7 @@ from __future__ import annotations
 import os
 import socket
 
+from .checks import integer_parameter
 from .evaluation import EvaluationResult
 
 __all__ = ["available", "connect", "evaluate_ray", "address_from_env", "MISSING",
@@ -103,8 +104,7 @@ def evaluate_ray(name, episodes: int, seed: int, env_kwargs: dict | None = None,
 
     from . import __version__
     from .parallel import chunks, gathered, progress_bar
-    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
-        raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
+    workers = integer_parameter("workers", workers, 1)
     connect(address, cpus=workers)
     env_kwargs = dict(env_kwargs or {})
     task = ray.remote(_chunk_task).options(num_cpus=1, max_retries=retries,

@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from .atomic import atomic_write_text
+from .checks import integer_parameter
 from .task import ENV_ID, OUTCOMES
 
 __all__ = ["wilson_interval", "mcnemar_exact", "paired_comparison", "pooled_comparison",
@@ -64,8 +65,7 @@ def mcnemar_exact(b: int, c: int) -> float:
     from scipy.stats import binomtest
 
     for name, v in (("b", b), ("c", c)):
-        if isinstance(v, bool) or not isinstance(v, numbers.Integral) or v < 0:
-            raise ValueError(f"mcnemar_exact: {name} must be an integer >= 0, got {v!r}")
+        integer_parameter(f"mcnemar_exact: {name}", v, 0)
     if b + c == 0:
         return 1.0
     return float(binomtest(int(b), int(b + c), 0.5).pvalue)
@@ -250,9 +250,7 @@ def _jsonable(value):
 
 
 def _check_int(name: str, value, minimum: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < minimum:
-        raise ValueError(f"evaluate: {name} must be an integer >= {minimum}, got {value!r}")
-    return int(value)
+    return integer_parameter(f"evaluate: {name}", value, minimum)
 
 
 def evaluate(policy, episodes: int = 20, seed: int = 0, env=None, env_kwargs: dict | None = None,

@@ -21,6 +21,7 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
 from functools import partial
 
+from .checks import integer_parameter
 from .evaluation import EpisodeRecord, EvaluationResult
 
 __all__ = ["evaluate_parallel", "evaluate_named", "map_chunks", "chunks", "progress_bar",
@@ -71,8 +72,7 @@ def map_chunks(run, episodes: int, seed: int, workers: int, bar: str | None = No
     name on a progress bar over the episodes (``progress_bar``), None for none.  A worker that dies
     fails the whole run with a ``RuntimeError`` (``what`` names the run) saying how many
     episodes were not run: never a partial result."""
-    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
-        raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
+    workers = integer_parameter("workers", workers, 1)
     parts = chunks(episodes, seed, workers)
     context = multiprocessing.get_context("forkserver")
     context.set_forkserver_preload(["alhat_mj", "alhat_mj.evaluation"])

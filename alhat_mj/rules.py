@@ -33,6 +33,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from .atomic import atomic_write_text
+from .checks import integer_parameter
 from .evaluation import EvaluationResult, comparison_text, paired_comparison, pooled_comparison
 
 __all__ = ["Rule", "Block", "load_rule", "verdict", "apply_rule", "fly_against"]
@@ -70,9 +71,7 @@ def _block(entry, where: str) -> Block:
         raise ValueError(f"{where} must be a table with condition, seed and episodes, got "
                          f"{entry!r}")
     for key, least in (("seed", 0), ("episodes", 1)):
-        value = entry[key]
-        if isinstance(value, bool) or not isinstance(value, int) or value < least:
-            raise ValueError(f"{where} {key} must be an integer >= {least}, got {value!r}")
+        integer_parameter(f"{where} {key}", entry[key], least)
     from .task.config import CONDITIONS
     if entry["condition"] not in CONDITIONS:
         raise ValueError(f"{where} condition must be one of {sorted(CONDITIONS)}, got "
@@ -104,8 +103,7 @@ def load_rule(path: str | Path) -> Rule:
     if isinstance(alpha, bool) or not isinstance(alpha, (int, float)) or not 0 < alpha < 1:
         raise ValueError(f"rule {path}: alpha must be in (0, 1), got {alpha!r}")
     slack = data.get("calm_slack", 4)
-    if isinstance(slack, bool) or not isinstance(slack, int) or slack < 0:
-        raise ValueError(f"rule {path}: calm_slack must be an integer >= 0, got {slack!r}")
+    integer_parameter(f"rule {path}: calm_slack", slack, 0)
     against, task = data.get("against", "shipped"), data.get("task", {})
     if not isinstance(against, str) or not against:
         raise ValueError(f"rule {path}: against must be a policy name or folder, got {against!r}")

@@ -11,8 +11,8 @@ import pytest
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "alhat_mj"
 #: layer of each subpackage; a module may import only its own layer and those below
-LAYERS = {"resources": -1, "atomic": -1, "physics": 0, "task": 1, "baselines": 2, "evaluation": 2.5,
-          "learning": 3}
+LAYERS = {"resources": -1, "atomic": -1, "checks": -1, "physics": 0, "task": 1, "baselines": 2,
+          "evaluation": 2.5, "learning": 3}
 #: evaluation (any policy on seeded episodes) serves the learning's validation and the tools
 TOOLS = 4  # other top-level modules: cli, results, rendering, bench, validation
 

@@ -12,16 +12,15 @@ looks at.  Conventions: ``alhat_mj.baselines.base``.
 from __future__ import annotations
 
 import math
-import numbers
 
 import numpy as np
 
+from ..checks import finite_parameter, integer_parameter
 from ..task.observation import focal_length
 from .base import task_and_period
 from .heuristics import ImageHeuristicPolicy, height_ratio
 
-__all__ = ["heading_frame", "ImageMotion", "DriftEstimate", "DriftHeuristicPolicy",
-           "finite_parameter", "integer_parameter"]
+__all__ = ["heading_frame", "ImageMotion", "DriftEstimate", "DriftHeuristicPolicy"]
 
 
 def heading_frame(vector, heading) -> np.ndarray:
@@ -30,24 +29,6 @@ def heading_frame(vector, heading) -> np.ndarray:
     ``Physics.heading()``)."""
     hx, hy = heading
     return np.array([vector[0] * hx + vector[1] * hy, vector[0] * hy - vector[1] * hx])
-
-
-def finite_parameter(key: str, value, positive: bool = False) -> float:
-    """``value`` as a float, finite and >= 0 (> 0 with ``positive``), else a ValueError naming
-    ``key``."""
-    value = float(value)
-    if not math.isfinite(value) or value < 0 or (positive and value == 0):
-        raise ValueError(f"{key} must be finite and {'> 0' if positive else '>= 0'}, "
-                         f"got {value!r}")
-    return value
-
-
-def integer_parameter(key: str, value, minimum: int = 0) -> int:
-    """``value`` as an int, an integer (not a bool) >= ``minimum``, else a ValueError naming
-    ``key``."""
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < minimum:
-        raise ValueError(f"{key} must be an integer >= {minimum}, got {value!r}")
-    return int(value)
 
 
 class ImageMotion:

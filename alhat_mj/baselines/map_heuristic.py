@@ -14,9 +14,10 @@ import math
 
 import numpy as np
 
+from ..checks import finite_parameter, integer_parameter
 from ..task.observation import pool_frames
 from .base import differential_brakes, task_and_period, wrap_angle
-from .drift import DriftEstimate, finite_parameter, integer_parameter
+from .drift import DriftEstimate
 from .seen_ground import GroundMap, map_vector
 
 __all__ = ["MapHeuristicPolicy"]

@@ -40,8 +40,9 @@ import math
 
 import numpy as np
 
+from ..checks import finite_parameter, integer_parameter
 from ..task.observation import focal_length
-from .drift import ImageMotion, finite_parameter, integer_parameter
+from .drift import ImageMotion
 
 __all__ = ["GroundMap", "map_vector"]
 

@@ -33,6 +33,7 @@ from pathlib import Path
 import numpy as np
 import torch as th
 
+from ..checks import integer_parameter
 from .agent import SACAgent
 
 __all__ = ["GUIDED_FILE", "CriticGuidedAgent", "load_guided", "is_guided", "guided_policy"]
@@ -47,9 +48,7 @@ class CriticGuidedAgent(SACAgent):
 
     def __init__(self, agent: SACAgent, samples: int, seed: int = 0, name: str = "guided"):
         for field, value in (("samples", samples), ("seed", seed)):
-            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:
-                raise ValueError(f"critic-guided policy: {field} must be an integer >= 0, got "
-                                 f"{value!r}")
+            integer_parameter(f"critic-guided policy: {field}", value, 0)
         if not isinstance(agent, SACAgent) or not hasattr(agent.model, "critic"):
             raise ValueError(f"critic-guided policy: policy must be a trained SAC policy with "
                              f"its critics, got {getattr(agent, 'name', agent)!r}")

@@ -40,6 +40,8 @@ from dataclasses import dataclass, field, fields
 
 import numpy as np
 
+from ..checks import integer_parameter
+
 __all__ = ["WindField", "SHEARS", "TURBULENCE_W20", "dryden_scales", "stationary_covariance"]
 
 SHEARS = ("none", "power", "log")
@@ -118,10 +120,8 @@ class WindField:
         for name in ("turbulence_w20", "start_height", "sink_rate", "gust_start",
                      "gust_duration"):
             _check(name, getattr(self, name), lambda v: v >= 0, ">= 0")
-        if (isinstance(self.turbulence_seed, bool) or not isinstance(self.turbulence_seed, int)
-                or self.turbulence_seed < 0):
-            raise ValueError(f"wind parameter turbulence_seed must be an integer >= 0, got "
-                             f"{self.turbulence_seed!r}")
+        object.__setattr__(self, "turbulence_seed", integer_parameter(
+            "wind parameter turbulence_seed", self.turbulence_seed, 0))
         if any(self.gust_amplitude) and self.gust_duration <= 0:
             raise ValueError(f"wind parameter gust_duration must be > 0 with a gust amplitude "
                              f"{self.gust_amplitude}, got {self.gust_duration!r}")
