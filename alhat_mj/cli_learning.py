@@ -85,7 +85,8 @@ def _add_rule(sub) -> None:
     ru.add_argument("--against-only", action="store_true", help="fly only the policy to beat "
                     "(e.g. while the candidate trains); a later run with --candidate reuses it")
     ru.add_argument("--out", default=None, help="folder of the flights and verdict.json "
-                    "(default runs/rules/RULE_NAME); flights found there are reused")
+                    "(default runs/rules/RULE_NAME); flights found there are reused while "
+                    "the policy's files are unchanged")
     ru.add_argument("--workers", type=int, default=1, help="evaluation workers (default 1)")
     ru.add_argument("--no-progress", action="store_true", help="no progress bars")
     ru.set_defaults(func=cmd_rule)

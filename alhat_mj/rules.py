@@ -21,13 +21,16 @@ evaluate`` run (camera backend unless ``task`` says otherwise) kept as
 ``OUT/{candidate,against}_{condition}_{seed}.json`` and reused when the command is run again
 with the same policy argument and task (``OUT/flights.json`` records who flew what), so an
 interrupted rule loses at most the flight it was in; ``OUT/verdict.json`` holds the figures
-and the verdict.  A policy file changed under the same name is not noticed: give the rule a
-fresh ``--out`` for a new candidate.
+and the verdict.  The manifest also records each saved policy's fingerprint
+(``policy_fingerprint``: the SHA-256 of the files in its folder), so a policy retrained or
+replaced under the same path is flown again, not taken from the old flight.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
+import sys
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -36,9 +39,15 @@ from .atomic import atomic_write_text
 from .checks import integer_parameter
 from .evaluation import EvaluationResult, comparison_text, paired_comparison, pooled_comparison
 
-__all__ = ["Rule", "Block", "load_rule", "verdict", "apply_rule", "fly_against"]
+__all__ = ["Rule", "Block", "load_rule", "verdict", "apply_rule", "fly_against",
+           "policy_fingerprint"]
 
 _KEYS = {"against", "alpha", "calm_slack", "task", "wind", "calm"}
+#: the files of a policy folder that define the policy (``policy_fingerprint``): a shipped
+#: policy's weights and metadata (not its result tables, which are rewritten), else every
+#: model and JSON file but a training run's state, which changes while it trains
+_SHIPPED_FILES = ("policy.safetensors", "metadata.json")
+_POLICY_SUFFIXES, _RUN_STATE = (".zip", ".json"), ("state.json", "checkpoint.json")
 
 
 @dataclass(frozen=True)
@@ -126,17 +135,63 @@ def verdict(wind: list[dict], calm: list[dict], alpha: float, calm_slack: int) -
                 passes=bool(gain and calm_ok), alpha=alpha, calm_slack=calm_slack)
 
 
+def policy_fingerprint(policy: str) -> str | None:
+    """SHA-256 over the files that hold ``policy`` (as ``alhat evaluate --policy`` takes it):
+    a file's bytes; a shipped policy's folder: the name and bytes of its policy.safetensors and
+    metadata.json; another folder (a run, a composite policy): of every .zip and .json file
+    directly in it but a run's state.json and checkpoint.json.  None for a baseline's name or
+    a path that does not exist (its flight reports that).  A composite policy's members in
+    other folders are not part of it."""
+    from .baselines import BASELINES
+    from .resources import policy_path
+    if policy in BASELINES:
+        return None
+    path = policy_path(policy)
+    if path.is_file():
+        files = [path]
+    elif (path / _SHIPPED_FILES[0]).is_file():
+        files = [path / name for name in _SHIPPED_FILES if (path / name).is_file()]
+    elif path.is_dir():
+        files = sorted(f for f in path.iterdir() if f.is_file()
+                       and f.suffix in _POLICY_SUFFIXES and f.name not in _RUN_STATE)
+    else:
+        return None
+    digest = hashlib.sha256()
+    for f in files:
+        with open(f, "rb") as handle:
+            digest.update(f"{f.name}\0{hashlib.file_digest(handle, 'sha256').hexdigest()}\0"
+                          .encode())
+    return digest.hexdigest()
+
+
+def _kept(path: Path, entry, what: dict) -> bool:
+    """Whether the flight in ``path``, recorded as ``entry`` in the manifest, is ``what``: the
+    same policy argument, episodes, task and fingerprint (an entry written before fingerprints
+    were recorded matches on the rest, with a notice)."""
+    if not path.is_file() or not isinstance(entry, dict):
+        return False
+    if "sha256" not in entry:
+        if {k: v for k, v in what.items() if k != "sha256"} != entry:
+            return False
+        if what["sha256"] is not None:
+            print(f"{path.name}: flown before policy fingerprints were recorded; taken as "
+                  f"{what['policy']} without checking its files", file=sys.stderr)
+        return True
+    return entry == what
+
+
 def _flight(policy: str, block: Block, rule: Rule, out: Path, role: str, workers: int,
             progress: bool) -> EvaluationResult:
     """The evaluation of ``policy`` on ``block``: from ``out`` if its manifest
-    (``flights.json``) says this policy flew these episodes with this task there, else flown
-    and recorded."""
+    (``flights.json``) says this policy (the same files) flew these episodes with this task
+    there, else flown and recorded."""
     from .parallel import evaluate_named
     path, manifest_file = out / f"{role}_{block.name()}.json", out / "flights.json"
     env = dict(rule.task, condition=block.condition)
-    what = dict(policy=policy, seed=block.seed, episodes=block.episodes, task=env)
+    what = json.loads(json.dumps(dict(policy=policy, seed=block.seed, episodes=block.episodes,
+                                      task=env, sha256=policy_fingerprint(policy))))
     manifest = json.loads(manifest_file.read_text()) if manifest_file.is_file() else {}
-    if path.is_file() and manifest.get(path.name) == json.loads(json.dumps(what)):
+    if _kept(path, manifest.get(path.name), what):
         return EvaluationResult.from_dict(json.loads(path.read_text()))
     result = evaluate_named(None if policy == "shipped" else policy, block.episodes, block.seed,
                             env, workers=workers, progress=progress)

@@ -137,3 +137,62 @@ def test_the_policy_to_beat_can_be_flown_first_and_is_then_reused(tmp_path, monk
     main(["rule", str(path), "--candidate", "vector-field", "--out", str(out), "--no-progress"])
     assert flown == ["vector-field", "vector-field"]          # the candidate's blocks only
     assert main(["rule", str(path), "--out", str(out)]) == 2    # neither side named
+
+
+def test_a_policy_s_fingerprint_follows_its_files_not_its_tables_or_run_state(tmp_path):
+    from alhat_mj.rules import policy_fingerprint
+
+    shipped = tmp_path / "shipped"
+    shipped.mkdir()
+    (shipped / "policy.safetensors").write_bytes(b"weights")
+    (shipped / "metadata.json").write_text("{}")
+    (shipped / "results.json").write_text("[1]")
+    first = policy_fingerprint(str(shipped))
+    (shipped / "results.json").write_text("[2]")            # a table regenerated: same policy
+    assert policy_fingerprint(str(shipped)) == first
+    (shipped / "policy.safetensors").write_bytes(b"retrained")
+    assert policy_fingerprint(str(shipped)) != first
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "best_model.zip").write_bytes(b"m")
+    (run / "state.json").write_text("{}")
+    before = policy_fingerprint(str(run))
+    (run / "state.json").write_text('{"num_timesteps": 6}')  # the run goes on: same model
+    assert policy_fingerprint(str(run)) == before
+    (run / "model_6000.zip").write_bytes(b"n")               # a new model in the run
+    assert policy_fingerprint(str(run)) != before
+    assert policy_fingerprint(str(run / "best_model.zip")) != policy_fingerprint(
+        str(run / "model_6000.zip"))
+    assert policy_fingerprint("straight") is None and policy_fingerprint(str(tmp_path / "x")) is None
+
+
+def test_a_policy_changed_under_the_same_name_is_flown_again(tmp_path, monkeypatch, capsys):
+    import alhat_mj.parallel
+    import alhat_mj.rules
+
+    rule, out = load_rule(_rule(tmp_path)), tmp_path / "o"
+    files = {"now": "a"}
+    monkeypatch.setattr(alhat_mj.rules, "policy_fingerprint",
+                        lambda policy: files["now"] if policy == "vector-field" else None)
+    apply_rule(rule, "vector-field", out, progress=False, report=lambda line: None)
+    flown, real = [], alhat_mj.parallel.evaluate_named
+
+    def recording(name, *args, **kwargs):
+        flown.append(name)
+        return real(name, *args, **kwargs)
+
+    monkeypatch.setattr(alhat_mj.parallel, "evaluate_named", recording)
+    apply_rule(rule, "vector-field", out, progress=False, report=lambda line: None)
+    assert flown == []                                       # the same files: kept
+    files["now"] = "b"                                        # retrained in place
+    apply_rule(rule, "vector-field", out, progress=False, report=lambda line: None)
+    assert flown == ["vector-field", "vector-field"]          # both its blocks, again
+    manifest = json.loads((out / "flights.json").read_text())
+    assert manifest["candidate_windy_7.json"]["sha256"] == "b"
+    # a manifest written before fingerprints were recorded: taken as it is, with a notice
+    for entry in manifest.values():
+        entry.pop("sha256")
+    (out / "flights.json").write_text(json.dumps(manifest))
+    flown.clear()
+    apply_rule(rule, "vector-field", out, progress=False, report=lambda line: None)
+    assert flown == [] and "before policy fingerprints were recorded" in capsys.readouterr().err

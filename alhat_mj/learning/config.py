@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from ..checks import integer_parameter
 from ..task import seeds
 
 __all__ = ["TrainConfig", "REMOVED_FIELDS"]
@@ -213,9 +214,7 @@ def _fail(name, value, why):
 
 def _integer(minimum: int) -> Callable:
     def check(name, value):
-        if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < minimum:
-            _fail(name, value, f"an integer >= {minimum}")
-        return int(value)
+        return integer_parameter(f"training parameter {name}", value, minimum)
     return check
 
 
