@@ -127,7 +127,8 @@ class GeometryLoss:
     pre-hook on its optimizer (as ``replay.BehaviourCloning``: SB3's SAC update runs
     unchanged); the hook also steps the head's own Adam optimiser.  Head and optimiser live in
     the replay buffer (``buffer.geometry_head``, ``buffer.geometry_optimizer``): made here the
-    first time, taken up from a resumed buffer after."""
+    first time, taken up from a resumed buffer after.  The head's mean squared error goes to
+    the run's TensorBoard log as ``train/geometry_error``."""
 
     def __init__(self, model, weight: float, learning_rate: float):
         self.model, self.weight = model, float(weight)
@@ -159,3 +160,4 @@ class GeometryLoss:
         loss.backward()
         self.optimizer.step()
         self.last_loss, self.last_error = float(loss.detach()), float(error.detach())
+        self.model.logger.record_mean("train/geometry_error", self.last_error)

@@ -13,7 +13,8 @@ auxiliary loss that made the encoder compute the geometry shows as a higher R^2 
 policy it started from::
 
     python training/diagnostics/geometry_probe.py --policies shipped \\
-        runs/windy_geometry/model_12000.zip --condition windy --seed 37100 --episodes 40
+        runs/windy_geometry/model_6000.zip --condition windy --seed 37100 --episodes 40 \\
+        --below 60 30
 
 Measured in training/EXPERIMENTS.md (session 27).
 """
@@ -90,25 +91,42 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=37100, help="first episode's seed")
     parser.add_argument("--episodes", type=int, default=40,
                         help="episodes (half fit the probe, half score it); >= 4")
+    parser.add_argument("--below", type=float, default=(), nargs="*",
+                        help="also score the decisions with the payload below each of these "
+                             "heights [m] (a probe fitted and scored on those alone), e.g. "
+                             "--below 60 30: near the ground the touchdown points lie in view")
     args = parser.parse_args()
     if args.episodes < 4:
         parser.error(f"--episodes must be >= 4, got {args.episodes}")
+    if any(not 0 < h <= 150 for h in args.below):
+        parser.error(f"--below heights must be in (0, 150] m, got {args.below}")
     th.set_num_threads(1)
     names = [None if p == "shipped" else p for p in args.policies]
     task = policy_task(names[0], dict(condition=args.condition, edge_visible=True))
     agents = [load_policy(n, task) for n in names]
     runs = fly(agents, task, args.seed, args.episodes)
-    half = args.episodes // 2
-    y_fit = np.concatenate([r[1] for r in runs[:half]])
-    y_test = np.concatenate([r[1] for r in runs[half:]])
-    print(f"{len(y_fit)} decisions fit, {len(y_test)} scored ({args.condition}, seeds "
-          f"{args.seed}-{args.seed + args.episodes - 1}, flown by {args.policies[0]})")
-    print("held-out R^2 of a linear probe | " + " | ".join(args.policies))
+    print(f"{args.condition}, seeds {args.seed}-{args.seed + args.episodes - 1}, flown by "
+          f"{args.policies[0]}; the first {args.episodes // 2} episodes fit, the rest score")
+    for below in (None, *args.below):
+        report(runs, args.episodes // 2, len(agents), args.policies, below)
+
+
+def report(runs, half: int, n_agents: int, names, below: float | None) -> None:
+    """The table of held-out R^2 per label group and policy; ``below``: only the decisions
+    with the payload lower than that [m] (label 0 is z_b / 75 - 1)."""
+    def rows(part, i):
+        feats = np.concatenate([r[0][i] for r in part])
+        labels = np.concatenate([r[1] for r in part])
+        keep = (slice(None) if below is None else labels[:, 0] < below / 75.0 - 1.0)
+        return feats[keep], labels[keep]
+    fit, test = rows(runs[:half], 0), rows(runs[half:], 0)
+    where = "all decisions" if below is None else f"payload below {below:g} m"
+    print(f"\n{where}: {len(fit[1])} decisions fit, {len(test[1])} scored")
+    print("held-out R^2 of a linear probe | " + " | ".join(names))
     for group, cols in GROUPS.items():
         cells = []
-        for i in range(len(agents)):
-            x_fit = np.concatenate([r[0][i] for r in runs[:half]])
-            x_test = np.concatenate([r[0][i] for r in runs[half:]])
+        for i in range(n_agents):
+            (x_fit, y_fit), (x_test, y_test) = rows(runs[:half], i), rows(runs[half:], i)
             cells.append(ridge_r2(x_fit, y_fit[:, cols], x_test, y_test[:, cols]))
         print(f"{group} | " + " | ".join(f"{c:.3f}" for c in cells))
 
