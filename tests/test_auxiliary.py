@@ -9,7 +9,7 @@ import pytest
 import torch as th
 
 from alhat_mj import ENV_ID
-from alhat_mj.baselines.vector_field import VectorFieldPolicy, _clearance
+from alhat_mj.baselines.vector_field import VectorFieldPolicy, hazard_clearance
 from alhat_mj.learning import TrainConfig, build_model
 from alhat_mj.learning.auxiliary import (
     GEOMETRY_KEY,
@@ -39,7 +39,7 @@ def test_calm_air_labels_are_the_vector_field_laws_touchdown_point():
     assert labels.shape == (N_LABELS,) and labels.dtype == np.float32
     law = VectorFieldPolicy()
     point = law.predicted_touchdown(base.physics)        # straight glide, ground velocity
-    d = _clearance(base.task.hazards, point[None], none=30.0)[0]
+    d = hazard_clearance(base.task.hazards, point[None], none=30.0)[0]
     assert labels[3] == pytest.approx(np.clip(d / 30.0, -1, 1), abs=1e-5)
     edge = base.task.config.world_half_extent - np.max(np.abs(point))
     assert labels[9] == pytest.approx(np.clip(edge / 30.0, -1, 1), abs=1e-5)
@@ -63,7 +63,7 @@ def test_a_steady_wind_is_read_in_the_heading_frame_and_drifts_every_point():
     psi = math.atan2(hy, hx) + np.radians(TURNS_DEG)
     pts = physics.payload_position()[:2] + t * (
         air * np.stack([np.cos(psi), np.sin(psi)], 1) + np.array([3.0, 0.0]))
-    expected = np.clip(_clearance(base.task.hazards, pts, none=30.0) / 30.0, -1, 1)
+    expected = np.clip(hazard_clearance(base.task.hazards, pts, none=30.0) / 30.0, -1, 1)
     np.testing.assert_allclose(labels[3:9], expected, atol=1e-5)
     # the 180 deg turn flies back against the wind: its point lies 2 T w nearer the wind's
     # origin than the straight-on point's drift-free mirror
@@ -111,6 +111,26 @@ def test_the_buffer_keeps_labels_beside_their_observations_and_refuses_steps_wit
     with pytest.raises(ValueError, match=GEOMETRY_KEY):
         buffer.add(obs[:1].numpy(), obs[:1].numpy(), np.zeros((1, 2), np.float32),
                    np.zeros(1), np.array([False]), [{}])
+
+
+def test_labels_stay_with_their_observations_across_several_envs():
+    from alhat_mj.learning.replay import ShiftAugmentedReplayBuffer
+
+    obs_space = gym.spaces.Box(0, 255, (1, 4, 4), np.uint8)
+    act_space = gym.spaces.Box(-1, 1, (2,), np.float32)
+    buffer = ShiftAugmentedReplayBuffer(64, obs_space, act_space, n_envs=3, shift=0, n_steps=3)
+    buffer.keep_geometry()
+    for k in range(40):                      # env i's observation k holds 10 k + i everywhere
+        obs = np.stack([np.full((1, 4, 4), 10 * (k % 20) + i, np.uint8) for i in range(3)])
+        buffer.add(obs, obs, np.zeros((3, 2), np.float32), np.zeros(3),
+                   np.array([k % 7 == 6] * 3),
+                   [{GEOMETRY_KEY: np.full(N_LABELS, (10 * (k % 20) + i) / 255.0, np.float32)}
+                    for i in range(3)])
+    buffer.sample(256)
+    obs, _, labels = buffer.last_geometry
+    np.testing.assert_allclose(labels[:, 5].numpy(), obs[:, 0, 0, 0].float().numpy() / 255.0,
+                               atol=1e-6)
+    assert len(set(obs[:, 0, 0, 0].numpy() % 10)) == 3          # rows of every env were drawn
 
 
 def test_the_head_learns_the_labels_and_is_kept_in_the_checkpointed_buffer(tmp_path):

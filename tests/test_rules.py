@@ -163,7 +163,8 @@ def test_a_policy_s_fingerprint_follows_its_files_not_its_tables_or_run_state(tm
     assert policy_fingerprint(str(run)) != before
     assert policy_fingerprint(str(run / "best_model.zip")) != policy_fingerprint(
         str(run / "model_6000.zip"))
-    assert policy_fingerprint("straight") is None and policy_fingerprint(str(tmp_path / "x")) is None
+    assert policy_fingerprint("straight") is None
+    assert policy_fingerprint(str(tmp_path / "x")) is None
 
 
 def test_a_policy_changed_under_the_same_name_is_flown_again(tmp_path, monkeypatch, capsys):

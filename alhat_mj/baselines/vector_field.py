@@ -13,7 +13,8 @@ import numpy as np
 from ..task.observation import footprint_candidates, ground_footprint, ground_points
 from .base import differential_brakes, unwrapped, wrap_angle
 
-__all__ = ["VectorFieldPolicy", "SeenMapVectorFieldPolicy", "SeenGroundVectorFieldPolicy"]
+__all__ = ["VectorFieldPolicy", "SeenMapVectorFieldPolicy", "SeenGroundVectorFieldPolicy",
+           "hazard_clearance"]
 
 
 def _ellipse_geometry(hazards, points) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -42,7 +43,7 @@ def _ellipse_geometry(hazards, points) -> tuple[np.ndarray, np.ndarray, np.ndarr
     return dist, c * gx - s * gy, s * gx + c * gy
 
 
-def _clearance(hazards, points, none: float = math.inf) -> np.ndarray:
+def hazard_clearance(hazards, points, none: float = math.inf) -> np.ndarray:
     """Signed distance [m] (< 0 inside) of each point (M, 2) to the nearest hazard boundary
     (``_ellipse_geometry``); ``none`` where there is no hazard."""
     points = np.asarray(points, dtype=float).reshape(-1, 2)
@@ -177,7 +178,7 @@ class VectorFieldPolicy:
         ang = psi + turns
         pts = np.asarray(position, dtype=float)[None, :] + glide * np.stack(
             [np.cos(ang), np.sin(ang)], axis=1)
-        dist = _clearance(hazards, pts)
+        dist = hazard_clearance(hazards, pts)
         ok = (dist >= self.escape_margin) & np.all(
             np.abs(pts) <= half_extent - self.edge_margin, axis=1) & self.ground_known(pts)
         if not ok.any():

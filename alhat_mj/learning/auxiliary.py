@@ -65,7 +65,7 @@ _MIN_SINK = 0.5          # [m/s], the sink rate below which T is not extrapolate
 def touchdown_geometry(env) -> np.ndarray:
     """The ``N_LABELS`` labels of the module docstring (float32) for the current state of
     ``env`` (this package's env, wrapped or not)."""
-    from ..baselines.vector_field import _clearance
+    from ..baselines.vector_field import hazard_clearance
     base = getattr(env, "unwrapped", env)
     physics, task = base.physics, base.task
     h = np.asarray(physics.heading(), dtype=float)
@@ -79,7 +79,7 @@ def touchdown_geometry(env) -> np.ndarray:
     ang = psi + _TURNS
     points = physics.payload_position()[None, :2] + t_ground * (
         air_speed * np.stack([np.cos(ang), np.sin(ang)], axis=1) + w[None, :2])
-    clearance = _clearance(task.hazards, points, none=30.0)
+    clearance = hazard_clearance(task.hazards, points, none=30.0)
     edge = task.config.world_half_extent - np.max(np.abs(points), axis=1)
     along, left = w[0] * h[0] + w[1] * h[1], -w[0] * h[1] + w[1] * h[0]
     labels = np.concatenate([[z_b / 75.0 - 1.0, along / 5.0, left / 5.0],
