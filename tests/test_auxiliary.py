@@ -167,3 +167,22 @@ def test_the_loss_needs_a_buffer_that_keeps_labels_and_a_valid_weight():
         GeometryLoss(model, 1.0, 1e-3)
     with pytest.raises(ValueError, match="geometry_weight"):
         TrainConfig(geometry_weight=-0.5)
+
+
+def test_a_training_run_with_the_loss_checkpoints_its_labels_and_head_and_resumes(tmp_path):
+    import pickle
+
+    from alhat_mj.learning import train
+
+    cfg = TrainConfig(total_steps=40, learning_starts=20, buffer_size=200, batch_size=16,
+                      eval_every=40, eval_episodes=1, checkpoint_every=40, env=ENV,
+                      torch_threads=1, demo_policy="", bc_weight=0.0, history=(),
+                      geometry_weight=1.0)
+    train(cfg, tmp_path, progress=False)
+    with open(tmp_path / "checkpoints" / "step_40" / "replay_buffer.pkl", "rb") as f:
+        buffer = pickle.load(f)
+    assert buffer.geometry_head is not None and buffer.geometry_optimizer.state_dict()["state"]
+    assert np.abs(buffer.geometry[:40]).sum() > 0 and not buffer.geometry[40:].any()
+    model = train(cfg.replace(total_steps=60), tmp_path, resume=True, progress=False)
+    assert model.num_timesteps == 60
+    assert np.abs(model.replay_buffer.geometry[40:60]).sum() > 0
