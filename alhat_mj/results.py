@@ -142,8 +142,11 @@ def _recipe_label(config: dict) -> str:
     if config.get("bc_weight"):
         demo += f", BC weight {config['bc_weight']}"
     from .learning.config import TrainConfig
-    if config.get("gamma", TrainConfig.gamma) != TrainConfig.gamma:   # the base recipe's
-        demo += f", discount {config['gamma']:g} per decision"
+    for name, text in (("gamma", "discount {:g} per decision"), ("n_steps", "{}-step returns")):
+        if config.get(name, getattr(TrainConfig, name)) != getattr(TrainConfig, name):
+            demo += ", " + text.format(config[name])           # not the base recipe's
+    if config.get("geometry_weight"):
+        demo += f", geometry loss weight {config['geometry_weight']:g}"
     if config.get("init_policy"):
         demo += f", started from {config['init_policy']}"
     if config.get("drq") is False:
@@ -158,12 +161,9 @@ def _recipe_label(config: dict) -> str:
             from .baselines.drift import DriftEstimate
             demo += (" (refined: STEADY)" if params == DriftEstimate.STEADY else
                      " (" + ", ".join(f"{k} {v}" for k, v in params.items()) + ")")
-    if config.get("ground_map"):
-        demo += ", own map of the ground seen"
-    if config.get("last_action"):
-        demo += ", last command seen"
-    if config.get("critic_state"):
-        demo += ", critic sees the state"
+    for name, text in (("ground_map", "own map of the ground seen"), ("last_action",
+                       "last command seen"), ("critic_state", "critic sees the state")):
+        demo += f", {text}" if config.get(name) else ""
     if config.get("residual"):
         demo += f", corrects {config['residual']} (scale {config['residual_scale']:g})"
     if config.get("seed"):

@@ -178,6 +178,11 @@ def test_recipe_comparison_from_archived_curves(tmp_path):
         recipe_curves(tmp_path / "curves")
     )
     (run / "config.json").write_text(
+        '{"action_repeat": 2, "eval_episodes": 7, "n_steps": 10, "geometry_weight": 0.5}')
+    archive_curve(run, "returns", tmp_path / "curves")
+    assert ("| returns (action repeat 2, 10-step returns, geometry loss weight 0.5) | 7 |"
+            in compare_recipes(recipe_curves(tmp_path / "curves")))
+    (run / "config.json").write_text(
         '{"action_repeat": 2, "eval_episodes": 7, "env": {"touchdown_margin": 10.0}}')
     archive_curve(run, "margin", tmp_path / "curves")
     assert "| margin (action repeat 2, touchdown margin 10 m) | 7 |" in compare_recipes(
