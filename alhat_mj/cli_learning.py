@@ -56,10 +56,10 @@ def cmd_sweep(args) -> int:
 
 
 def cmd_rule(args) -> int:
+    from .cli import _positive
     from .rules import apply_rule, fly_against, load_rule
 
-    if args.workers < 1:
-        raise ValueError(f"--workers must be >= 1, got {args.workers}")
+    _positive(workers=args.workers)
     if (args.candidate is None) != args.against_only:
         raise ValueError("rule: give --candidate, or --against-only to fly only the policy "
                          "to beat")

@@ -11,8 +11,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-__all__ = ["data_path", "MODELS", "POLICIES", "RECIPES", "SHIPPED_NAME", "recipe_path",
-           "policy_path"]
+__all__ = ["data_path", "MODELS", "POLICIES", "RECIPES", "SHIPPED_NAME", "WEIGHTS_FILE",
+           "recipe_path", "policy_path"]
 
 _PACKAGE = Path(__file__).resolve().parent
 
@@ -30,6 +30,8 @@ POLICIES = data_path("policies")
 RECIPES = data_path("training", "configs")
 #: the folder of ``POLICIES`` that holds the shipped policy
 SHIPPED_NAME = "sac_default"
+#: the weights file of a shipped policy's folder (``learning.policy_file``)
+WEIGHTS_FILE = "policy.safetensors"
 
 
 def recipe_path(name_or_path: str | Path) -> Path:

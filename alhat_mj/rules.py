@@ -38,6 +38,7 @@ from pathlib import Path
 from .atomic import atomic_write_text
 from .checks import integer_parameter
 from .evaluation import EvaluationResult, comparison_text, paired_comparison, pooled_comparison
+from .resources import WEIGHTS_FILE
 
 __all__ = ["Rule", "Block", "load_rule", "verdict", "apply_rule", "fly_against",
            "policy_fingerprint"]
@@ -46,7 +47,7 @@ _KEYS = {"against", "alpha", "calm_slack", "task", "wind", "calm"}
 #: the files of a policy folder that define the policy (``policy_fingerprint``): a shipped
 #: policy's weights and metadata (not its result tables, which are rewritten), else every
 #: model and JSON file but a training run's state, which changes while it trains
-_SHIPPED_FILES = ("policy.safetensors", "metadata.json")
+_SHIPPED_FILES = (WEIGHTS_FILE, "metadata.json")
 _POLICY_SUFFIXES, _RUN_STATE = (".zip", ".json"), ("state.json", "checkpoint.json")
 
 

@@ -50,6 +50,8 @@ import gymnasium as gym
 import numpy as np
 import torch as th
 
+from ..baselines.vector_field import hazard_clearance
+
 __all__ = ["N_LABELS", "GEOMETRY_KEY", "TURNS_DEG", "touchdown_geometry", "GeometryLabels",
            "GeometryHead", "GeometryLoss"]
 
@@ -65,7 +67,6 @@ _MIN_SINK = 0.5          # [m/s], the sink rate below which T is not extrapolate
 def touchdown_geometry(env) -> np.ndarray:
     """The ``N_LABELS`` labels of the module docstring (float32) for the current state of
     ``env`` (this package's env, wrapped or not)."""
-    from ..baselines.vector_field import hazard_clearance
     base = getattr(env, "unwrapped", env)
     physics, task = base.physics, base.task
     h = np.asarray(physics.heading(), dtype=float)

@@ -31,6 +31,7 @@ import gymnasium as gym
 import numpy as np
 
 from ..atomic import atomic_write, atomic_write_text
+from ..resources import WEIGHTS_FILE
 from .config import TrainConfig
 from .networks import policy_class, policy_kwargs
 from .view import agent_view
@@ -41,7 +42,6 @@ __all__ = ["FORMAT", "WEIGHTS_FILE", "observation_layout", "write_policy", "read
 #: the ``format`` field of a policy's metadata.json
 FORMAT = "alhat-mj-policy/1"
 #: the weights file of a policy folder
-WEIGHTS_FILE = "policy.safetensors"
 #: the env's brake box (``task.envs``): SAC's tanh output is rescaled into it
 ACTION_SPACE = gym.spaces.Box(0.0, 1.0, (2,), np.float32)
 

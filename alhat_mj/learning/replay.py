@@ -22,6 +22,8 @@ import numpy as np
 import torch as th
 from stable_baselines3.common.buffers import NStepReplayBuffer
 
+from .auxiliary import GEOMETRY_KEY, N_LABELS
+
 __all__ = ["ShiftAugmentedReplayBuffer", "BehaviourCloning", "buffer_kwargs"]
 
 
@@ -47,13 +49,11 @@ class ShiftAugmentedReplayBuffer(NStepReplayBuffer):
         """Keep the ``auxiliary.touchdown_geometry`` labels of every observation stored from now
         on (``info[auxiliary.GEOMETRY_KEY]`` of its step: ``auxiliary.GeometryLabels``), and
         put those of each batch's own rows in ``last_geometry``."""
-        from .auxiliary import N_LABELS
         if self.geometry is None:
             self.geometry = np.zeros((self.buffer_size, self.n_envs, N_LABELS), np.float32)
 
     def add(self, obs, next_obs, action, reward, done, infos) -> None:
         if self.geometry is not None:
-            from .auxiliary import GEOMETRY_KEY
             try:
                 self.geometry[self.pos] = [info[GEOMETRY_KEY] for info in infos]
             except KeyError:
