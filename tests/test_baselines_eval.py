@@ -577,3 +577,18 @@ def test_sampled_policy_keeps_one_sample_per_action_and_acts_as_its_agent():
     for track, record, same in zip(sampled.tracks, result.records, plain.records):
         assert len(track) == record.length and record == same     # flights unchanged
         assert track[0] == 0.0 and np.all(np.diff(track) > 0)      # before each action
+
+
+def test_geometry_probe_ridge_scores_held_out_rows():
+    """training/diagnostics/geometry_probe.py: a label linear in the features is read back
+    (held-out R^2 near 1, with a fixed penalty and with 'cv'); labels unrelated to them score
+    no better than their mean (R^2 <= ~0) — so a probe cannot read geometry that is not there."""
+    module = _diagnostic("geometry_probe")
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=(400, 30))
+    y = x[:, :3] @ np.array([[1.0], [-2.0], [0.5]]) + 0.05 * rng.normal(size=(400, 1))
+    for alpha in (10.0, "cv"):
+        assert module.ridge_r2(x[:200], y[:200], x[200:], y[200:], alpha) > 0.98
+    noise = rng.normal(size=(400, 2))
+    assert module.ridge_r2(x[:200], noise[:200], x[200:], noise[200:], "cv") < 0.05
+    assert module.ALPHAS[0] > 0

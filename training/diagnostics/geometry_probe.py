@@ -16,7 +16,15 @@ policy it started from::
         runs/windy_geometry/model_6000.zip --condition windy --seed 37100 --episodes 40 \\
         --below 60 30
 
-Measured in training/EXPERIMENTS.md (session 27).
+``--layer conv`` (with or instead of ``bottleneck``) probes the encoder's flattened
+convolutional features too, before its Linear -> LayerNorm -> tanh bottleneck: whether the
+geometry is in the frames' features and the bottleneck drops it, or is not there at all
+(``--alpha cv`` chooses the ridge penalty on the fit episodes alone, fair to both widths)::
+
+    python training/diagnostics/geometry_probe.py --policies shipped --layer bottleneck conv \
+        --alpha cv --condition windy --seed 42800 --episodes 40 --below 30
+
+Measured in training/EXPERIMENTS.md (sessions 27 and 28).
 """
 
 import argparse
@@ -24,6 +32,7 @@ import argparse
 import gymnasium as gym
 import numpy as np
 import torch as th
+from stable_baselines3.common.preprocessing import preprocess_obs
 from tqdm import tqdm
 
 from alhat_mj import ENV_ID
@@ -32,33 +41,49 @@ from alhat_mj.learning.policies import load_policy
 from alhat_mj.results import policy_task
 
 #: label groups (``auxiliary`` module docstring) and their columns
+#: (in calm air a glide touches down 1.86 h away and the 120 deg square frame reaches 1.73 h
+#: ahead and to the side, 2.45 h to its corners: the +-45 deg points lie in it, the others not)
 GROUPS = {"height": [0], "wind (heading frame)": [1, 2],
           "hazard clearance, straight": [3], "hazard clearance, turns": list(range(4, 9)),
+          "hazard clearance, +-45 deg (in the frame)": [4, 5],
+          "hazard clearance, +-90, 180 deg": [6, 7, 8],
           "edge distance": list(range(9, 9 + len(TURNS_DEG)))}
+#: the ridge penalties ``--alpha cv`` chooses from
+ALPHAS = (1.0, 10.0, 100.0, 1e3, 1e4)
 
 
-def features(agent, view_obs) -> np.ndarray:
-    """The actor encoder's features of one observation of the agent's view."""
+def features(agent, view_obs, layer: str = "bottleneck") -> np.ndarray:
+    """The actor encoder's features of one observation of the agent's view: its output
+    (``"bottleneck"``, what the actor's MLP reads) or its flattened convolutional features
+    (``"conv"``, before the Linear -> LayerNorm -> tanh bottleneck)."""
     policy = getattr(agent.model, "policy", agent.model)
     obs, _ = policy.obs_to_tensor(view_obs)
+    encoder = policy.actor.features_extractor
     with th.no_grad():
-        return policy.actor.extract_features(obs, policy.actor.features_extractor)[0].numpy()
+        if layer == "conv":
+            actor = policy.actor
+            x = preprocess_obs(obs, actor.observation_space,
+                               normalize_images=actor.normalize_images)
+            return encoder.convs(x)[0].numpy()
+        return policy.actor.extract_features(obs, encoder)[0].numpy()
 
 
-def fly(agents, task: dict, seed: int, episodes: int):
-    """(per episode: features (n, d) of each agent, labels (n, k)); ``agents[0]`` flies."""
+def fly(agents, task: dict, seed: int, episodes: int, layers=("bottleneck",)):
+    """(per episode: features (n, d) of each agent at each layer, agent-major, labels (n, k));
+    ``agents[0]`` flies."""
     env = gym.make(ENV_ID, **task)
     pilot = agents[0]
     out = []
     for k in tqdm(range(episodes), desc="probe episodes", unit="ep"):
         obs, _ = env.reset(seed=seed + k)
         pilot.reset(env)
-        feats, labels, done = [[] for _ in agents], [], False
+        feats, labels, done = [[] for _ in range(len(agents) * len(layers))], [], False
         while not done:
             if pilot.observe(obs):
                 view_obs = pilot.view.observation(np.asarray(obs))
-                for f, agent in zip(feats, agents):
-                    f.append(features(agent, view_obs))
+                columns = [(a, layer) for a in agents for layer in layers]
+                for f, (agent, layer) in zip(feats, columns):
+                    f.append(features(agent, view_obs, layer))
                 labels.append(touchdown_geometry(env))
                 pilot.fly(pilot.decide(obs))
             obs, _, terminated, truncated, _ = env.step(pilot._action)
@@ -68,18 +93,30 @@ def fly(agents, task: dict, seed: int, episodes: int):
     return out
 
 
-def ridge_r2(x_fit, y_fit, x_test, y_test, alpha: float = 10.0) -> float:
-    """Held-out R^2 of a ridge regression (standardised features, an intercept) fitted on the
-    first pair, pooled over the label columns (1 - residual / total sum of squares)."""
-    mu, sd = x_fit.mean(0), x_fit.std(0) + 1e-8
-    a = np.c_[(x_fit - mu) / sd, np.ones(len(x_fit))]
-    b = np.c_[(x_test - mu) / sd, np.ones(len(x_test))]
-    reg = alpha * np.eye(a.shape[1])
-    reg[-1, -1] = 0.0
-    w = np.linalg.solve(a.T @ a + reg, a.T @ y_fit)
-    resid = ((b @ w - y_test) ** 2).sum()
-    total = ((y_test - y_test.mean(0)) ** 2).sum()
-    return float(1.0 - resid / max(total, 1e-12))
+def _ridge_fit(x_fit, y_fit, alpha: float):
+    """(predict function) of a ridge regression on standardised features with an unpenalised
+    intercept (features and labels centred on the fit rows)."""
+    mu, sd, y0 = x_fit.mean(0), x_fit.std(0) + 1e-8, y_fit.mean(0)
+    a = (x_fit - mu) / sd
+    w = np.linalg.solve(a.T @ a + alpha * np.eye(a.shape[1]), a.T @ (y_fit - y0))
+    return lambda x: ((x - mu) / sd) @ w + y0
+
+
+def _r2(pred, y) -> float:
+    """1 - residual / total sum of squares, pooled over the columns."""
+    return float(1.0 - ((pred - y) ** 2).sum() / max(((y - y.mean(0)) ** 2).sum(), 1e-12))
+
+
+def ridge_r2(x_fit, y_fit, x_test, y_test, alpha: float | str = 10.0) -> float:
+    """Held-out R^2 of a ridge regression fitted on the first pair, pooled over the label
+    columns.  ``alpha="cv"``: the penalty of ``ALPHAS`` that scores best on the fit rows' second
+    half when fitted on their first (the test rows choose nothing), then refitted on all."""
+    if alpha == "cv":
+        half = len(x_fit) // 2
+        scores = [_r2(_ridge_fit(x_fit[:half], y_fit[:half], a)(x_fit[half:]), y_fit[half:])
+                  for a in ALPHAS]
+        alpha = ALPHAS[int(np.argmax(scores))]
+    return _r2(_ridge_fit(x_fit, y_fit, alpha)(x_test), y_test)
 
 
 def main() -> None:
@@ -95,7 +132,21 @@ def main() -> None:
                         help="also score the decisions with the payload below each of these "
                              "heights [m] (a probe fitted and scored on those alone), e.g. "
                              "--below 60 30: near the ground the touchdown points lie in view")
+    parser.add_argument("--layer", nargs="+", choices=("bottleneck", "conv"),
+                        default=["bottleneck"],
+                        help="which features to probe: the encoder's output (bottleneck, what "
+                             "the actor's MLP reads) and/or its flattened convolutional features")
+    parser.add_argument("--alpha", default="10",
+                        help="ridge penalty (> 0), or 'cv': chosen among "
+                             f"{', '.join(f'{a:g}' for a in ALPHAS)} on the fit episodes alone")
     args = parser.parse_args()
+    if args.alpha != "cv":
+        try:
+            args.alpha = float(args.alpha)
+        except ValueError:
+            args.alpha = float("nan")
+        if not args.alpha > 0 or not np.isfinite(args.alpha):
+            parser.error(f"--alpha must be a positive number or 'cv', got {args.alpha!r}")
     if args.episodes < 4:
         parser.error(f"--episodes must be >= 4, got {args.episodes}")
     if any(not 0 < h <= 150 for h in args.below):
@@ -104,16 +155,18 @@ def main() -> None:
     names = [None if p == "shipped" else p for p in args.policies]
     task = policy_task(names[0], dict(condition=args.condition, edge_visible=True))
     agents = [load_policy(n, task) for n in names]
-    runs = fly(agents, task, args.seed, args.episodes)
+    runs = fly(agents, task, args.seed, args.episodes, tuple(args.layer))
+    columns = [p if len(args.layer) == 1 else f"{p} [{layer}]"
+               for p in args.policies for layer in args.layer]
     print(f"{args.condition}, seeds {args.seed}-{args.seed + args.episodes - 1}, flown by "
           f"{args.policies[0]}; the first {args.episodes // 2} episodes fit, the rest score")
     for below in (None, *args.below):
-        report(runs, args.episodes // 2, len(agents), args.policies, below)
+        report(runs, args.episodes // 2, columns, below, args.alpha)
 
 
-def report(runs, half: int, n_agents: int, names, below: float | None) -> None:
-    """The table of held-out R^2 per label group and policy; ``below``: only the decisions
-    with the payload lower than that [m] (label 0 is z_b / 75 - 1)."""
+def report(runs, half: int, names, below: float | None, alpha=10.0) -> None:
+    """The table of held-out R^2 per label group and feature column (``names``); ``below``:
+    only the decisions with the payload lower than that [m] (label 0 is z_b / 75 - 1)."""
     def rows(part, i):
         feats = np.concatenate([r[0][i] for r in part])
         labels = np.concatenate([r[1] for r in part])
@@ -125,9 +178,9 @@ def report(runs, half: int, n_agents: int, names, below: float | None) -> None:
     print("held-out R^2 of a linear probe | " + " | ".join(names))
     for group, cols in GROUPS.items():
         cells = []
-        for i in range(n_agents):
+        for i in range(len(names)):
             (x_fit, y_fit), (x_test, y_test) = rows(runs[:half], i), rows(runs[half:], i)
-            cells.append(ridge_r2(x_fit, y_fit[:, cols], x_test, y_test[:, cols]))
+            cells.append(ridge_r2(x_fit, y_fit[:, cols], x_test, y_test[:, cols], alpha))
         print(f"{group} | " + " | ".join(f"{c:.3f}" for c in cells))
 
 
