@@ -142,7 +142,9 @@ def _recipe_label(config: dict) -> str:
     if config.get("bc_weight"):
         demo += f", BC weight {config['bc_weight']}"
     from .learning.config import TrainConfig
-    for name, text in (("gamma", "discount {:g} per decision"), ("n_steps", "{}-step returns")):
+    for name, text in (("gamma", "discount {:g} per decision"), ("n_steps", "{}-step returns"),
+                       ("learning_rate", "learning rate {:g}"), ("batch_size", "batches of {}"),
+                       ("gradient_steps", "{} gradient steps per update")):
         if config.get(name, getattr(TrainConfig, name)) != getattr(TrainConfig, name):
             demo += ", " + text.format(config[name])           # not the base recipe's
     if config.get("geometry_weight"):

@@ -183,6 +183,12 @@ def test_recipe_comparison_from_archived_curves(tmp_path):
     assert ("| returns (action repeat 2, 10-step returns, geometry loss weight 0.5) | 7 |"
             in compare_recipes(recipe_curves(tmp_path / "curves")))
     (run / "config.json").write_text(
+        '{"action_repeat": 2, "eval_episodes": 7, "batch_size": 256, "gradient_steps": 2,'
+        ' "learning_rate": 0.0003}')                        # the base recipe's rate: not named
+    archive_curve(run, "compute", tmp_path / "curves")
+    assert ("| compute (action repeat 2, batches of 256, 2 gradient steps per update) | 7 |"
+            in compare_recipes(recipe_curves(tmp_path / "curves")))
+    (run / "config.json").write_text(
         '{"action_repeat": 2, "eval_episodes": 7, "env": {"touchdown_margin": 10.0}}')
     archive_curve(run, "margin", tmp_path / "curves")
     assert "| margin (action repeat 2, touchdown margin 10 m) | 7 |" in compare_recipes(
