@@ -21,7 +21,7 @@ convolutional features too, before its Linear -> LayerNorm -> tanh bottleneck: w
 geometry is in the frames' features and the bottleneck drops it, or is not there at all
 (``--alpha cv`` chooses the ridge penalty on the fit episodes alone, fair to both widths)::
 
-    python training/diagnostics/geometry_probe.py --policies shipped --layer bottleneck conv \
+    python training/diagnostics/geometry_probe.py --policies shipped --layer bottleneck conv \\
         --alpha cv --condition windy --seed 42800 --episodes 40 --below 30
 
 Measured in training/EXPERIMENTS.md (sessions 27 and 28).
@@ -73,15 +73,15 @@ def fly(agents, task: dict, seed: int, episodes: int, layers=("bottleneck",)):
     ``agents[0]`` flies."""
     env = gym.make(ENV_ID, **task)
     pilot = agents[0]
+    columns = [(a, layer) for a in agents for layer in layers]
     out = []
     for k in tqdm(range(episodes), desc="probe episodes", unit="ep"):
         obs, _ = env.reset(seed=seed + k)
         pilot.reset(env)
-        feats, labels, done = [[] for _ in range(len(agents) * len(layers))], [], False
+        feats, labels, done = [[] for _ in columns], [], False
         while not done:
             if pilot.observe(obs):
                 view_obs = pilot.view.observation(np.asarray(obs))
-                columns = [(a, layer) for a in agents for layer in layers]
                 for f, (agent, layer) in zip(feats, columns):
                     f.append(features(agent, view_obs, layer))
                 labels.append(touchdown_geometry(env))
@@ -142,11 +142,12 @@ def main() -> None:
     args = parser.parse_args()
     if args.alpha != "cv":
         try:
-            args.alpha = float(args.alpha)
+            alpha = float(args.alpha)
         except ValueError:
-            args.alpha = float("nan")
-        if not args.alpha > 0 or not np.isfinite(args.alpha):
+            alpha = float("nan")
+        if not (alpha > 0 and np.isfinite(alpha)):
             parser.error(f"--alpha must be a positive number or 'cv', got {args.alpha!r}")
+        args.alpha = alpha
     if args.episodes < 4:
         parser.error(f"--episodes must be >= 4, got {args.episodes}")
     if any(not 0 < h <= 150 for h in args.below):
