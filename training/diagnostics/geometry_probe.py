@@ -52,20 +52,19 @@ GROUPS = {"height": [0], "wind (heading frame)": [1, 2],
 ALPHAS = (1.0, 10.0, 100.0, 1e3, 1e4)
 
 
-def features(agent, view_obs, layer: str = "bottleneck") -> np.ndarray:
-    """The actor encoder's features of one observation of the agent's view: its output
-    (``"bottleneck"``, what the actor's MLP reads) or its flattened convolutional features
-    (``"conv"``, before the Linear -> LayerNorm -> tanh bottleneck)."""
+def features(agent, view_obs, layers=("bottleneck",)) -> list[np.ndarray]:
+    """The actor encoder's features of one observation of the agent's view, one array per
+    layer: its output (``"bottleneck"``, what the actor's MLP reads) or its flattened
+    convolutional features (``"conv"``, before the Linear -> LayerNorm -> tanh bottleneck;
+    ``networks.FrameEncoder``: output = head(convs(obs))), the convolutions run once."""
     policy = getattr(agent.model, "policy", agent.model)
+    actor = policy.actor
     obs, _ = policy.obs_to_tensor(view_obs)
-    encoder = policy.actor.features_extractor
-    with th.no_grad():
-        if layer == "conv":
-            actor = policy.actor
-            x = preprocess_obs(obs, actor.observation_space,
-                               normalize_images=actor.normalize_images)
-            return encoder.convs(x)[0].numpy()
-        return policy.actor.extract_features(obs, encoder)[0].numpy()
+    with th.no_grad():         # SB3's extract_features: preprocess, then the extractor
+        conv = actor.features_extractor.convs(
+            preprocess_obs(obs, actor.observation_space, normalize_images=actor.normalize_images))
+        out = {"conv": conv, "bottleneck": actor.features_extractor.head(conv)}
+    return [out[layer][0].numpy() for layer in layers]
 
 
 def fly(agents, task: dict, seed: int, episodes: int, layers=("bottleneck",)):
@@ -73,17 +72,17 @@ def fly(agents, task: dict, seed: int, episodes: int, layers=("bottleneck",)):
     ``agents[0]`` flies."""
     env = gym.make(ENV_ID, **task)
     pilot = agents[0]
-    columns = [(a, layer) for a in agents for layer in layers]
     out = []
     for k in tqdm(range(episodes), desc="probe episodes", unit="ep"):
         obs, _ = env.reset(seed=seed + k)
         pilot.reset(env)
-        feats, labels, done = [[] for _ in columns], [], False
+        feats, labels, done = [[] for _ in range(len(agents) * len(layers))], [], False
         while not done:
             if pilot.observe(obs):
                 view_obs = pilot.view.observation(np.asarray(obs))
-                for f, (agent, layer) in zip(feats, columns):
-                    f.append(features(agent, view_obs, layer))
+                row = [f for agent in agents for f in features(agent, view_obs, layers)]
+                for column, f in zip(feats, row):
+                    column.append(f)
                 labels.append(touchdown_geometry(env))
                 pilot.fly(pilot.decide(obs))
             obs, _, terminated, truncated, _ = env.step(pilot._action)
@@ -173,15 +172,13 @@ def report(runs, half: int, names, below: float | None, alpha=10.0) -> None:
         labels = np.concatenate([r[1] for r in part])
         keep = (slice(None) if below is None else labels[:, 0] < below / 75.0 - 1.0)
         return feats[keep], labels[keep]
-    fit, test = rows(runs[:half], 0), rows(runs[half:], 0)
+    data = [(rows(runs[:half], i), rows(runs[half:], i)) for i in range(len(names))]
     where = "all decisions" if below is None else f"payload below {below:g} m"
-    print(f"\n{where}: {len(fit[1])} decisions fit, {len(test[1])} scored")
+    print(f"\n{where}: {len(data[0][0][1])} decisions fit, {len(data[0][1][1])} scored")
     print("held-out R^2 of a linear probe | " + " | ".join(names))
     for group, cols in GROUPS.items():
-        cells = []
-        for i in range(len(names)):
-            (x_fit, y_fit), (x_test, y_test) = rows(runs[:half], i), rows(runs[half:], i)
-            cells.append(ridge_r2(x_fit, y_fit[:, cols], x_test, y_test[:, cols], alpha))
+        cells = [ridge_r2(x_fit, y_fit[:, cols], x_test, y_test[:, cols], alpha)
+                 for (x_fit, y_fit), (x_test, y_test) in data]
         print(f"{group} | " + " | ".join(f"{c:.3f}" for c in cells))
 
 
