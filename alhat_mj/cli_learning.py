@@ -1,6 +1,7 @@
 """The learning commands of ``alhat``: ``train`` (one run, checkpoints, ``--resume``),
 ``sweep`` (a recipe over seeds and field values as Ray Tune trials, ``alhat_mj.sweep``) and
-``rule`` (a candidate against a policy by a selection rule written before, ``alhat_mj.rules``)."""
+``rule`` (a candidate against a policy by a selection rule written before, ``alhat_mj.rules``)
+and ``pool`` (a policy's fresh-seed flights of every rule pooled, ``alhat_mj.ledger``)."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ from pathlib import Path
 
 from .task.seeds import COMPARISON
 
-__all__ = ["add_learning_commands", "cmd_train", "cmd_sweep", "cmd_rule"]
+__all__ = ["add_learning_commands", "cmd_train", "cmd_sweep", "cmd_rule", "cmd_pool"]
 
 
 def _recipe(name: str | None):
@@ -73,6 +74,30 @@ def cmd_rule(args) -> int:
                         progress=not args.no_progress)
     print(f"written to {out / 'verdict.json'} (and each flight's evaluation JSON)")
     return 0 if record["passes"] else 1
+
+
+def cmd_pool(args) -> int:
+    from .ledger import pool_text, read_sources, write_ledger
+    from .rules import policy_fingerprint
+
+    ledger = read_sources(args.paths, args.policy)
+    print(pool_text(ledger, now=policy_fingerprint(args.policy)))
+    if args.write:
+        path = write_ledger(ledger, args.write)
+        print(f"ledger of {len(ledger['blocks'])} blocks written to {path}")
+    return 0
+
+
+def _add_pool(sub) -> None:
+    po = sub.add_parser("pool", help="a policy's flights on the seeds of every selection rule, "
+                        "pooled per condition (safe, hazard, out-of-bounds counts; Wilson)")
+    po.add_argument("paths", nargs="+", metavar="PATH", help="rule folders (alhat rule --out) "
+                    "and ledger files (JSON written by --write), in any mix")
+    po.add_argument("--policy", default="shipped", help="whose flights (the policy argument "
+                    "the rules flew it by; default shipped)")
+    po.add_argument("--write", default=None, metavar="FILE", help="write the pooled blocks as "
+                    "a ledger (one letter per episode; small enough to commit)")
+    po.set_defaults(func=cmd_pool)
 
 
 def _add_rule(sub) -> None:
@@ -144,7 +169,8 @@ def _add_sweep(sub) -> None:
 
 
 def add_learning_commands(sub) -> None:
-    """train, sweep, rule."""
+    """train, sweep, rule, pool."""
     _add_train(sub)
     _add_sweep(sub)
     _add_rule(sub)
+    _add_pool(sub)

@@ -1,0 +1,89 @@
+"""The fresh-seed ledger (``alhat pool``): a rule folder's flights read back as one letter per
+episode, pooled per condition, written and read again, and what would miscount refused."""
+
+import json
+
+import pytest
+
+from alhat_mj.cli import main
+from alhat_mj.evaluation import wilson_interval
+from alhat_mj.ledger import CODES, load_ledger, merge, pool, read_sources, write_ledger
+from alhat_mj.rules import fly_against, load_rule
+from alhat_mj.task.config import OUTCOMES
+
+RULE = """
+against = "straight"
+task = { observation_backend = "analytic", image_size = [32, 32] }
+wind = [{ condition = "windy", seed = 7, episodes = 4 }]
+calm = [{ condition = "calm", seed = 7, episodes = 3 }]
+"""
+
+
+@pytest.fixture(scope="module")
+def folder(tmp_path_factory):
+    """A rule folder in which ``straight`` flew windy 7-10 and calm 7-9."""
+    root = tmp_path_factory.mktemp("rule")
+    (root / "rule.toml").write_text(RULE)
+    fly_against(load_rule(root / "rule.toml"), root / "out", progress=False)
+    return root / "out"
+
+
+def _block(condition="windy", seed=7, outcomes="sshh", task=None, rule="r"):
+    return dict(condition=condition, seed=seed, episodes=len(outcomes), task=task or {},
+                rule=rule, outcomes=outcomes)
+
+
+def test_every_outcome_has_its_own_letter():
+    assert sorted(CODES.values()) == sorted(OUTCOMES) and len(set(CODES)) == len(OUTCOMES)
+
+
+def test_a_rule_folder_pools_to_its_flights_counts_and_round_trips(folder, tmp_path, capsys):
+    ledger = read_sources([folder], "straight")
+    assert [(b["condition"], b["seed"], b["episodes"]) for b in ledger["blocks"]] == [
+        ("calm", 7, 3), ("windy", 7, 4)]
+    assert ledger["blocks"][0]["task"] == {"observation_backend": "analytic",
+                                           "image_size": [32, 32]}
+    for condition, row in pool(ledger).items():
+        flown = json.loads((folder / f"against_{condition}_7.json").read_text())["records"]
+        assert row["episodes"] == len(flown)
+        for outcome in OUTCOMES:
+            assert row[outcome] == sum(r["outcome"] == outcome for r in flown)
+        assert row["safe_ci95"] == wilson_interval(row["safe_landing"], row["episodes"])
+    path = write_ledger(ledger, tmp_path / "ledger.json")
+    assert load_ledger(path) == json.loads(json.dumps(ledger))
+    again = read_sources([path, folder], "straight")      # the same blocks twice: counted once
+    assert pool(again) == pool(ledger)
+    assert main(["pool", str(folder), "--policy", "straight", "--write",
+                 str(tmp_path / "w.json")]) == 0
+    out = capsys.readouterr().out
+    windy = pool(ledger)["windy"]
+    assert f"| windy | 1 | 4 | {windy['safe_landing']} |" in out
+    assert "ledger of 2 blocks written to" in out
+    assert load_ledger(tmp_path / "w.json")["blocks"] == load_ledger(path)["blocks"]
+
+
+def test_pooling_refuses_what_would_miscount(folder, tmp_path):
+    with pytest.raises(ValueError, match="overlap: the same episodes would count twice"):
+        merge("p", [([_block(seed=7), _block(seed=9, outcomes="ss")], "a")])
+    with pytest.raises(ValueError, match="flown twice .* with different outcomes"):
+        merge("p", [([_block()], "a"), ([_block(outcomes="ssss")], "a")])
+    with pytest.raises(ValueError, match="different policy files"):
+        merge("p", [([_block()], "a"), ([_block(seed=20)], "b")])
+    with pytest.raises(ValueError, match=r"different policy files \(fingerprints \['None', 'a'\]"):
+        merge("p", [([_block()], None), ([_block(seed=20)], "a")])
+    with pytest.raises(ValueError, match="different tasks"):
+        merge("p", [([_block(), _block(seed=20, task={"fovy": 90.0})], "a")])
+    assert pool(merge("p", [([_block(), _block(condition="calm")], "a")]))["calm"][
+        "episodes"] == 4                                   # other conditions may share seeds
+    with pytest.raises(ValueError, match="holds no flights of policy 'vector-field'"):
+        read_sources([folder], "vector-field")
+    with pytest.raises(ValueError, match="not a rule folder"):
+        read_sources([tmp_path], "straight")
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps(dict(policy="p", sha256="a", blocks=[_block(outcomes="sx")])))
+    with pytest.raises(ValueError, match=r"blocks\[0\]: outcomes must be 2 letters of shfot"):
+        load_ledger(bad)
+    write_ledger(merge("p", [([_block()], "a")]), bad)
+    with pytest.raises(ValueError, match="is of policy 'p', not 'straight'"):
+        read_sources([bad], "straight")
+    assert main(["pool", str(tmp_path / "missing.json")]) == 2
