@@ -26,7 +26,8 @@ def cmd_train(args) -> int:
                if v is not None}
     config = config.replace(**changes)
     out = Path(args.resume or args.out)
-    model = train(config, out, resume=args.resume is not None, progress=not args.no_progress)
+    model = train(config, out, resume=args.resume is not None, progress=not args.no_progress,
+                  demo_cache=args.demo_cache)
     print(
         f"trained {model.num_timesteps} decisions; run in {out} (best_model.zip, curve.csv, "
         f"tensorboard/)"
@@ -132,6 +133,10 @@ def _add_train(sub) -> None:
                     help="training envs stepped in parallel processes (overrides the config)")
     tr.add_argument("--resume", metavar="DIR", default=None,
                     help="continue the run in DIR from its newest complete checkpoint")
+    tr.add_argument("--demo-cache", metavar="DIR", default=None,
+                    help="keep the run's demonstrations in DIR, or take them from there where "
+                         "a run with the same task, teachers, view and code flew them "
+                         "(alhat_mj.learning.demo_cache; default: flown for this run only)")
     tr.add_argument("--no-progress", action="store_true", help="no progress bar")
     tr.set_defaults(func=cmd_train)
 

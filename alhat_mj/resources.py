@@ -9,10 +9,11 @@ uses to read them comes from here; this module imports nothing of the package.
 
 from __future__ import annotations
 
+import hashlib
 from pathlib import Path
 
 __all__ = ["data_path", "MODELS", "POLICIES", "RECIPES", "SHIPPED_NAME", "WEIGHTS_FILE",
-           "recipe_path", "policy_path"]
+           "recipe_path", "policy_path", "policy_files_digest", "files_digest"]
 
 _PACKAGE = Path(__file__).resolve().parent
 
@@ -59,3 +60,38 @@ def policy_path(name_or_path: str | Path) -> Path:
     if not path.exists() and len(path.parts) == 1 and (POLICIES / path.name).is_dir():
         return POLICIES / path.name
     return path
+
+
+#: the files of a policy folder that define the policy (``policy_files_digest``): a shipped
+#: policy's weights and metadata (not its result tables, which are rewritten), else every
+#: model and JSON file but a training run's state, which changes while it trains
+_SHIPPED_FILES = (WEIGHTS_FILE, "metadata.json")
+_POLICY_SUFFIXES, _RUN_STATE = (".zip", ".json"), ("state.json", "checkpoint.json")
+
+
+def files_digest(files) -> str:
+    """SHA-256 over the name and the bytes' SHA-256 of each of ``files``, in the order given."""
+    digest = hashlib.sha256()
+    for f in map(Path, files):
+        with open(f, "rb") as handle:
+            digest.update(f"{f.name}\0{hashlib.file_digest(handle, 'sha256').hexdigest()}\0"
+                          .encode())
+    return digest.hexdigest()
+
+
+def policy_files_digest(path: str | Path) -> str | None:
+    """``files_digest`` of the files that hold the policy at ``path`` (``policy_path``'s
+    answer): a file itself; a shipped policy's folder: its policy.safetensors and
+    metadata.json; another folder (a run, a composite policy): every .zip and .json file
+    directly in it but a run's state.json and checkpoint.json.  None where nothing is there."""
+    path = Path(path)
+    if path.is_file():
+        files = [path]
+    elif (path / _SHIPPED_FILES[0]).is_file():
+        files = [path / name for name in _SHIPPED_FILES if (path / name).is_file()]
+    elif path.is_dir():
+        files = sorted(f for f in path.iterdir() if f.is_file()
+                       and f.suffix in _POLICY_SUFFIXES and f.name not in _RUN_STATE)
+    else:
+        return None
+    return files_digest(files)

@@ -28,7 +28,6 @@ replaced under the same path is flown again, not taken from the old flight.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import sys
 import tomllib
@@ -38,17 +37,11 @@ from pathlib import Path
 from .atomic import atomic_write_text
 from .checks import integer_parameter
 from .evaluation import EvaluationResult, comparison_text, paired_comparison, pooled_comparison
-from .resources import WEIGHTS_FILE
 
 __all__ = ["Rule", "Block", "load_rule", "verdict", "apply_rule", "fly_against",
            "policy_fingerprint"]
 
 _KEYS = {"against", "alpha", "calm_slack", "task", "wind", "calm"}
-#: the files of a policy folder that define the policy (``policy_fingerprint``): a shipped
-#: policy's weights and metadata (not its result tables, which are rewritten), else every
-#: model and JSON file but a training run's state, which changes while it trains
-_SHIPPED_FILES = (WEIGHTS_FILE, "metadata.json")
-_POLICY_SUFFIXES, _RUN_STATE = (".zip", ".json"), ("state.json", "checkpoint.json")
 
 
 @dataclass(frozen=True)
@@ -137,32 +130,16 @@ def verdict(wind: list[dict], calm: list[dict], alpha: float, calm_slack: int) -
 
 
 def policy_fingerprint(policy: str) -> str | None:
-    """SHA-256 over the files that hold ``policy`` (as ``alhat evaluate --policy`` takes it):
-    a file's bytes; a shipped policy's folder: the name and bytes of its policy.safetensors and
-    metadata.json; another folder (a run, a composite policy): of every .zip and .json file
-    directly in it but a run's state.json and checkpoint.json.  None for a baseline's name or
-    a path that does not exist (its flight reports that).  A composite policy's members in
-    other folders are not part of it."""
+    """SHA-256 over the files that hold ``policy`` (as ``alhat evaluate --policy`` takes it;
+    ``resources.policy_files_digest``: a file's bytes; a shipped policy's folder: its
+    policy.safetensors and metadata.json; another folder: its .zip and .json files but a run's
+    state).  None for a baseline's name or a path that does not exist (its flight reports
+    that).  A composite policy's members in other folders are not part of it."""
     from .baselines import BASELINES
-    from .resources import policy_path
+    from .resources import policy_files_digest, policy_path
     if policy in BASELINES:
         return None
-    path = policy_path(policy)
-    if path.is_file():
-        files = [path]
-    elif (path / _SHIPPED_FILES[0]).is_file():
-        files = [path / name for name in _SHIPPED_FILES if (path / name).is_file()]
-    elif path.is_dir():
-        files = sorted(f for f in path.iterdir() if f.is_file()
-                       and f.suffix in _POLICY_SUFFIXES and f.name not in _RUN_STATE)
-    else:
-        return None
-    digest = hashlib.sha256()
-    for f in files:
-        with open(f, "rb") as handle:
-            digest.update(f"{f.name}\0{hashlib.file_digest(handle, 'sha256').hexdigest()}\0"
-                          .encode())
-    return digest.hexdigest()
+    return policy_files_digest(policy_path(policy))
 
 
 def _kept(path: Path, entry, what: dict) -> bool:

@@ -768,3 +768,48 @@ def test_demo_policy_calm_is_checked():
         TrainConfig(demo_policy_calm="no-such-baseline")
     with pytest.raises(ValueError, match="demo_policy_calm 'straight' needs demo_policy"):
         TrainConfig(demo_policy="", bc_weight=0.0, demo_policy_calm="straight")
+
+
+def test_demonstrations_kept_in_a_cache_and_taken_from_it(tmp_path, monkeypatch):
+    import alhat_mj.learning.demonstrations as demonstrations
+
+    cache, cfg = tmp_path / "cache", _tiny(history=(), demo_policy="straight", demo_episodes=2)
+    first = train(cfg, tmp_path / "a", progress=False, demo_cache=cache)
+    (entry,) = cache.iterdir()
+    assert sorted(p.name for p in entry.iterdir()) == ["key.json", "part_0000.npz"]
+    assert not (tmp_path / "a" / "demonstrations").exists()   # the run's parts went, not these
+
+    def not_flown(*args, **kwargs):
+        raise AssertionError("demonstrations flown")
+
+    monkeypatch.setattr(demonstrations, "_fly", not_flown)
+    other_learning = cfg.replace(bc_weight=0.1, batch_size=8, total_steps=20, learning_starts=10)
+    second = train(other_learning, tmp_path / "b", progress=False, demo_cache=cache)
+    d = json.loads((tmp_path / "b" / "state.json").read_text())["demonstrations"]
+    assert d["from_cache"]["entry"] == str(entry) and "taken_up" not in d
+    assert d["from_cache"]["flown_by"] == str((tmp_path / "a").resolve())
+    a, b = first.replay_buffer.demos, second.replay_buffer.demos
+    n = a.size()
+    assert n == b.size() == d["transitions"] > 20
+    for name in ("observations", "next_observations", "actions", "rewards", "dones"):
+        assert np.array_equal(getattr(a, name)[:n], getattr(b, name)[:n]), name
+    for changed in (dict(demo_episodes=1), dict(env={**ENV, "fovy": 70.0}), dict(history=(10,))):
+        with pytest.raises(AssertionError, match="demonstrations flown"):
+            train(cfg.replace(**changed), tmp_path / f"c{len(list(tmp_path.iterdir()))}",
+                  progress=False, demo_cache=cache)
+
+
+def test_the_demonstration_key_follows_teachers_files_and_names_real_fields(tmp_path):
+    from alhat_mj.learning.demo_cache import LEARNING_ONLY, demonstration_key
+
+    assert LEARNING_ONLY < set(TrainConfig().to_dict())
+    teacher = tmp_path / "teacher"
+    teacher.mkdir()
+    (teacher / "policy.safetensors").write_bytes(b"weights")
+    cfg = _tiny(demo_policy=str(teacher))
+    key = demonstration_key(cfg)
+    assert key == demonstration_key(cfg.replace(learning_rate=1e-4, bc_weight=0.0))
+    assert set(key["config"]).isdisjoint(LEARNING_ONLY) and key["code"]
+    (teacher / "policy.safetensors").write_bytes(b"retrained")
+    assert demonstration_key(cfg)["teachers"] != key["teachers"]
+    assert demonstration_key(cfg.replace(demo_seed=cfg.demo_seed + 1)) != key

@@ -41,6 +41,7 @@ from .checkpoints import (
     save_checkpoint,
 )
 from .config import TrainConfig
+from .demo_cache import keep_in_cache, take_from_cache
 from .demonstrations import add_demonstrations, parts_summary
 from .monitors import checkpoint_or_warn, training_monitors, write_curve
 from .policies import init_from_policy
@@ -78,10 +79,31 @@ def provenance() -> dict:
                 torch=th.__version__, python=platform.python_version())
 
 
-def _start(config: TrainConfig, out: Path, env, progress: bool, taking_up: bool = False):
+def _demonstrations(config: TrainConfig, model, out: Path, progress: bool, demo_cache) -> dict:
+    """``add_demonstrations`` into the run's parts folder, taken from the cache ``demo_cache``
+    (``demo_cache``, a folder or None) where it holds them, else kept there once flown."""
+    parts = out / DEMONSTRATIONS
+    cached = take_from_cache(config, demo_cache, parts) if demo_cache else None
+    d = add_demonstrations(config, model, progress, parts=parts)
+    if cached:
+        d.pop("taken_up", None)
+        d["from_cache"] = {k: cached[k] for k in ("entry", "flown_by", "written")}
+        if progress:
+            print(f"demonstrations taken from the cache: {cached['entry']} (flown by "
+                  f"{cached['flown_by']}, {cached['written']})")
+    elif demo_cache:
+        entry = keep_in_cache(config, demo_cache, parts, out)
+        if entry and progress:
+            print(f"demonstrations kept in the cache: {entry}")
+    return d
+
+
+def _start(config: TrainConfig, out: Path, env, progress: bool, taking_up: bool = False,
+           demo_cache=None):
     """A new run in ``out``: config.json, the model, its demonstrations; (model, state).
     ``taking_up``: the run in ``out`` stopped before its first checkpoint (``--resume``): the
-    same start, the demonstration episodes saved in ``out/demonstrations/`` not flown again."""
+    same start, the demonstration episodes saved in ``out/demonstrations/`` not flown again.
+    ``demo_cache``: a folder of demonstrations kept across runs (``demo_cache``), or None."""
     if (out / "checkpoint.zip").exists() or (out / CHECKPOINTS).exists():
         raise ValueError(f"{out} already holds a run; use --resume or another --out")
     flown, _ = parts_summary(out / DEMONSTRATIONS)
@@ -106,8 +128,7 @@ def _start(config: TrainConfig, out: Path, env, progress: bool, taking_up: bool 
         if progress:
             print(f"initial weights: {init['folder']} (sha256 {init['sha256'][:12]}...)")
     if config.demo_policy:
-        state["demonstrations"] = d = add_demonstrations(config, model, progress,
-                                                         parts=out / DEMONSTRATIONS)
+        state["demonstrations"] = d = _demonstrations(config, model, out, progress, demo_cache)
         if progress:
             print(f"demonstrations: {d['episodes']} episodes of {d['policy']} "
                   f"({d['kept']} kept), {d['transitions']} transitions, "
@@ -230,17 +251,19 @@ def _follow_checkpoint(out: Path, state: dict) -> None:
 
 
 def train(config: TrainConfig, out: str | Path, resume: bool = False, progress: bool = True,
-          on_validation=None):
+          on_validation=None, demo_cache: str | Path | None = None):
     """Train (or, with ``resume``, continue the run in ``out``); returns the model.  The run
     holds the lock of ``out`` throughout (a second run on it is a ValueError).
     ``on_validation``: called with each validation's curve row (a dict), e.g. to report it to
-    Ray Tune (``alhat_mj.sweep``)."""
+    Ray Tune (``alhat_mj.sweep``).  ``demo_cache``: a folder where demonstrations are kept
+    across runs and taken from (``learning.demo_cache``; None = flown for this run only)."""
     out = Path(out)
     with RunLock(out):
-        return _train(config, out, resume, progress, on_validation)
+        return _train(config, out, resume, progress, on_validation, demo_cache)
 
 
-def _train(config: TrainConfig, out: Path, resume: bool, progress: bool, on_validation=None):
+def _train(config: TrainConfig, out: Path, resume: bool, progress: bool, on_validation=None,
+           demo_cache=None):
     env = make_train_vec_env(config)
     if config.n_envs == 1:
         env.reset(seed=config.seed)
@@ -249,10 +272,11 @@ def _train(config: TrainConfig, out: Path, resume: bool, progress: bool, on_vali
         env.reset()
     if resume and _before_first_checkpoint(out):
         _same_run(config, out, json.loads((out / "state.json").read_text()))
-        model, state = _start(config, out, env, progress, taking_up=True)
+        model, state = _start(config, out, env, progress, taking_up=True,
+                              demo_cache=demo_cache)
     else:
         model, state = (_resume(config, out, env) if resume else
-                        _start(config, out, env, progress))
+                        _start(config, out, env, progress, demo_cache=demo_cache))
     if config.bc_weight > 0:                 # a hook on the optimizer: not saved, so set each time
         BehaviourCloning(model, config.bc_weight)
     if config.geometry_weight > 0:           # its head is kept in the replay buffer

@@ -1,0 +1,118 @@
+"""Demonstrations kept across runs: ``alhat train --demo-cache DIR``.
+
+Candidates of one recipe that differ only in how they learn (a behaviour-cloning weight, a
+batch size, the decisions trained) fly the same demonstration episodes: the same seeds,
+teachers, task and view give the same transitions (``demonstrations``: each episode is its own
+seed, every teacher starts each afresh).  On the shipped recipe that is 13-18 min of 600
+episodes per candidate.  A cache keeps a finished collection's parts (``part_NNNN.npz``) under
+a key of everything they depend on, and a run whose key is there takes them instead of flying:
+
+* every ``TrainConfig`` field but those only the learning reads (``LEARNING_ONLY``: the
+  networks, the optimisation, the batch mix, validation and checkpoints, the starting
+  weights) — a field added later is part of the key until it is listed there;
+* the files of each teacher that is a saved policy (``resources.policy_files_digest``), so a
+  policy retrained under the same name misses the cache;
+* the code that flies them: every file of the package's physics, task, baselines and learning
+  subpackages and of the MJCF models (``code_digest``), so an edit there misses it.
+
+An entry is ``DIR/<first 16 hex of the key's SHA-256>/``: the parts and ``key.json`` (the key,
+which run flew them and when), written last, so an entry without it is unfinished and ignored.
+The parts are hard links where the file system allows (else copies through a temporary name
+renamed into place): a run deleting its own parts after its first checkpoint leaves the
+cache's intact.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+import time
+from pathlib import Path
+
+from ..atomic import atomic_write_text
+from ..resources import MODELS, files_digest, policy_files_digest, policy_path
+from .demonstrations import parts_summary, saved_parts
+
+__all__ = ["LEARNING_ONLY", "demonstration_key", "code_digest", "take_from_cache",
+           "keep_in_cache"]
+
+#: the TrainConfig fields that the demonstration episodes do not depend on
+LEARNING_ONLY = frozenset({
+    "total_steps", "buffer_size", "batch_size", "learning_rate", "gamma", "tau", "train_freq",
+    "gradient_steps", "learning_starts", "n_steps", "ent_coef", "channels", "features_dim",
+    "net_arch", "shift", "drq", "torch_threads", "device", "n_envs", "eval_every",
+    "eval_episodes", "eval_seed", "checkpoint_every", "demo_fraction", "bc_weight",
+    "init_policy"})
+_CODE = ("physics", "task", "baselines", "learning")
+_KEY_FILE = "key.json"
+
+
+def code_digest() -> str:
+    """``files_digest`` of every file under the package's physics, task, baselines and
+    learning folders and under ``MODELS`` (sorted by path; compiled caches left out)."""
+    package = Path(__file__).resolve().parent.parent
+    files = sorted(f for root in [package / name for name in _CODE] + [MODELS]
+                   for f in root.rglob("*") if f.is_file() and "__pycache__" not in f.parts)
+    return files_digest(files)
+
+
+def demonstration_key(config) -> dict:
+    """What ``config``'s demonstrations depend on (module docstring) as plain JSON."""
+    from ..baselines import BASELINES
+    fields = {k: v for k, v in config.to_dict().items() if k not in LEARNING_ONLY}
+    teachers = {name: policy_files_digest(policy_path(name))
+                for name in (config.demo_policy, config.demo_policy_calm)
+                if name and name not in BASELINES}
+    return json.loads(json.dumps(dict(config=fields, teachers=teachers, code=code_digest())))
+
+
+def _entry(cache: Path, key: dict) -> Path:
+    digest = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()
+    return Path(cache) / digest[:16]
+
+
+def _link_or_copy(source: Path, target: Path) -> None:
+    """``source`` at ``target``: a hard link, else a copy renamed into place."""
+    tmp = target.with_name(f".{target.name}.tmp")
+    tmp.unlink(missing_ok=True)
+    try:
+        os.link(source, tmp)
+    except OSError:
+        shutil.copyfile(source, tmp)
+    os.replace(tmp, target)
+
+
+def take_from_cache(config, cache: str | Path, parts: Path) -> dict | None:
+    """The cached collection of ``config``'s demonstrations placed in the run's (empty)
+    folder ``parts``; what the entry says about it (``key.json``), or None where the cache
+    has none (nothing placed)."""
+    key = demonstration_key(config)
+    entry = _entry(Path(cache), key)
+    if saved_parts(parts) or not (entry / _KEY_FILE).is_file():
+        return None
+    record = json.loads((entry / _KEY_FILE).read_text())
+    if record.get("key") != key or parts_summary(entry)[0] != config.demo_episodes:
+        return None
+    parts.mkdir(parents=True, exist_ok=True)
+    for source in saved_parts(entry):
+        _link_or_copy(source, parts / source.name)
+    return dict(record, entry=str(entry))
+
+
+def keep_in_cache(config, cache: str | Path, parts: Path, run: Path) -> Path | None:
+    """The run's finished collection in ``parts`` kept in ``cache`` under ``config``'s key
+    (the entry's folder), unless an entry holds it already (None)."""
+    key = demonstration_key(config)
+    entry = _entry(Path(cache), key)
+    files = saved_parts(parts)
+    if (entry / _KEY_FILE).is_file() or parts_summary(parts)[0] != config.demo_episodes:
+        return None
+    entry.mkdir(parents=True, exist_ok=True)
+    for source in files:
+        _link_or_copy(source, entry / source.name)
+    atomic_write_text(entry / _KEY_FILE, json.dumps(dict(
+        key=key, flown_by=str(Path(run).resolve()), written=time.strftime("%Y-%m-%d %H:%M:%S"),
+        episodes=config.demo_episodes), indent=1))
+    return entry
