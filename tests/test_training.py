@@ -797,6 +797,10 @@ def test_demonstrations_kept_in_a_cache_and_taken_from_it(tmp_path, monkeypatch)
         with pytest.raises(AssertionError, match="demonstrations flown"):
             train(cfg.replace(**changed), tmp_path / f"c{len(list(tmp_path.iterdir()))}",
                   progress=False, demo_cache=cache)
+    monkeypatch.undo()
+    (entry / "part_0000.npz").unlink()                  # an entry that lost its parts: flown
+    train(cfg, tmp_path / "d", progress=False, demo_cache=cache)      # and written again
+    assert sorted(p.name for p in entry.iterdir()) == ["key.json", "part_0000.npz"]
 
 
 def test_the_demonstration_key_follows_teachers_files_and_names_real_fields(tmp_path):

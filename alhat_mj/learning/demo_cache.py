@@ -46,15 +46,17 @@ LEARNING_ONLY = frozenset({
     "eval_episodes", "eval_seed", "checkpoint_every", "demo_fraction", "bc_weight",
     "init_policy"})
 _CODE = ("physics", "task", "baselines", "learning")
+_SOURCES = (".py", ".c", ".h", ".xml")
 _KEY_FILE = "key.json"
 
 
 def code_digest() -> str:
-    """``files_digest`` of every file under the package's physics, task, baselines and
-    learning folders and under ``MODELS`` (sorted by path; compiled caches left out)."""
+    """``files_digest`` of the source files (``_SOURCES``: Python, C, MJCF) under the
+    package's physics, task, baselines and learning folders and under ``MODELS``, sorted by
+    path (what a build or a run writes there, e.g. compiled caches, is left out)."""
     package = Path(__file__).resolve().parent.parent
     files = sorted(f for root in [package / name for name in _CODE] + [MODELS]
-                   for f in root.rglob("*") if f.is_file() and "__pycache__" not in f.parts)
+                   for f in root.rglob("*") if f.is_file() and f.suffix in _SOURCES)
     return files_digest(files)
 
 
@@ -84,17 +86,23 @@ def _link_or_copy(source: Path, target: Path) -> None:
     os.replace(tmp, target)
 
 
+def _holds(entry: Path, key: dict, config) -> bool:
+    """Whether the cache entry ``entry`` is finished, of ``key``, with all the episodes."""
+    if not (entry / _KEY_FILE).is_file():
+        return False
+    return (json.loads((entry / _KEY_FILE).read_text()).get("key") == key
+            and parts_summary(entry)[0] == config.demo_episodes)
+
+
 def take_from_cache(config, cache: str | Path, parts: Path) -> dict | None:
     """The cached collection of ``config``'s demonstrations placed in the run's (empty)
     folder ``parts``; what the entry says about it (``key.json``), or None where the cache
     has none (nothing placed)."""
     key = demonstration_key(config)
     entry = _entry(Path(cache), key)
-    if saved_parts(parts) or not (entry / _KEY_FILE).is_file():
+    if saved_parts(parts) or not _holds(entry, key, config):
         return None
     record = json.loads((entry / _KEY_FILE).read_text())
-    if record.get("key") != key or parts_summary(entry)[0] != config.demo_episodes:
-        return None
     parts.mkdir(parents=True, exist_ok=True)
     for source in saved_parts(entry):
         _link_or_copy(source, parts / source.name)
@@ -107,8 +115,9 @@ def keep_in_cache(config, cache: str | Path, parts: Path, run: Path) -> Path | N
     key = demonstration_key(config)
     entry = _entry(Path(cache), key)
     files = saved_parts(parts)
-    if (entry / _KEY_FILE).is_file() or parts_summary(parts)[0] != config.demo_episodes:
+    if parts_summary(parts)[0] != config.demo_episodes or _holds(entry, key, config):
         return None
+    (entry / _KEY_FILE).unlink(missing_ok=True)      # an entry being (re)written: unfinished
     entry.mkdir(parents=True, exist_ok=True)
     for source in files:
         _link_or_copy(source, entry / source.name)
