@@ -817,3 +817,18 @@ def test_the_demonstration_key_follows_teachers_files_and_names_real_fields(tmp_
     (teacher / "policy.safetensors").write_bytes(b"retrained")
     assert demonstration_key(cfg)["teachers"] != key["teachers"]
     assert demonstration_key(cfg.replace(demo_seed=cfg.demo_seed + 1)) != key
+
+
+
+def test_the_flight_code_digest_follows_source_files_only(tmp_path, monkeypatch):
+    import alhat_mj.learning.demo_cache as demo_cache
+
+    models = tmp_path / "models"
+    models.mkdir()
+    (models / "scene.xml").write_text("<mujoco/>")
+    monkeypatch.setattr(demo_cache, "MODELS", models)
+    before = demo_cache.code_digest()
+    (models / "build.log").write_text("written by a run")      # not a source file
+    assert demo_cache.code_digest() == before
+    (models / "scene.xml").write_text("<mujoco model='x'/>")
+    assert demo_cache.code_digest() != before

@@ -12,8 +12,9 @@ a key of everything they depend on, and a run whose key is there takes them inst
   weights) — a field added later is part of the key until it is listed there;
 * the files of each teacher that is a saved policy (``resources.policy_files_digest``), so a
   policy retrained under the same name misses the cache;
-* the code that flies them: every file of the package's physics, task, baselines and learning
-  subpackages and of the MJCF models (``code_digest``), so an edit there misses it.
+* the code that flies them: every source file of the package's physics, task, baselines and
+  learning subpackages and of the MJCF models (``code_digest``), so an edit there misses it,
+  and the versions of MuJoCo, NumPy and torch.
 
 An entry is ``DIR/<first 16 hex of the key's SHA-256>/``: the parts and ``key.json`` (the key,
 which run flew them and when), written last, so an entry without it is unfinished and ignored.
@@ -51,13 +52,15 @@ _KEY_FILE = "key.json"
 
 
 def code_digest() -> str:
-    """``files_digest`` of the source files (``_SOURCES``: Python, C, MJCF) under the
-    package's physics, task, baselines and learning folders and under ``MODELS``, sorted by
-    path (what a build or a run writes there, e.g. compiled caches, is left out)."""
+    """SHA-256 over the path and bytes of each source file (``_SOURCES``: Python, C, MJCF)
+    under the package's physics, task, baselines and learning folders and under ``MODELS``
+    (what a build or a run writes there, e.g. compiled caches, is left out)."""
     package = Path(__file__).resolve().parent.parent
-    files = sorted(f for root in [package / name for name in _CODE] + [MODELS]
-                   for f in root.rglob("*") if f.is_file() and f.suffix in _SOURCES)
-    return files_digest(files)
+    digest = hashlib.sha256()
+    for root in [package / name for name in _CODE] + [MODELS]:
+        for f in sorted(f for f in root.rglob("*") if f.is_file() and f.suffix in _SOURCES):
+            digest.update(f"{root.name}/{f.relative_to(root)}\0{files_digest([f])}\0".encode())
+    return digest.hexdigest()
 
 
 def demonstration_key(config) -> dict:
@@ -67,7 +70,12 @@ def demonstration_key(config) -> dict:
     teachers = {name: policy_files_digest(policy_path(name))
                 for name in (config.demo_policy, config.demo_policy_calm)
                 if name and name not in BASELINES}
-    return json.loads(json.dumps(dict(config=fields, teachers=teachers, code=code_digest())))
+    import mujoco
+    import numpy
+    import torch
+    versions = dict(mujoco=mujoco.__version__, numpy=numpy.__version__, torch=torch.__version__)
+    return json.loads(json.dumps(dict(config=fields, teachers=teachers, code=code_digest(),
+                                      versions=versions)))
 
 
 def _entry(cache: Path, key: dict) -> Path:
