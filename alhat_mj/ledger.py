@@ -47,6 +47,8 @@ def blocks_from_rule_folder(folder: str | Path, policy: str = "shipped") -> tupl
         raise ValueError(f"pool: {folder} is not a rule folder (no flights.json) nor a ledger")
     verdict = folder / "verdict.json"
     rule = json.loads(verdict.read_text()).get("rule") if verdict.is_file() else None
+    if rule and Path(rule).is_absolute() and Path(rule).is_relative_to(Path.cwd()):
+        rule = str(Path(rule).relative_to(Path.cwd()))      # as the repository names it
     blocks, prints = [], set()
     for name, what in sorted(json.loads(manifest_file.read_text()).items()):
         if what.get("policy") != policy:

@@ -87,3 +87,15 @@ def test_pooling_refuses_what_would_miscount(folder, tmp_path):
     with pytest.raises(ValueError, match="is of policy 'p', not 'straight'"):
         read_sources([bad], "straight")
     assert main(["pool", str(tmp_path / "missing.json")]) == 2
+
+
+def test_a_block_names_its_rule_as_the_repository_does(folder, tmp_path, monkeypatch):
+    import shutil
+
+    copy = tmp_path / "flown"
+    shutil.copytree(folder, copy)
+    (copy / "verdict.json").write_text(json.dumps({"rule": str(tmp_path / "rules" / "r.toml")}))
+    monkeypatch.chdir(tmp_path)                  # the rule given by an absolute path here
+    assert {b["rule"] for b in read_sources([copy], "straight")["blocks"]} == {"rules/r.toml"}
+    (copy / "verdict.json").unlink()             # an --against-only folder: named by itself
+    assert {b["rule"] for b in read_sources([copy], "straight")["blocks"]} == {str(copy)}
