@@ -60,6 +60,10 @@ def test_a_rule_folder_pools_to_its_flights_counts_and_round_trips(folder, tmp_p
     assert f"| windy | 1 | 4 | {windy['safe_landing']} |" in out
     assert "ledger of 2 blocks written to" in out
     assert load_ledger(tmp_path / "w.json")["blocks"] == load_ledger(path)["blocks"]
+    from alhat_mj.ledger import pool_text
+    assert "NOT the files there now" not in pool_text(ledger, now=ledger["sha256"])
+    moved = dict(ledger, sha256="a" * 64)                # the policy's files changed since
+    assert "(NOT the files there now: bbbbbbbbbbbb)" in pool_text(moved, now="b" * 64)
 
 
 def test_pooling_refuses_what_would_miscount(folder, tmp_path):

@@ -774,6 +774,9 @@ def test_demonstrations_kept_in_a_cache_and_taken_from_it(tmp_path, monkeypatch)
     import alhat_mj.learning.demonstrations as demonstrations
 
     cache, cfg = tmp_path / "cache", _tiny(history=(), demo_policy="straight", demo_episodes=2)
+    (tmp_path / "a_file").write_text("")
+    with pytest.raises(ValueError, match="demo_cache must be a folder, got the file .*a_file"):
+        train(cfg, tmp_path / "x", progress=False, demo_cache=tmp_path / "a_file")
     first = train(cfg, tmp_path / "a", progress=False, demo_cache=cache)
     (entry,) = cache.iterdir()
     assert sorted(p.name for p in entry.iterdir()) == ["key.json", "part_0000.npz"]

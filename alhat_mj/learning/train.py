@@ -258,6 +258,8 @@ def train(config: TrainConfig, out: str | Path, resume: bool = False, progress: 
     Ray Tune (``alhat_mj.sweep``).  ``demo_cache``: a folder where demonstrations are kept
     across runs and taken from (``learning.demo_cache``; None = flown for this run only)."""
     out = Path(out)
+    if demo_cache is not None and Path(demo_cache).exists() and not Path(demo_cache).is_dir():
+        raise ValueError(f"demo_cache must be a folder, got the file {demo_cache}")
     with RunLock(out):
         return _train(config, out, resume, progress, on_validation, demo_cache)
 
