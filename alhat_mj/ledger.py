@@ -148,6 +148,8 @@ def read_sources(paths: list[str | Path], policy: str = "shipped") -> dict:
 def write_ledger(ledger: dict, path: str | Path) -> Path:
     """``ledger`` as JSON in ``path`` (atomically: a reader never sees half a file)."""
     path = Path(path)
+    if path.is_dir():
+        raise ValueError(f"pool --write {path}: is a folder, not a ledger file")
     path.parent.mkdir(parents=True, exist_ok=True)
     return atomic_write_text(path, json.dumps(ledger, indent=1) + "\n")
 

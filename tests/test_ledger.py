@@ -91,6 +91,8 @@ def test_pooling_refuses_what_would_miscount(folder, tmp_path):
     with pytest.raises(ValueError, match="is of policy 'p', not 'straight'"):
         read_sources([bad], "straight")
     assert main(["pool", str(tmp_path / "missing.json")]) == 2
+    with pytest.raises(ValueError, match=r"pool --write .*: is a folder, not a ledger file"):
+        write_ledger(merge("p", [([_block()], "a")]), tmp_path)
 
 
 def test_a_block_names_its_rule_as_the_repository_does(folder, tmp_path, monkeypatch):

@@ -18,9 +18,9 @@ a key of everything they depend on, and a run whose key is there takes them inst
 
 An entry is ``DIR/<first 16 hex of the key's SHA-256>/``: the parts and ``key.json`` (the key,
 which run flew them and when), written last, so an entry without it is unfinished and ignored.
-The parts are hard links where the file system allows (else copies through a temporary name
-renamed into place): a run deleting its own parts after its first checkpoint leaves the
-cache's intact.
+The parts are hard links where the file system allows (else copies; either through
+``atomic_write``): a run deleting its own parts after its first checkpoint leaves the cache's
+intact.  The key is taken once, before the episodes are flown, and stored with them.
 """
 
 from __future__ import annotations
@@ -32,7 +32,7 @@ import shutil
 import time
 from pathlib import Path
 
-from ..atomic import atomic_write_text
+from ..atomic import atomic_write, atomic_write_text
 from ..resources import MODELS, files_digest, policy_files_digest, policy_path
 from .demonstrations import parts_summary, saved_parts
 
@@ -84,50 +84,49 @@ def _entry(cache: Path, key: dict) -> Path:
 
 
 def _link_or_copy(source: Path, target: Path) -> None:
-    """``source`` at ``target``: a hard link, else a copy renamed into place."""
-    tmp = target.with_name(f".{target.name}.tmp")
-    tmp.unlink(missing_ok=True)
-    try:
-        os.link(source, tmp)
-    except OSError:
-        shutil.copyfile(source, tmp)
-    os.replace(tmp, target)
+    """``source`` at ``target`` through ``atomic_write``: a hard link, else a copy."""
+    def place(tmp):
+        try:
+            os.link(source, tmp)
+        except OSError:
+            shutil.copyfile(source, tmp)
+    atomic_write(target, place)
 
 
-def _holds(entry: Path, key: dict, config) -> bool:
-    """Whether the cache entry ``entry`` is finished, of ``key``, with all the episodes."""
+def _finished(entry: Path, key: dict, episodes: int) -> dict | None:
+    """The record (``key.json``) of the cache entry ``entry`` if it is finished, of ``key``,
+    with all ``episodes``; else None."""
     if not (entry / _KEY_FILE).is_file():
-        return False
-    return (json.loads((entry / _KEY_FILE).read_text()).get("key") == key
-            and parts_summary(entry)[0] == config.demo_episodes)
-
-
-def take_from_cache(config, cache: str | Path, parts: Path) -> dict | None:
-    """The cached collection of ``config``'s demonstrations placed in the run's (empty)
-    folder ``parts``; what the entry says about it (``key.json``), or None where the cache
-    has none (nothing placed)."""
-    key = demonstration_key(config)
-    entry = _entry(Path(cache), key)
-    if saved_parts(parts) or not _holds(entry, key, config):
         return None
     record = json.loads((entry / _KEY_FILE).read_text())
+    return record if record.get("key") == key and parts_summary(entry)[0] == episodes else None
+
+
+def take_from_cache(config, key: dict, cache: str | Path, parts: Path) -> dict | None:
+    """The cached collection of ``config``'s demonstrations (``key``: its
+    ``demonstration_key``) placed in the run's (empty) folder ``parts``; what the entry says
+    about it (``key.json``), or None where the cache has none (nothing placed)."""
+    entry = _entry(Path(cache), key)
+    record = None if saved_parts(parts) else _finished(entry, key, config.demo_episodes)
+    if record is None:
+        return None
     parts.mkdir(parents=True, exist_ok=True)
     for source in saved_parts(entry):
         _link_or_copy(source, parts / source.name)
     return dict(record, entry=str(entry))
 
 
-def keep_in_cache(config, cache: str | Path, parts: Path, run: Path) -> Path | None:
-    """The run's finished collection in ``parts`` kept in ``cache`` under ``config``'s key
-    (the entry's folder), unless an entry holds it already (None)."""
-    key = demonstration_key(config)
+def keep_in_cache(config, key: dict, cache: str | Path, parts: Path, run: Path) -> Path | None:
+    """The run's finished collection in ``parts`` kept in ``cache`` under ``key`` (``config``'s
+    ``demonstration_key``, taken before they were flown); the entry's folder, or None where
+    an entry holds it already or the collection is not finished."""
     entry = _entry(Path(cache), key)
-    files = saved_parts(parts)
-    if parts_summary(parts)[0] != config.demo_episodes or _holds(entry, key, config):
+    if (parts_summary(parts)[0] != config.demo_episodes
+            or _finished(entry, key, config.demo_episodes)):
         return None
     (entry / _KEY_FILE).unlink(missing_ok=True)      # an entry being (re)written: unfinished
     entry.mkdir(parents=True, exist_ok=True)
-    for source in files:
+    for source in saved_parts(parts):
         _link_or_copy(source, entry / source.name)
     atomic_write_text(entry / _KEY_FILE, json.dumps(dict(
         key=key, flown_by=str(Path(run).resolve()), written=time.strftime("%Y-%m-%d %H:%M:%S"),

@@ -41,7 +41,7 @@ from .checkpoints import (
     save_checkpoint,
 )
 from .config import TrainConfig
-from .demo_cache import keep_in_cache, take_from_cache
+from .demo_cache import demonstration_key, keep_in_cache, take_from_cache
 from .demonstrations import add_demonstrations, parts_summary
 from .monitors import checkpoint_or_warn, training_monitors, write_curve
 from .policies import init_from_policy
@@ -83,7 +83,8 @@ def _demonstrations(config: TrainConfig, model, out: Path, progress: bool, demo_
     """``add_demonstrations`` into the run's parts folder, taken from the cache ``demo_cache``
     (``demo_cache``, a folder or None) where it holds them, else kept there once flown."""
     parts = out / DEMONSTRATIONS
-    cached = take_from_cache(config, demo_cache, parts) if demo_cache else None
+    key = demonstration_key(config) if demo_cache else None      # of what will fly them
+    cached = take_from_cache(config, key, demo_cache, parts) if demo_cache else None
     d = add_demonstrations(config, model, progress, parts=parts)
     if cached:
         d.pop("taken_up", None)
@@ -92,7 +93,7 @@ def _demonstrations(config: TrainConfig, model, out: Path, progress: bool, demo_
             print(f"demonstrations taken from the cache: {cached['entry']} (flown by "
                   f"{cached['flown_by']}, {cached['written']})")
     elif demo_cache:
-        entry = keep_in_cache(config, demo_cache, parts, out)
+        entry = keep_in_cache(config, key, demo_cache, parts, out)
         if entry and progress:
             print(f"demonstrations kept in the cache: {entry}")
     return d
