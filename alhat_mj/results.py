@@ -139,8 +139,8 @@ def _recipe_label(config: dict) -> str:
         demo += " (safe ones kept)"
     env = config.get("env") or {}
     demo += _env_label(env)
-    if config.get("bc_weight"):
-        demo += f", BC weight {config['bc_weight']}"
+    if config.get("bc_weight") or config.get("demo_policy"):     # 0 said where demos are flown
+        demo += f", BC weight {config.get('bc_weight', 0)}"
     from .learning.config import TrainConfig
     for name, text in (("gamma", "discount {:g} per decision"), ("n_steps", "{}-step returns"),
                        ("learning_rate", "learning rate {:g}"), ("batch_size", "batches of {}"),

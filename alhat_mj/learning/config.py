@@ -103,6 +103,10 @@ class TrainConfig:
     demo_safe_only    keep only the demonstration episodes that landed safely (filtered
                       behaviour cloning, "%BC" of Chen et al. 2021): for a teacher that fails
                       often, e.g. the image heuristic in wind
+    demo_rescues      a rescue file (``learning.rescues``: other policies' safe flights of
+                      episodes a policy failed, kept as their brake commands), flown again in
+                      the training env's view before training and added to the
+                      demonstrations ("" = none; needs demo_policy)
     bc_weight         weight of the behaviour-cloning term on the demonstration rows (0 = none;
                       0.4 is TD3+BC's alpha = 2.5)
     geometry_weight   weight of the auxiliary loss on the actor's encoder: a head on its
@@ -157,6 +161,7 @@ class TrainConfig:
     demo_seed: int = seeds.DEMONSTRATIONS.start
     demo_fraction: float = 0.5
     demo_safe_only: bool = False
+    demo_rescues: str = ""
     bc_weight: float = 0.4
     geometry_weight: float = 0.0
     init_policy: str = ""
@@ -287,6 +292,12 @@ def _demo_policy(name, value):
     return value
 
 
+def _rescue_file(name, value):
+    if not isinstance(value, str) or not (value == "" or value.endswith(".npz")):
+        _fail(name, value, 'a rescue file (.npz, learning.rescues) or ""')
+    return value
+
+
 def _init_policy(name, value):
     if not isinstance(value, str):
         _fail(name, value, 'a policy folder, "shipped" or ""')
@@ -335,6 +346,7 @@ _FIELD_CHECKS: dict[str, Callable] = {
     "ent_coef": _temperature,
     "device": _device,
     "init_policy": _init_policy,
+    "demo_rescues": _rescue_file,
 }
 
 
@@ -356,6 +368,9 @@ def _cross_checks(c: TrainConfig):
         (not c.demo_policy_calm or c.demo_policy,
          f"demo_policy_calm {c.demo_policy_calm!r} needs demo_policy (the teacher of the other "
          f"episodes)"),
+        (not c.demo_rescues or c.demo_policy,
+         f"demo_rescues {c.demo_rescues!r} needs demo_policy (the rescues join its "
+         f"demonstrations)"),
         (c.bc_weight == 0 or (c.demo_policy and c.demo_fraction > 0),
          f"bc_weight {c.bc_weight!r} needs demonstrations (demo_policy and demo_fraction > 0)"),
         (not seeds.TEST.overlaps(c.demo_seed, demos),

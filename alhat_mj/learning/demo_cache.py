@@ -45,7 +45,8 @@ LEARNING_ONLY = frozenset({
     "gradient_steps", "learning_starts", "n_steps", "ent_coef", "channels", "features_dim",
     "net_arch", "shift", "drq", "torch_threads", "device", "n_envs", "eval_every",
     "eval_episodes", "eval_seed", "checkpoint_every", "demo_fraction", "bc_weight",
-    "init_policy"})
+    "init_policy",
+    "demo_rescues"})            # flown after the parts, not into them (learning.rescues)
 _CODE = ("physics", "task", "baselines", "learning")
 _SOURCES = (".py", ".c", ".h", ".xml")
 _KEY_FILE = "key.json"

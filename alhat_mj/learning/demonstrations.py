@@ -130,7 +130,8 @@ def _load_parts(files: list[Path]):
     return blocks, outcomes, pilots
 
 
-def collect_demonstrations(config, model, progress: bool = True, parts: Path | None = None):
+def collect_demonstrations(config, model, progress: bool = True, parts: Path | None = None,
+                           extra=()):
     """Fly ``config.demo_episodes`` episodes of the training env (seeds ``config.demo_seed``,
     ...) with the baseline ``config.demo_policy``; returns (an n-step buffer holding exactly
     their transitions, the list of outcomes, the list of the baselines that flew them).
@@ -139,7 +140,8 @@ def collect_demonstrations(config, model, progress: bool = True, parts: Path | N
     outcomes list still has every episode's).  With ``config.demo_policy_calm`` that baseline
     flies the episodes whose wind field is calm (``WindField.is_calm``, read from the env
     after its reset: which teacher flies is the only thing it decides).  ``parts``: the folder
-    the collection is saved in part by part and taken up from (module docstring)."""
+    the collection is saved in part by part and taken up from (module docstring).  ``extra``:
+    blocks of further transitions for the same buffer (``rescues.fly_rescues``)."""
     blocks, outcomes, pilots = _load_parts(saved_parts(parts))
     first = len(outcomes)
     if first > config.demo_episodes:
@@ -147,7 +149,7 @@ def collect_demonstrations(config, model, progress: bool = True, parts: Path | N
                          f"{config.demo_episodes}")
     if first < config.demo_episodes:
         blocks += _fly(config, model, first, progress, parts, outcomes, pilots)
-    blocks = [b for b in blocks if len(b["rewards"])]
+    blocks = [b for b in [*blocks, *extra] if len(b["rewards"])]
     if not blocks:
         raise ValueError(f"demo_safe_only: none of the {config.demo_episodes} demonstration "
                          f"episodes of {config.demo_policy} landed safely")
@@ -210,7 +212,12 @@ def add_demonstrations(config, model, progress: bool = True, parts: Path | None 
     and with ``parts`` the episodes taken from it, ``taken_up``, where there were any)."""
     taken_up, earlier_s = parts_summary(parts)
     t0 = time.time()
-    demos, outcomes, pilots = collect_demonstrations(config, model, progress, parts)
+    rescues = None
+    if config.demo_rescues:
+        from .rescues import fly_rescues
+        block, rescues = fly_rescues(config, model, parts, progress)
+    demos, outcomes, pilots = collect_demonstrations(config, model, progress, parts,
+                                                     extra=[block] if rescues else ())
     model.replay_buffer.attach_demonstrations(demos, config.demo_fraction)
     out = dict(policy=config.demo_policy, episodes=config.demo_episodes,
                kept=(sum(o == "safe_landing" for o in outcomes) if config.demo_safe_only
@@ -220,6 +227,8 @@ def add_demonstrations(config, model, progress: bool = True, parts: Path | None 
     out["wall_s"] = earlier_s + time.time() - t0      # not in the run's wall_s (the learning's)
     if taken_up:
         out["taken_up"] = taken_up
+    if rescues:
+        out["rescues"] = rescues            # flown again, their transitions in the buffer too
     if config.demo_policy_calm:      # per teacher: episodes flown and landed safely
         out["by_policy"] = {
             name: dict(episodes=pilots.count(name),

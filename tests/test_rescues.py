@@ -1,0 +1,164 @@
+"""Rescue demonstrations (alhat_mj.learning.rescues): recorded flights flown again exactly."""
+
+import json
+
+import numpy as np
+import pytest
+
+from alhat_mj.baselines import make_baseline
+from alhat_mj.learning import TrainConfig
+from alhat_mj.learning.demonstrations import add_demonstrations
+from alhat_mj.learning.rescues import (
+    CONDITION_FIELDS,
+    FLOWN,
+    fly_rescues,
+    read_rescues,
+    record_flight,
+    write_rescues,
+)
+from alhat_mj.task.config import TaskConfig
+
+ENV = {"observation_backend": "analytic", "image_size": [32, 32]}
+SEED = 700_000                  # no seed range of the project's: any episode will do
+
+
+class Held:
+    """The vector-field law deciding every ``action_repeat`` env steps (as a trained agent)."""
+
+    action_repeat = 2
+
+    def __init__(self):
+        self.law, self.name = make_baseline("vector-field"), "held-vector-field"
+
+    def reset(self, env=None):
+        self.law.reset(env)
+        self.count, self.command = 0, None
+
+    def act(self, obs, env=None):
+        if self.count % self.action_repeat == 0:
+            self.command = np.asarray(self.law.act(obs, env), dtype=np.float32)
+        self.count += 1
+        return self.command
+
+
+class _Scale:
+    """What ``fly_rescues`` asks of a model: its policy's [0, 1] -> [-1, 1] action scaling."""
+
+    class policy:
+        @staticmethod
+        def scale_action(a):
+            return 2.0 * np.asarray(a) - 1.0
+
+
+def _config(path, **changes) -> TrainConfig:
+    return TrainConfig(**{**dict(env=ENV, history=(), demo_policy="straight", demo_episodes=1,
+                                 demo_rescues=str(path), torch_threads=1), **changes})
+
+
+@pytest.fixture(scope="module")
+def rescue_file(tmp_path_factory):
+    """A rescue file of one safe calm flight of the held vector-field law, and its record."""
+    commands, record = record_flight(Held(), SEED, {**ENV, "condition": "calm"})
+    assert record["outcome"] == "safe_landing"
+    path = tmp_path_factory.mktemp("rescues") / "r.npz"
+    flight = dict(condition="calm", seed=SEED, pilot="held", pilot_sha256="abc",
+                  commands=commands, touchdown=record["touchdown_position"])
+    write_rescues(path, [flight], TaskConfig(**ENV).to_dict(), 2, "f00", "a test")
+    return path, commands, record
+
+
+def test_a_recorded_flight_reads_back_and_flies_again_to_its_touchdown(rescue_file, tmp_path):
+    path, commands, record = rescue_file
+    meta, flights = read_rescues(path)
+    assert meta["action_repeat"] == 2 and meta["failed_by"] == "f00"
+    assert not set(meta["task"]) & set(CONDITION_FIELDS)
+    assert len(flights) == 1 and flights[0]["seed"] == SEED
+    np.testing.assert_array_equal(flights[0]["commands"], commands)
+    block, summary = fly_rescues(_config(path), _Scale, tmp_path, progress=False)
+    assert summary["kept"] == 1 and summary["not_reproduced"] == []
+    # one transition per decision, the commands as SAC stores them, the episode's end last
+    assert len(block["rewards"]) == len(commands) == summary["transitions"]
+    assert len(commands) == (record["length"] + 1) // 2
+    np.testing.assert_allclose(block["actions"], 2.0 * commands - 1.0)
+    assert block["dones"][-1] and not block["dones"][:-1].any()
+    from alhat_mj.learning.view import make_train_env
+    env = make_train_env(_config(path))
+    assert block["obs"].shape[1:] == env.observation_space.shape        # the agent's view
+    env.close()
+    assert (tmp_path / FLOWN).is_file()
+
+
+def test_flown_rescues_are_taken_from_the_run_folder_again(rescue_file, tmp_path, monkeypatch):
+    path, _, _ = rescue_file
+    first, summary = fly_rescues(_config(path), _Scale, tmp_path, progress=False)
+    import alhat_mj.learning.rescues as rescues
+
+    def refuse(*a, **k):
+        raise AssertionError("flown again")
+    monkeypatch.setattr(rescues, "_replay", refuse)
+    again, summary_again = fly_rescues(_config(path), _Scale, tmp_path, progress=False)
+    assert summary_again == summary
+    for key in first:
+        np.testing.assert_array_equal(again[key], first[key])
+
+
+def test_a_flight_that_lands_elsewhere_is_not_kept(rescue_file, tmp_path):
+    path, commands, record = rescue_file
+    _, flights = read_rescues(path)
+    moved = dict(flights[0], touchdown=(record["touchdown_position"][0] + 1.0,
+                                        record["touchdown_position"][1]))
+    other = tmp_path / "moved.npz"
+    write_rescues(other, [moved], TaskConfig(**ENV).to_dict(), 2, "f00", "a test")
+    block, summary = fly_rescues(_config(other), _Scale, None, progress=False)
+    assert summary["kept"] == 0 and summary["not_reproduced"] == [["calm", SEED]]
+    assert len(block["rewards"]) == 0
+
+
+def test_rescues_join_the_demonstrations(rescue_file, tmp_path):
+    from alhat_mj.learning.agent import build_model
+    from alhat_mj.learning.view import make_train_env
+    path, commands, _ = rescue_file
+    cfg = _config(path)
+    env = make_train_env(cfg)
+    model = build_model(cfg, env)
+    without = add_demonstrations(cfg.replace(demo_rescues=""), model, progress=False,
+                                 parts=tmp_path / "a")
+    model = build_model(cfg, env)
+    with_them = add_demonstrations(cfg, model, progress=False, parts=tmp_path / "b")
+    env.close()
+    assert "rescues" not in without and with_them["rescues"]["kept"] == 1
+    assert with_them["transitions"] == without["transitions"] + len(commands)
+
+
+def test_the_rescues_must_be_flown_in_their_own_env(rescue_file, tmp_path):
+    path, _, _ = rescue_file
+    with pytest.raises(ValueError, match="edge_visible"):
+        fly_rescues(_config(path, env={**ENV, "edge_visible": True}), _Scale, None,
+                    progress=False)
+    with pytest.raises(ValueError, match="action_repeat is 3"):
+        fly_rescues(_config(path, action_repeat=3), _Scale, None, progress=False)
+
+
+def test_bad_rescue_files_and_parameters_are_refused(rescue_file, tmp_path):
+    path, commands, record = rescue_file
+    _, flights = read_rescues(path)
+    task = TaskConfig(**ENV).to_dict()
+    with pytest.raises(ValueError, match="no such file"):
+        read_rescues(tmp_path / "none.npz")
+    (tmp_path / "junk.npz").write_bytes(b"not a zip")
+    with pytest.raises(ValueError, match="not a rescue file"):
+        read_rescues(tmp_path / "junk.npz")
+    with pytest.raises(ValueError, match="one of the test seeds"):
+        write_rescues(tmp_path / "t.npz", [dict(flights[0], seed=1005)], task, 2, "f", "")
+    with pytest.raises(ValueError, match="condition 'gusty'"):
+        write_rescues(tmp_path / "t.npz", [dict(flights[0], condition="gusty")], task, 2, "f",
+                      "")
+    with pytest.raises(ValueError, match=r"in \[0, 1\]"):
+        write_rescues(tmp_path / "t.npz", [dict(flights[0], commands=commands + 2.0)], task, 2,
+                      "f", "")
+    assert not (tmp_path / "t.npz").exists()                  # nothing half-written
+    with pytest.raises(ValueError, match="demo_rescues must be a rescue file.*'r.json'"):
+        _config("r.json")
+    with pytest.raises(ValueError, match="demo_rescues 'r.npz' needs demo_policy"):
+        _config("r.npz", demo_policy="", bc_weight=0.0)
+    assert json.loads(json.dumps(read_rescues(path)[0]))      # meta is plain JSON
