@@ -13,7 +13,8 @@ import hashlib
 from pathlib import Path
 
 __all__ = ["data_path", "MODELS", "POLICIES", "RECIPES", "SHIPPED_NAME", "WEIGHTS_FILE",
-           "recipe_path", "policy_path", "policy_files_digest", "files_digest"]
+           "recipe_path", "policy_path", "rescue_path", "policy_files_digest", "files_digest",
+           "RESCUES"]
 
 _PACKAGE = Path(__file__).resolve().parent
 
@@ -29,6 +30,8 @@ def data_path(*parts: str) -> Path:
 MODELS = data_path("models")
 POLICIES = data_path("policies")
 RECIPES = data_path("training", "configs")
+#: the rescue files the recipes name (``learning.rescues``)
+RESCUES = data_path("training", "rescues")
 #: the folder of ``POLICIES`` that holds the shipped policy
 SHIPPED_NAME = "sac_default"
 #: the weights file of a shipped policy's folder (``learning.policy_file``)
@@ -47,6 +50,16 @@ def recipe_path(name_or_path: str | Path) -> Path:
         return shipped
     known = ", ".join(sorted(p.stem for p in RECIPES.glob("*.toml")))
     raise ValueError(f"config file {name_or_path} does not exist (shipped recipes: {known})")
+
+
+def rescue_path(path: str | Path) -> Path:
+    """A rescue file (``TrainConfig.demo_rescues``): an existing path as given, else the
+    packaged file of that name (a recipe's ``training/rescues/NAME.npz`` in a wheel), else the
+    path as given (whose absence the caller reports)."""
+    path = Path(path)
+    if not path.is_file() and (RESCUES / path.name).is_file():
+        return RESCUES / path.name
+    return path
 
 
 def policy_path(name_or_path: str | Path) -> Path:

@@ -40,7 +40,8 @@ def installed(tmp_path_factory):
 
     tmp = tmp_path_factory.mktemp("wheel")
     src = tmp / "src"                   # a copy: the build writes build/ into its source tree
-    for part in ("alhat_mj", "models", "policies", "training/configs"):
+    data = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
+    for part in ("alhat_mj", *data["package-dir"].values()):     # the folders the wheel maps
         shutil.copytree(ROOT / part, src / part,
                         ignore=shutil.ignore_patterns("__pycache__", "robustness.json"))
     for part in ("pyproject.toml", "README.md", "LICENSE"):
@@ -87,8 +88,12 @@ def test_the_installed_wheel_runs_the_env_the_suite_and_a_recipe(installed):
         suite.load("parafoil", "alhat").reset()
         assert "torch" not in sys.modules        # the env needs no learning extra
         from alhat_mj.learning import TrainConfig
+        from alhat_mj.learning.rescues import read_rescues
+        rescue = TrainConfig.from_file("windy_rescue").demo_rescues     # a packaged data file
+        print(len(read_rescues(rescue)[1]) > 0)
         print(TrainConfig.from_file("windy").env["condition"])
     """)
+    assert out.strip().splitlines()[-2] == "True"
     assert out.strip().splitlines()[-1] == "windy"
 
 

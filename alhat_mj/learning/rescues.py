@@ -110,9 +110,10 @@ def write_rescues(path, flights: list[dict], task: dict, action_repeat: int, fai
 def read_rescues(path) -> tuple[dict, list[dict]]:
     """(meta, flights) of the rescue file ``path`` (module docstring), checked: a malformed
     file, a flight on a test or validation seed or of an unknown condition is a ValueError."""
-    path = Path(path)
+    from ..resources import rescue_path
+    given, path = path, rescue_path(path)
     if not path.is_file():
-        raise ValueError(f"training parameter demo_rescues {str(path)!r}: no such file")
+        raise ValueError(f"training parameter demo_rescues {str(given)!r}: no such file")
     try:
         with np.load(path) as data:
             arrays = {k: data[k] for k in data.files}
