@@ -77,7 +77,7 @@ def _record(job: dict) -> dict:
         _AGENTS[job["model"]] = load_policy(job["model"], job["task"])
     commands, record = record_flight(_AGENTS[job["model"]], job["seed"], job["task"])
     if record["outcome"] != "safe_landing" or not np.allclose(
-            record["touchdown_position"], job["touchdown"], atol=1e-6):
+            record["touchdown_position"], job["touchdown"], rtol=0.0, atol=1e-6):
         raise RuntimeError(f"{job['model']} on {job['condition']} seed {job['seed']}: "
                            f"{record['outcome']} at {record['touchdown_position']}, the rule "
                            f"recorded a safe landing at {job['touchdown']}")

@@ -199,7 +199,7 @@ def fly_rescues(config, model, folder: Path | None, progress: bool = True):
             episode, info = _replay(envs[flight["condition"]], flight, model)
             td = info.get("touchdown_position")
             if (info.get("outcome") == "safe_landing" and td is not None
-                    and np.allclose(td, flight["touchdown"], atol=1e-6)):
+                    and np.allclose(td, flight["touchdown"], rtol=0.0, atol=1e-6)):
                 rows.extend(episode)
                 summary["kept"] += 1
             else:
