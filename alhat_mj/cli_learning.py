@@ -51,7 +51,7 @@ def cmd_sweep(args) -> int:
                   test_backend=args.test_backend)
     summary = run_sweep(sweep, args.out, address=args.address,
                         max_concurrent=args.max_concurrent, progress=not args.no_progress,
-                        keep_checkpoints=args.keep_checkpoints)
+                        keep_checkpoints=args.keep_checkpoints, demo_cache=args.demo_cache)
     print(format_summary(summary))
     print(f"written to {Path(args.out) / 'summary.md'} (and summary.json, curves.png)")
     return 1 if summary["missing"] else 0
@@ -169,6 +169,10 @@ def _add_sweep(sub) -> None:
     sw.add_argument("--keep-checkpoints", action="store_true",
                     help="keep finished trials' checkpoints (model + replay buffer, ~3 GB each "
                          "for the base recipe; default: deleted once a trial is tested)")
+    sw.add_argument("--demo-cache", metavar="DIR", default=None,
+                    help="keep the trials' demonstration episodes in DIR and take them from "
+                         "there for a trial whose demonstrations are the same (as alhat train's; "
+                         "the training seed is part of what they depend on)")
     sw.add_argument("--no-progress", action="store_true", help="no per-trial lines")
     sw.set_defaults(func=cmd_sweep)
 

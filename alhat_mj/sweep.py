@@ -133,12 +133,13 @@ def _trial_done(folder: Path, total_steps: int) -> bool:
 
 
 def run_trial(config: dict, folder: Path, test: dict, report=None,
-              keep_checkpoints: bool = False) -> dict:
+              keep_checkpoints: bool = False, demo_cache: str | None = None) -> dict:
     """Train (or resume, or skip if finished) the run of ``config`` in ``folder``, then test its
     best model (``test``: episodes, seed, backend); returns the trial's figures.  ``report``
     gets every validation row.  A finished trial's checkpoints (model + replay buffer: ~3 GB
     for the base recipe) are deleted unless ``keep_checkpoints``; its validated models,
-    curve and state stay."""
+    curve and state stay.  ``demo_cache``: ``train``'s folder of demonstrations kept across
+    runs (trials that differ only in how they learn fly them once)."""
     from .learning import TrainConfig, train
     from .parallel import evaluate_named
     folder = Path(folder)
@@ -146,7 +147,8 @@ def run_trial(config: dict, folder: Path, test: dict, report=None,
     if not _trial_done(folder, cfg.total_steps):
         if not _trained(folder, cfg.total_steps):
             resume = (folder / "config.json").is_file()
-            train(cfg, folder, resume=resume, progress=False, on_validation=report)
+            train(cfg, folder, resume=resume, progress=False, on_validation=report,
+                  demo_cache=demo_cache)
         if test["episodes"]:
             env = {**cfg.env, "observation_backend": test["backend"]}
             evaluate_named(str(folder), test["episodes"], test["seed"], env,
@@ -175,13 +177,14 @@ def _trial_figures(folder: Path) -> dict:
                 wall_s=state.get("wall_s", math.nan), peak_rss_mb=state.get("peak_rss_mb"))
 
 
-def _tune_trial(params: dict, root: str, test: dict, keep_checkpoints: bool):
+def _tune_trial(params: dict, root: str, test: dict, keep_checkpoints: bool,
+                demo_cache: str | None = None):
     """The Ray Tune function trainable: one trial (``params["trial"]`` = [name, config])."""
     from ray import tune
     name, config = params["trial"]
     figures = run_trial(config, Path(root) / "trials" / name, test,
                         report=lambda row: tune.report(dict(row, done=False)),
-                        keep_checkpoints=keep_checkpoints)
+                        keep_checkpoints=keep_checkpoints, demo_cache=demo_cache)
     tune.report(dict(test_safe=figures["test_safe"], best_validation=figures["best_validation"],
                      done=True))
 
@@ -208,12 +211,13 @@ def _cpus(config: dict) -> int:
 
 def run_sweep(sweep: Sweep, out: str | Path, address: str | None = None,
               max_concurrent: int | None = None, progress: bool = True,
-              keep_checkpoints: bool = False) -> dict:
+              keep_checkpoints: bool = False, demo_cache: str | None = None) -> dict:
     """Run (or resume) every trial of ``sweep`` into ``out`` and summarise them
     (``summarise``); returns the summary.  Trials run as Ray Tune trials (local instance, or
     the cluster at ``address`` / ``RAY_ADDRESS``), at most ``max_concurrent`` at once (default:
     as many as the CPUs allow); without Ray, one after another in this process.  Finished
-    trials drop their checkpoints unless ``keep_checkpoints`` (``run_trial``)."""
+    trials drop their checkpoints unless ``keep_checkpoints``; ``demo_cache`` is ``train``'s
+    (``run_trial``)."""
     from . import distributed
     out = Path(out).resolve()
     if address is not None and not distributed.available():
@@ -225,12 +229,14 @@ def run_sweep(sweep: Sweep, out: str | Path, address: str | None = None,
     if all(_trial_done(out / "trials" / name, _total_steps(config)) for name, _, config in trials):
         return summarise(sweep, out, failed)                 # nothing left to run
     if distributed.available():
-        failed = _run_on_tune(trials, out, dict(test=test, keep_checkpoints=keep_checkpoints),
-                              address, max_concurrent, progress)
+        options = dict(test=test, keep_checkpoints=keep_checkpoints,
+                       demo_cache=None if demo_cache is None else str(Path(demo_cache).resolve()))
+        failed = _run_on_tune(trials, out, options, address, max_concurrent, progress)
     else:
         print(f"{distributed.MISSING}: the trials run one after another in this process")
         for name, _, config in _bar(trials, progress):
-            run_trial(config, out / "trials" / name, test, keep_checkpoints=keep_checkpoints)
+            run_trial(config, out / "trials" / name, test, keep_checkpoints=keep_checkpoints,
+                      demo_cache=demo_cache)
     return summarise(sweep, out, failed)
 
 
@@ -242,8 +248,8 @@ def _bar(items, progress: bool):
 
 
 def _run_on_tune(trials, out: Path, options: dict, address, max_concurrent, progress) -> dict:
-    """The trials as Ray Tune trials (``options``: ``_tune_trial``'s test and
-    keep_checkpoints); returns {trial name: error} of those that failed."""
+    """The trials as Ray Tune trials (``options``: ``_tune_trial``'s test, keep_checkpoints
+    and demo_cache); returns {trial name: error} of those that failed."""
     from ray import tune
 
     from .distributed import connect

@@ -193,3 +193,16 @@ def test_without_ray_a_sweep_runs_its_trials_one_after_another(monkeypatch, tmp_
     with pytest.raises(ValueError, match="--address"):
         run_sweep(Sweep(config=TINY, recipe="tiny", seeds=(4,)), tmp_path / "b",
                   address="127.0.0.1:9", progress=False)
+
+
+def test_a_sweep_flies_the_demonstrations_of_trials_that_differ_in_learning_once(monkeypatch,
+                                                                                 tmp_path):
+    monkeypatch.setattr(distributed, "available", lambda: False)
+    config = dict(TINY, demo_policy="straight", demo_episodes=2, bc_weight=0.4)
+    sweep = Sweep(config=config, recipe="tiny", seeds=(3,), grid={"shift": (0, 2)},
+                  test_episodes=0)
+    run_sweep(sweep, tmp_path / "sweep", progress=False, demo_cache=tmp_path / "cache")
+    assert len([p for p in (tmp_path / "cache").iterdir() if p.is_dir()]) == 1
+    taken = [json.loads((tmp_path / "sweep" / "trials" / f"shift={s},seed=3" / "state.json")
+                        .read_text())["demonstrations"].get("from_cache") for s in (0, 2)]
+    assert taken[0] is None and taken[1] is not None       # the second trial took the first's
