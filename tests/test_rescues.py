@@ -162,3 +162,47 @@ def test_bad_rescue_files_and_parameters_are_refused(rescue_file, tmp_path):
     with pytest.raises(ValueError, match="demo_rescues 'r.npz' needs demo_policy"):
         _config("r.npz", demo_policy="", bc_weight=0.0)
     assert json.loads(json.dumps(read_rescues(path)[0]))      # meta is plain JSON
+
+
+def _rule_folder(folder, model, sha_against, outcomes):
+    """A rule folder as ``alhat rule --out`` leaves it: windy flights of the shipped side and
+    of a candidate (``model``), ``outcomes`` {seed: (against, candidate)} (True = safe)."""
+    from alhat_mj.resources import policy_files_digest
+    folder.mkdir()
+    task = dict(TaskConfig(**ENV, condition="windy").to_dict())
+    seeds = sorted(outcomes)
+    names = {}
+    for side, i in (("against", 0), ("candidate", 1)):
+        name = f"{side}_windy_{seeds[0]}.json"
+        records = [dict(seed=s, outcome="safe_landing" if outcomes[s][i] else "hazard_landing",
+                        touchdown_position=[float(s), 0.0]) for s in seeds]
+        (folder / name).write_text(json.dumps(dict(task=task, records=records)))
+        names[name] = dict(policy="shipped" if i == 0 else "runs/x/model_1.zip",
+                           sha256=sha_against if i == 0 else policy_files_digest(model))
+    (folder / "flights.json").write_text(json.dumps(names))
+
+
+def test_the_recorder_picks_the_seeds_the_shipped_side_failed_and_the_candidate_landed(
+        tmp_path):
+    import importlib.util
+    from pathlib import Path
+    spec = importlib.util.spec_from_file_location(
+        "record_rescues", Path(__file__).resolve().parents[1] / "training" / "record_rescues.py")
+    recorder = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(recorder)
+    model = tmp_path / "model_1.zip"
+    model.write_bytes(b"weights")
+    _rule_folder(tmp_path / "a", model, "f00", {1: (True, True), 2: (False, True),
+                                                3: (False, False), 4: (True, False)})
+    _rule_folder(tmp_path / "b", model, "f00", {2: (False, True), 5: (False, True)})
+    jobs, failed_by, task = recorder.rescue_jobs([(tmp_path / "a", model), (tmp_path / "b", model)])
+    assert [(j["condition"], j["seed"]) for j in jobs] == [("windy", 2), ("windy", 5)]
+    assert failed_by == "f00" and "condition" not in task and "wind_speed" not in task
+    assert jobs[0]["touchdown"] == [2.0, 0.0]
+    other = tmp_path / "other.zip"
+    other.write_bytes(b"other weights")
+    with pytest.raises(ValueError, match="not the files"):
+        recorder.rescue_jobs([(tmp_path / "a", other)])
+    _rule_folder(tmp_path / "c", model, "beef", {7: (False, True)})
+    with pytest.raises(ValueError, match="other policy files"):
+        recorder.rescue_jobs([(tmp_path / "a", model), (tmp_path / "c", model)])
