@@ -149,8 +149,7 @@ def _recipe_label(config: dict) -> str:
             demo += ", " + text.format(config[name])           # not the base recipe's
     if config.get("geometry_weight"):
         demo += f", geometry loss weight {config['geometry_weight']:g}"
-    if config.get("init_policy"):
-        demo += f", started from {config['init_policy']}"
+    demo += f", started from {config['init_policy']}" if config.get("init_policy") else ""
     if config.get("drq") is False:
         demo += ", DrQ off"
     if config.get("history"):
@@ -164,7 +163,8 @@ def _recipe_label(config: dict) -> str:
             demo += (" (refined: STEADY)" if params == DriftEstimate.STEADY else
                      " (" + ", ".join(f"{k} {v}" for k, v in params.items()) + ")")
     for name, text in (("ground_map", "own map of the ground seen"), ("last_action",
-                       "last command seen"), ("critic_state", "critic sees the state")):
+                       "last command seen"), ("critic_state", "critic sees the state"),
+                       ("demo_rescues", "rescue flights added to the demonstrations")):
         demo += f", {text}" if config.get(name) else ""
     if config.get("residual"):
         demo += f", corrects {config['residual']} (scale {config['residual_scale']:g})"

@@ -166,9 +166,11 @@ def test_recipe_comparison_from_archived_curves(tmp_path):
         " | 60-75 | 60 |" in table
     )                                   # demonstrations without the BC term: weight 0 said
     (run / "config.json").write_text(
-        '{"eval_episodes": 7, "demo_policy": "straight", "demo_episodes": 3, "bc_weight": 0.25}')
+        '{"eval_episodes": 7, "demo_policy": "straight", "demo_episodes": 3, "bc_weight": 0.25,'
+        ' "demo_rescues": "r.npz"}')
     archive_curve(run, "held", tmp_path / "curves")
-    assert ("| held (action repeat ?, demonstrations: 3 x straight, BC weight 0.25) | 7 |"
+    assert ("| held (action repeat ?, demonstrations: 3 x straight, BC weight 0.25, rescue "
+            "flights added to the demonstrations) | 7 |"
             in compare_recipes(recipe_curves(tmp_path / "curves")))
     png = plot_curve(run / "curve.csv", tmp_path / "c.png", {"variant": recipes["variant"][0]})
     assert png.stat().st_size > 1000
