@@ -2,7 +2,7 @@
 
 Every candidate's selection rule flies it and the shipped policy on the same fresh seeds
 (``alhat rule``); of the episodes the shipped policy failed, each fine-tune of sessions 28-29
-landed 50-80 %, and the shipped policy fails the same episode again when its start is moved by
+landed 60-85 %, and the shipped policy fails the same episode again when its start is moved by
 a thousandth of a degree in 18 of 20 windy failures (``training/EXPERIMENTS.md``, session 30):
 its failures are its decisions, and other policies' decisions land many of them.  A *rescue
 file* keeps such flights as data: for each, its condition and seed, the policy that flew it (a
