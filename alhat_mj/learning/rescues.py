@@ -16,6 +16,9 @@ become demonstration transitions, added to the demonstrations' buffer beside the
 Why: expert iteration (Anthony, Tian and Barber 2017, "Thinking fast and slow with deep
 learning and tree search"): an improvement operator — here the best of several policies on
 each episode — gives targets where the policy fails, and the policy is trained towards them.
+Measured on the shipped recipe (``windy_rescue.toml``, session 30): it made the policy worse in
+wind (1077 against 1100 of 1200 fresh episodes, p = 0.065); kept as a tool, not in a shipped
+recipe.
 
 The file (``.npz``): ``meta`` (JSON: ``task``, the task parameters every flight was flown with
 but its condition, as ``TaskConfig.to_dict`` gives them; ``action_repeat``, the env steps each
