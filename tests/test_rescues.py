@@ -206,3 +206,34 @@ def test_the_recorder_picks_the_seeds_the_shipped_side_failed_and_the_candidate_
     _rule_folder(tmp_path / "c", model, "beef", {7: (False, True)})
     with pytest.raises(ValueError, match="other policy files"):
         recorder.rescue_jobs([(tmp_path / "a", model), (tmp_path / "c", model)])
+
+
+def test_rescues_as_reinforcement_learning_data_go_into_the_agents_own_buffer(rescue_file,
+                                                                             tmp_path):
+    from alhat_mj.learning.agent import build_model
+    from alhat_mj.learning.view import make_train_env
+    path, commands, _ = rescue_file
+    cfg = _config(path, demo_rescues_bc=False)
+    env = make_train_env(cfg)
+    model = build_model(cfg, env)
+    plain = add_demonstrations(cfg.replace(demo_rescues="", demo_rescues_bc=True), model,
+                               progress=False,
+                               parts=tmp_path / "a")
+    model = build_model(cfg, env)
+    d = add_demonstrations(cfg, model, progress=False, parts=tmp_path / "b")
+    env.close()
+    assert d["rescues"]["into"] == "replay buffer"
+    assert d["transitions"] == plain["transitions"]           # not among the demonstrations
+    buffer = model.replay_buffer
+    assert buffer.size() == len(commands)                     # but the agent's own rows
+    np.testing.assert_allclose(buffer.actions[:len(commands), 0], 2.0 * commands - 1.0,
+                               rtol=1e-6)
+    assert buffer.dones[len(commands) - 1, 0] and not buffer.dones[:len(commands) - 1].any()
+    with pytest.raises(ValueError, match="demo_rescues_bc = false needs demo_rescues"):
+        _config("", demo_rescues_bc=False)
+    with pytest.raises(ValueError, match="n_envs 1"):
+        _config(path, demo_rescues_bc=False, n_envs=2)
+    small = build_model(cfg.replace(buffer_size=10), make_train_env(cfg))
+    with pytest.raises(ValueError, match="buffer_size 10"):
+        add_demonstrations(cfg.replace(buffer_size=10), small, progress=False,
+                           parts=tmp_path / "b")

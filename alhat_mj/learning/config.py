@@ -107,6 +107,10 @@ class TrainConfig:
                       episodes a policy failed, kept as their brake commands), flown again in
                       the training env's view before training and added to the
                       demonstrations ("" = none; needs demo_policy)
+    demo_rescues_bc   whether the rescues join the demonstrations and so the behaviour-cloning
+                      term (True) or go into the agent's own replay buffer before its first
+                      step, as reinforcement-learning data only (False: the critics learn
+                      what they lead to, the actor is not cloned to them; needs n_envs 1)
     bc_weight         weight of the behaviour-cloning term on the demonstration rows (0 = none;
                       0.4 is TD3+BC's alpha = 2.5)
     geometry_weight   weight of the auxiliary loss on the actor's encoder: a head on its
@@ -162,6 +166,7 @@ class TrainConfig:
     demo_fraction: float = 0.5
     demo_safe_only: bool = False
     demo_rescues: str = ""
+    demo_rescues_bc: bool = True
     bc_weight: float = 0.4
     geometry_weight: float = 0.0
     init_policy: str = ""
@@ -347,6 +352,7 @@ _FIELD_CHECKS: dict[str, Callable] = {
     "device": _device,
     "init_policy": _init_policy,
     "demo_rescues": _rescue_file,
+    "demo_rescues_bc": _boolean,
 }
 
 
@@ -371,6 +377,9 @@ def _cross_checks(c: TrainConfig):
         (not c.demo_rescues or c.demo_policy,
          f"demo_rescues {c.demo_rescues!r} needs demo_policy (the rescues join its "
          f"demonstrations)"),
+        (c.demo_rescues_bc or (c.demo_rescues and c.n_envs == 1 and c.geometry_weight == 0),
+         "demo_rescues_bc = false needs demo_rescues, n_envs 1 and geometry_weight 0 (the "
+         "rescues go into the agent's own replay buffer)"),
         (c.bc_weight == 0 or (c.demo_policy and c.demo_fraction > 0),
          f"bc_weight {c.bc_weight!r} needs demonstrations (demo_policy and demo_fraction > 0)"),
         (not seeds.TEST.overlaps(c.demo_seed, demos),

@@ -46,7 +46,7 @@ LEARNING_ONLY = frozenset({
     "net_arch", "shift", "drq", "torch_threads", "device", "n_envs", "eval_every",
     "eval_episodes", "eval_seed", "checkpoint_every", "demo_fraction", "bc_weight",
     "init_policy",
-    "demo_rescues"})            # flown after the parts, not into them (learning.rescues)
+    "demo_rescues", "demo_rescues_bc"})   # flown after the parts, not into them (rescues)
 _CODE = ("physics", "task", "baselines", "learning")
 _SOURCES = (".py", ".c", ".h", ".xml")
 _KEY_FILE = "key.json"

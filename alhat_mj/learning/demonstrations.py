@@ -214,10 +214,15 @@ def add_demonstrations(config, model, progress: bool = True, parts: Path | None 
     t0 = time.time()
     rescues = None
     if config.demo_rescues:
-        from .rescues import fly_rescues
+        from .rescues import fly_rescues, into_replay
         block, rescues = fly_rescues(config, model, parts, progress)
-    demos, outcomes, pilots = collect_demonstrations(config, model, progress, parts,
-                                                     extra=[block] if rescues else ())
+        if not config.demo_rescues_bc:
+            into_replay(block, model)
+        rescues = dict(rescues, into="demonstrations" if config.demo_rescues_bc
+                       else "replay buffer")
+    demos, outcomes, pilots = collect_demonstrations(
+        config, model, progress, parts, extra=[block] if rescues and config.demo_rescues_bc
+        else ())
     model.replay_buffer.attach_demonstrations(demos, config.demo_fraction)
     out = dict(policy=config.demo_policy, episodes=config.demo_episodes,
                kept=(sum(o == "safe_landing" for o in outcomes) if config.demo_safe_only

@@ -40,8 +40,8 @@ from ..atomic import atomic_write
 from ..task import seeds
 from ..task.config import CONDITIONS
 
-__all__ = ["record_flight", "write_rescues", "read_rescues", "fly_rescues", "FLOWN",
-           "CONDITION_FIELDS"]
+__all__ = ["record_flight", "write_rescues", "read_rescues", "fly_rescues", "into_replay",
+           "FLOWN", "CONDITION_FIELDS"]
 
 #: the file in a run's demonstrations folder holding its rescues' transitions once flown
 FLOWN = "rescues_flown.npz"
@@ -235,3 +235,17 @@ def _replay(env, flight: dict, model):
             break
     return episode, info
 
+
+
+def into_replay(block: dict, model) -> None:
+    """The rescue transitions ``block`` into ``model``'s own replay buffer (one env), before its
+    first step: sampled as its own transitions, reinforcement-learning data only
+    (``TrainConfig.demo_rescues_bc`` false)."""
+    buffer, n = model.replay_buffer, len(block["rewards"])
+    if buffer.size() + n > buffer.buffer_size:
+        raise ValueError(f"training parameter buffer_size {buffer.buffer_size}: the "
+                         f"{n} rescue transitions do not fit beside the {buffer.size()} held")
+    from .demonstrations import _FIELDS
+    for o, no, a, r, d, timeout in zip(*(block[k] for k in _FIELDS)):
+        buffer.add(o[None], no[None], a[None], np.array([r]), np.array([d]),
+                   [{"TimeLimit.truncated": bool(timeout)}])
