@@ -164,7 +164,7 @@ def _recipe_label(config: dict) -> str:
                      " (" + ", ".join(f"{k} {v}" for k, v in params.items()) + ")")
     for name, text in (("ground_map", "own map of the ground seen"), ("last_action",
                        "last command seen"), ("critic_state", "critic sees the state"),
-                       ("demo_rescues", "rescue flights added to the demonstrations")):
+                       ("demo_rescues", "rescue flights added")):
         demo += f", {text}" if config.get(name) else ""
     if config.get("residual"):
         demo += f", corrects {config['residual']} (scale {config['residual_scale']:g})"

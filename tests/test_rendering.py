@@ -170,7 +170,7 @@ def test_recipe_comparison_from_archived_curves(tmp_path):
         ' "demo_rescues": "r.npz"}')
     archive_curve(run, "held", tmp_path / "curves")
     assert ("| held (action repeat ?, demonstrations: 3 x straight, BC weight 0.25, rescue "
-            "flights added to the demonstrations) | 7 |"
+            "flights added) | 7 |"
             in compare_recipes(recipe_curves(tmp_path / "curves")))
     png = plot_curve(run / "curve.csv", tmp_path / "c.png", {"variant": recipes["variant"][0]})
     assert png.stat().st_size > 1000
