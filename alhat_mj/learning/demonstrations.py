@@ -32,7 +32,7 @@ from ..baselines import make_baseline
 from .view import make_train_env
 
 __all__ = ["collect_demonstrations", "add_demonstrations", "PolicyTeacher", "saved_parts",
-           "parts_summary", "PART_EPISODES"]
+           "parts_summary", "add_block", "fly_episode", "PART_EPISODES"]
 
 #: episodes per saved part of a collection (about a minute of a wind recipe's teachers)
 PART_EPISODES = 25
@@ -157,11 +157,34 @@ def collect_demonstrations(config, model, progress: bool = True, parts: Path | N
                                model.action_space, device=model.device, n_steps=config.n_steps,
                                gamma=config.gamma)
     while blocks:                   # block by block, each let go once it is in the buffer
-        block = blocks.pop(0)
-        for o, no, a, r, d, timeout in zip(*(block[k] for k in _FIELDS)):
-            buffer.add(o[None], no[None], a[None], np.array([r]), np.array([d]),
-                       [{"TimeLimit.truncated": bool(timeout)}])
+        add_block(buffer, blocks.pop(0))
     return buffer, outcomes, pilots
+
+
+def add_block(buffer, block: dict) -> None:
+    """The transitions of ``block`` (``_FIELDS``) into ``buffer`` (one env), in order."""
+    for o, no, a, r, d, timeout in zip(*(block[k] for k in _FIELDS)):
+        buffer.add(o[None], no[None], a[None], np.array([r]), np.array([d]),
+                   [{"TimeLimit.truncated": bool(timeout)}])
+
+
+def fly_episode(env, obs, model, decide) -> tuple[list, dict]:
+    """One episode of the training view ``env`` from its first observation ``obs``, each
+    command [0, 1]^2 from ``decide(obs)`` (None: stop before the episode ends); returns (its
+    transitions as ``_FIELDS`` rows, actions scaled to ``model``'s [-1, 1] box as SAC stores
+    its own; the env's last info)."""
+    episode, info, done = [], {}, False
+    while not done:
+        action = decide(obs)
+        if action is None:
+            break
+        action = np.asarray(action, dtype=np.float32)
+        next_obs, reward, terminated, truncated, info = env.step(action)
+        done = terminated or truncated
+        episode.append((obs, next_obs, model.policy.scale_action(action), reward, done,
+                        truncated and not terminated))
+        obs = next_obs
+    return episode, info
 
 
 def _fly(config, model, first: int, progress: bool, parts, outcomes: list, pilots: list):
@@ -182,14 +205,7 @@ def _fly(config, model, first: int, progress: bool, parts, outcomes: list, pilot
         obs, _ = env.reset(seed=config.demo_seed + i)
         pilot = calm_teacher if env.unwrapped.task.wind.is_calm else teacher
         pilot.reset(env)
-        done, episode = False, []
-        while not done:
-            action = np.asarray(pilot.act(obs, env), dtype=np.float32)
-            next_obs, reward, terminated, truncated, info = env.step(action)
-            done = terminated or truncated
-            episode.append((obs, next_obs, model.policy.scale_action(action), reward, done,
-                            truncated and not terminated))
-            obs = next_obs
+        episode, info = fly_episode(env, obs, model, lambda o, pilot=pilot: pilot.act(o, env))
         outcomes.append(info.get("outcome"))
         pilots.append(pilot.name)
         if not config.demo_safe_only or outcomes[-1] == "safe_landing":

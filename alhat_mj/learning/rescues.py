@@ -223,29 +223,19 @@ def fly_rescues(config, model, folder: Path | None, progress: bool = True):
 
 def _replay(env, flight: dict, model):
     """One rescue flown again: (its transitions, the env's last info)."""
-    obs, info = env.reset(seed=flight["seed"])
-    episode = []
-    for command in flight["commands"]:
-        next_obs, reward, terminated, truncated, info = env.step(command)
-        done = terminated or truncated
-        episode.append((obs, next_obs, model.policy.scale_action(command), reward, done,
-                        truncated and not terminated))
-        obs = next_obs
-        if done:
-            break
-    return episode, info
-
+    from .demonstrations import fly_episode
+    obs, _ = env.reset(seed=flight["seed"])
+    commands = iter(flight["commands"])
+    return fly_episode(env, obs, model, lambda _: next(commands, None))
 
 
 def into_replay(block: dict, model) -> None:
     """The rescue transitions ``block`` into ``model``'s own replay buffer (one env), before its
     first step: sampled as its own transitions, reinforcement-learning data only
     (``TrainConfig.demo_rescues_bc`` false)."""
+    from .demonstrations import add_block
     buffer, n = model.replay_buffer, len(block["rewards"])
     if buffer.size() + n > buffer.buffer_size:
         raise ValueError(f"training parameter buffer_size {buffer.buffer_size}: the "
                          f"{n} rescue transitions do not fit beside the {buffer.size()} held")
-    from .demonstrations import _FIELDS
-    for o, no, a, r, d, timeout in zip(*(block[k] for k in _FIELDS)):
-        buffer.add(o[None], no[None], a[None], np.array([r]), np.array([d]),
-                   [{"TimeLimit.truncated": bool(timeout)}])
+    add_block(buffer, block)
