@@ -237,3 +237,81 @@ def test_rescues_as_reinforcement_learning_data_go_into_the_agents_own_buffer(re
     with pytest.raises(ValueError, match="buffer_size 10"):
         add_demonstrations(cfg.replace(buffer_size=10), small, progress=False,
                            parts=tmp_path / "b")
+
+
+class _Deciding:
+    """A baseline with a trained agent's observe / decide / fly protocol (every
+    ``action_repeat`` env steps), keeping what it decided and what it was told was flown."""
+
+    action_repeat = 2
+
+    def __init__(self, name):
+        self.law, self.name = make_baseline(name), name
+
+    def reset(self, env=None):
+        self.law.reset(env)
+        self.env, self.count, self.decided, self.flown = env, 0, [], []
+
+    def observe(self, obs):
+        self.count += 1
+        return (self.count - 1) % self.action_repeat == 0
+
+    def decide(self, obs):
+        self.decided.append(np.asarray(self.law.act(obs, self.env), dtype=np.float32))
+        return self.decided[-1]
+
+    def fly(self, action):
+        self.flown.append(np.asarray(action, dtype=np.float32))
+
+
+def test_a_takeover_flies_the_first_agent_then_the_second_and_tells_both(tmp_path):
+    from alhat_mj.learning.rescues import TakeoverAgent
+    first, second = _Deciding("straight"), _Deciding("vector-field")
+    commands, record = record_flight(TakeoverAgent(first, second, 5), SEED,
+                                     {**ENV, "condition": "calm"})
+    assert len(commands) == len(first.decided) == len(second.decided) > 5
+    np.testing.assert_array_equal(commands[:5], np.stack(first.decided[:5]))
+    np.testing.assert_array_equal(commands[5:], np.stack(second.decided[5:]))
+    assert not np.array_equal(commands[5:], np.stack(first.decided[5:]))   # it did change
+    for agent in (first, second):
+        np.testing.assert_array_equal(np.stack(agent.flown), commands)
+    with pytest.raises(ValueError, match="at must be an integer >= 0"):
+        TakeoverAgent(first, second, -1)
+    with pytest.raises(ValueError, match="agent 1 must be a trained SAC policy"):
+        TakeoverAgent(first, make_baseline("straight"), 3)
+    other = _Deciding("straight")
+    other.action_repeat = 3
+    with pytest.raises(ValueError, match="action_repeat must match"):
+        TakeoverAgent(first, other, 3)
+
+
+def test_a_flight_with_a_start_keeps_its_transitions_from_there(rescue_file, tmp_path):
+    path, commands, record = rescue_file
+    _, flights = read_rescues(path)
+    assert flights[0]["start"] == 0                         # written without one: all kept
+    task = TaskConfig(**ENV).to_dict()
+    late = tmp_path / "late.npz"
+    write_rescues(late, [dict(flights[0], start=7)], task, 2, "f00", "a test")
+    assert read_rescues(late)[1][0]["start"] == 7
+    whole, _ = fly_rescues(_config(path), _Scale, None, progress=False)
+    tail, summary = fly_rescues(_config(late), _Scale, None, progress=False)
+    assert summary["kept"] == 1 and summary["transitions"] == len(commands) - 7
+    for field, rows in whole.items():
+        np.testing.assert_array_equal(tail[field], rows[7:])
+    for bad in (-1, len(commands)):
+        with pytest.raises(ValueError, match="0 <= start < decisions"):
+            write_rescues(tmp_path / "b.npz", [dict(flights[0], start=bad)], task, 2, "f", "")
+
+
+def test_takeover_points_count_back_from_the_last_decision():
+    import importlib.util
+    from pathlib import Path
+    spec = importlib.util.spec_from_file_location(
+        "record_takeovers",
+        Path(__file__).resolve().parents[1] / "training" / "record_takeovers.py")
+    recorder = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(recorder)
+    # 100 decisions of 0.2 s: the last is decision 99; 5 s back is 25 decisions earlier
+    assert recorder.takeover_points(100, [10, 5], 0.2) == [(74, 5), (49, 10)]
+    # points before decision 1 dropped, repeats kept once (the latest-first order)
+    assert recorder.takeover_points(30, [1, 1.01, 5, 6, 20], 0.2) == [(24, 1), (4, 5)]

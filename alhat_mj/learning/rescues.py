@@ -25,8 +25,13 @@ but its condition, as ``TaskConfig.to_dict`` gives them; ``action_repeat``, the 
 command was held; ``failed_by``, the fingerprint of the
 policy that failed them; ``sources``, free text on where they come from), and per flight
 ``conditions``, ``seeds``, ``pilots``, ``pilot_sha256``, ``decisions`` (its number of
-decisions), ``touchdowns`` (x, y [m], world frame); ``commands``: every flight's decisions in
-order, float32 (sum of decisions, 2).
+decisions), ``touchdowns`` (x, y [m], world frame), ``starts`` (optional, default 0: the first
+decision whose transition is kept; the earlier ones are flown only to reach it); ``commands``:
+every flight's decisions in order, float32 (sum of decisions, 2).
+
+A *takeover* rescue (``TakeoverAgent``, ``training/record_takeovers.py``): the failing policy
+flies the episode until a decision ``at`` and the rescuer from there, ``starts`` = ``at``; its
+kept transitions are a correction from states the failing policy itself reached.
 """
 
 from __future__ import annotations
@@ -41,7 +46,7 @@ from ..task import seeds
 from ..task.config import CONDITIONS
 
 __all__ = ["record_flight", "write_rescues", "read_rescues", "fly_rescues", "into_replay",
-           "FLOWN", "CONDITION_FIELDS"]
+           "TakeoverAgent", "FLOWN", "CONDITION_FIELDS"]
 
 #: the file in a run's demonstrations folder holding its rescues' transitions once flown
 FLOWN = "rescues_flown.npz"
@@ -64,6 +69,50 @@ class _Recorder:
         action = np.asarray(self.agent.act(obs, env), dtype=np.float32)
         self.commands.append(action.copy())
         return action
+
+
+class TakeoverAgent:
+    """``first`` flies until its decision ``at`` (0-based), ``second`` from there on.  Both are
+    trained agents (``agent.SACAgent``'s ``observe`` / ``decide`` / ``fly``) fed every env frame
+    and told every command flown, and both decide at every decision, as
+    ``ensemble.EnsembleAgent``'s members do, so ``second`` takes over with the memory and wind
+    estimate it would have had riding along."""
+
+    def __init__(self, first, second, at: int, name: str = "takeover"):
+        if isinstance(at, bool) or not isinstance(at, (int, np.integer)) or at < 0:
+            raise ValueError(f"takeover: at must be an integer >= 0 (a decision), got {at!r}")
+        for i, agent in enumerate((first, second)):
+            if not all(hasattr(agent, f) for f in ("observe", "decide", "fly")):
+                raise ValueError(f"takeover: agent {i} must be a trained SAC policy, got "
+                                 f"{getattr(agent, 'name', agent)!r}")
+        if first.action_repeat != second.action_repeat:
+            raise ValueError(f"takeover: the agents decide every {first.action_repeat} and "
+                             f"{second.action_repeat} env steps (action_repeat must match)")
+        self.members, self.at, self.name = (first, second), int(at), name
+        self._decisions, self._action = 0, None
+
+    @property
+    def action_repeat(self) -> int:
+        return self.members[0].action_repeat
+
+    def reset(self, env=None, repeat: int | None = None) -> None:
+        """Forget the episode (both agents')."""
+        for agent in self.members:
+            agent.reset(env)
+        self._decisions, self._action = 0, None
+
+    def act(self, obs, env=None) -> np.ndarray:
+        obs = np.asarray(obs)
+        due = [agent.observe(obs) for agent in self.members][0]
+        if due:
+            # both decide: a view updates its wind estimate when it is read (view.WindPlanes)
+            commands = [agent.decide(obs) for agent in self.members]
+            self._action = np.asarray(commands[0 if self._decisions < self.at else 1],
+                                      dtype=np.float32)
+            for agent in self.members:
+                agent.fly(self._action)
+            self._decisions += 1
+        return self._action
 
 
 def record_flight(agent, seed: int, env_kwargs: dict) -> tuple[np.ndarray, dict]:
@@ -99,6 +148,7 @@ def write_rescues(path, flights: list[dict], task: dict, action_repeat: int, fai
         pilot_sha256=np.asarray([f["pilot_sha256"] for f in flights], dtype=str),
         decisions=np.asarray([len(f["commands"]) for f in flights], dtype=np.int64),
         touchdowns=np.asarray([f["touchdown"] for f in flights], dtype=np.float64),
+        starts=np.asarray([f.get("start", 0) for f in flights], dtype=np.int64),
         commands=np.concatenate([np.asarray(f["commands"], dtype=np.float32)
                                  for f in flights]))
     read_rescues_arrays(arrays, path)                     # what is written can be read
@@ -140,6 +190,10 @@ def read_rescues_arrays(arrays: dict, path) -> list[dict]:
             np.isfinite(commands).all() and (commands >= 0).all() and (commands <= 1).all()):
         raise ValueError(f"{path}: commands must be brake pairs in [0, 1]")
     ends = np.cumsum(arrays["decisions"])
+    starts = np.asarray(arrays.get("starts", np.zeros(n, dtype=np.int64)))
+    if len(starts) != n or not ((starts >= 0) & (starts < arrays["decisions"])).all():
+        raise ValueError(f"{path}: starts must give each flight a decision of its own "
+                         f"(0 <= start < decisions)")
     flights = []
     for i in range(n):
         seed, condition = int(arrays["seeds"][i]), str(arrays["conditions"][i])
@@ -152,6 +206,7 @@ def read_rescues_arrays(arrays: dict, path) -> list[dict]:
         flights.append(dict(condition=condition, seed=seed, pilot=str(arrays["pilots"][i]),
                             pilot_sha256=str(arrays["pilot_sha256"][i]),
                             touchdown=tuple(float(v) for v in arrays["touchdowns"][i]),
+                            start=int(starts[i]),
                             commands=commands[ends[i] - arrays["decisions"][i]:ends[i]]))
     return flights
 
@@ -174,7 +229,8 @@ def _flight_env(config, condition: str, task: dict):
 
 def fly_rescues(config, model, folder: Path | None, progress: bool = True):
     """Fly the rescue file ``config.demo_rescues`` again in the training env's view; returns
-    (a block of the transitions of the flights that landed where they were recorded, as
+    (a block of the transitions from each flight's start on of the flights that landed where
+    they were recorded, as
     ``demonstrations`` keeps its parts' blocks; a summary dict).  With ``folder`` the block is
     kept there (``FLOWN``) and taken from it on a resumed run."""
     from .demonstrations import _FIELDS, _block
@@ -203,7 +259,7 @@ def fly_rescues(config, model, folder: Path | None, progress: bool = True):
             td = info.get("touchdown_position")
             if (info.get("outcome") == "safe_landing" and td is not None
                     and np.allclose(td, flight["touchdown"], rtol=0.0, atol=1e-6)):
-                rows.extend(episode)
+                rows.extend(episode[flight["start"]:])    # those before only lead there
                 summary["kept"] += 1
             else:
                 summary["not_reproduced"].append([flight["condition"], flight["seed"]])
