@@ -246,7 +246,9 @@ class _Deciding:
     action_repeat = 2
 
     def __init__(self, name):
+        from types import SimpleNamespace
         self.law, self.name = make_baseline(name), name
+        self.view = SimpleNamespace(frame_space=SimpleNamespace(shape=(4, 32, 32)))
 
     def reset(self, env=None):
         self.law.reset(env)
@@ -265,7 +267,7 @@ class _Deciding:
 
 
 def test_a_takeover_flies_the_first_agent_then_the_second_and_tells_both(tmp_path):
-    from alhat_mj.learning.rescues import TakeoverAgent
+    from alhat_mj.learning.ensemble import TakeoverAgent
     first, second = _Deciding("straight"), _Deciding("vector-field")
     commands, record = record_flight(TakeoverAgent(first, second, 5), SEED,
                                      {**ENV, "condition": "calm"})
@@ -277,7 +279,7 @@ def test_a_takeover_flies_the_first_agent_then_the_second_and_tells_both(tmp_pat
         np.testing.assert_array_equal(np.stack(agent.flown), commands)
     with pytest.raises(ValueError, match="at must be an integer >= 0"):
         TakeoverAgent(first, second, -1)
-    with pytest.raises(ValueError, match="agent 1 must be a trained SAC policy"):
+    with pytest.raises(ValueError, match="member 1 must be a trained SAC policy"):
         TakeoverAgent(first, make_baseline("straight"), 3)
     other = _Deciding("straight")
     other.action_repeat = 3

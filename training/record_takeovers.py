@@ -48,7 +48,8 @@ def _agent(path: str, task: dict):
 
 def _takeover(job: dict) -> dict:
     """The job's flight taken over (dict with ``start``), or the job with ``start`` None."""
-    from alhat_mj.learning.rescues import TakeoverAgent, record_flight
+    from alhat_mj.learning.ensemble import TakeoverAgent
+    from alhat_mj.learning.rescues import record_flight
     task = job["task"]
     shipped, rescuer = _agent(job["shipped"], task), _agent(job["model"], task)
     alone, record = record_flight(shipped, job["seed"], task)

@@ -13,6 +13,9 @@ episodes the mean can land where each alone does not (and where they disagree on
 turn, the mean may fly between them: it is measured, not assumed, ``training/EXPERIMENTS.md``,
 session 21).  It costs one network forward pass per member per decision.
 
+``TakeoverAgent`` is the same riding-along with another rule for the command: one member's
+until a given decision, the other's from there (the takeover rescues of ``rescues``).
+
 An ensemble policy is a folder holding ``ensemble.json``::
 
     {"members": ["../sac_default", "member_1"], "name": "ensemble"}
@@ -31,7 +34,8 @@ import numpy as np
 
 from .gated import is_gated, read_spec
 
-__all__ = ["ENSEMBLE_FILE", "EnsembleAgent", "load_ensemble", "is_ensemble", "ensemble_members"]
+__all__ = ["ENSEMBLE_FILE", "EnsembleAgent", "TakeoverAgent", "load_ensemble", "is_ensemble",
+           "ensemble_members"]
 
 #: the file that makes a folder an ensemble policy
 ENSEMBLE_FILE = "ensemble.json"
@@ -78,10 +82,38 @@ class EnsembleAgent:
         due = [agent.observe(obs) for agent in self.members][0]
         if due:
             commands = np.stack([agent.decide(obs) for agent in self.members])
-            self._action = np.clip(commands.mean(axis=0), 0.0, 1.0).astype(np.float32)
+            self._action = self._combine(commands)
             for agent in self.members:
                 agent.fly(self._action)
         return self._action
+
+    def _combine(self, commands: np.ndarray) -> np.ndarray:
+        """The command flown, from the members' (members, 2): their mean."""
+        return np.clip(commands.mean(axis=0), 0.0, 1.0).astype(np.float32)
+
+
+class TakeoverAgent(EnsembleAgent):
+    """``first`` flies until its decision ``at`` (0-based), ``second`` from there on (a takeover
+    rescue, ``rescues``).  As an ensemble's members, both are fed every env frame, both decide
+    at every decision (a view updates its wind estimate when it is read) and both are told the
+    command flown, so ``second`` takes over with the memory and wind estimate it would have had
+    riding along."""
+
+    def __init__(self, first, second, at: int, name: str = "takeover"):
+        if isinstance(at, bool) or not isinstance(at, (int, np.integer)) or at < 0:
+            raise ValueError(f"takeover: at must be an integer >= 0 (a decision), got {at!r}")
+        super().__init__([first, second], name=name)
+        self.at, self._decisions = int(at), 0
+
+    def reset(self, env=None, repeat: int | None = None) -> None:
+        super().reset(env, repeat)
+        self._decisions = 0
+
+    def _combine(self, commands: np.ndarray) -> np.ndarray:
+        """``first``'s command before decision ``at``, ``second``'s from it on."""
+        chosen = commands[0 if self._decisions < self.at else 1]
+        self._decisions += 1
+        return np.asarray(chosen, dtype=np.float32)
 
 
 def is_ensemble(folder) -> bool:

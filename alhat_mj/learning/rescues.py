@@ -29,9 +29,9 @@ decisions), ``touchdowns`` (x, y [m], world frame), ``starts`` (optional, defaul
 decision whose transition is kept; the earlier ones are flown only to reach it); ``commands``:
 every flight's decisions in order, float32 (sum of decisions, 2).
 
-A *takeover* rescue (``TakeoverAgent``, ``training/record_takeovers.py``): the failing policy
-flies the episode until a decision ``at`` and the rescuer from there, ``starts`` = ``at``; its
-kept transitions are a correction from states the failing policy itself reached.
+A *takeover* rescue (``ensemble.TakeoverAgent``, ``training/record_takeovers.py``): the
+failing policy flies the episode until a decision ``at`` and the rescuer from there, ``starts``
+= ``at``; its kept transitions are a correction from states the failing policy itself reached.
 """
 
 from __future__ import annotations
@@ -46,7 +46,7 @@ from ..task import seeds
 from ..task.config import CONDITIONS
 
 __all__ = ["record_flight", "write_rescues", "read_rescues", "fly_rescues", "into_replay",
-           "TakeoverAgent", "FLOWN", "CONDITION_FIELDS"]
+           "FLOWN", "CONDITION_FIELDS"]
 
 #: the file in a run's demonstrations folder holding its rescues' transitions once flown
 FLOWN = "rescues_flown.npz"
@@ -69,50 +69,6 @@ class _Recorder:
         action = np.asarray(self.agent.act(obs, env), dtype=np.float32)
         self.commands.append(action.copy())
         return action
-
-
-class TakeoverAgent:
-    """``first`` flies until its decision ``at`` (0-based), ``second`` from there on.  Both are
-    trained agents (``agent.SACAgent``'s ``observe`` / ``decide`` / ``fly``) fed every env frame
-    and told every command flown, and both decide at every decision, as
-    ``ensemble.EnsembleAgent``'s members do, so ``second`` takes over with the memory and wind
-    estimate it would have had riding along."""
-
-    def __init__(self, first, second, at: int, name: str = "takeover"):
-        if isinstance(at, bool) or not isinstance(at, (int, np.integer)) or at < 0:
-            raise ValueError(f"takeover: at must be an integer >= 0 (a decision), got {at!r}")
-        for i, agent in enumerate((first, second)):
-            if not all(hasattr(agent, f) for f in ("observe", "decide", "fly")):
-                raise ValueError(f"takeover: agent {i} must be a trained SAC policy, got "
-                                 f"{getattr(agent, 'name', agent)!r}")
-        if first.action_repeat != second.action_repeat:
-            raise ValueError(f"takeover: the agents decide every {first.action_repeat} and "
-                             f"{second.action_repeat} env steps (action_repeat must match)")
-        self.members, self.at, self.name = (first, second), int(at), name
-        self._decisions, self._action = 0, None
-
-    @property
-    def action_repeat(self) -> int:
-        return self.members[0].action_repeat
-
-    def reset(self, env=None, repeat: int | None = None) -> None:
-        """Forget the episode (both agents')."""
-        for agent in self.members:
-            agent.reset(env)
-        self._decisions, self._action = 0, None
-
-    def act(self, obs, env=None) -> np.ndarray:
-        obs = np.asarray(obs)
-        due = [agent.observe(obs) for agent in self.members][0]
-        if due:
-            # both decide: a view updates its wind estimate when it is read (view.WindPlanes)
-            commands = [agent.decide(obs) for agent in self.members]
-            self._action = np.asarray(commands[0 if self._decisions < self.at else 1],
-                                      dtype=np.float32)
-            for agent in self.members:
-                agent.fly(self._action)
-            self._decisions += 1
-        return self._action
 
 
 def record_flight(agent, seed: int, env_kwargs: dict) -> tuple[np.ndarray, dict]:
