@@ -305,7 +305,7 @@ def test_a_flight_with_a_start_keeps_its_transitions_from_there(rescue_file, tmp
             write_rescues(tmp_path / "b.npz", [dict(flights[0], start=bad)], task, 2, "f", "")
 
 
-def test_takeover_points_count_back_from_the_last_decision():
+def _takeover_recorder():
     import importlib.util
     from pathlib import Path
     spec = importlib.util.spec_from_file_location(
@@ -313,7 +313,33 @@ def test_takeover_points_count_back_from_the_last_decision():
         Path(__file__).resolve().parents[1] / "training" / "record_takeovers.py")
     recorder = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(recorder)
+    return recorder
+
+
+def test_takeover_points_count_back_from_the_last_decision():
+    recorder = _takeover_recorder()
     # 100 decisions of 0.2 s: the last is decision 99; 5 s back is 25 decisions earlier
     assert recorder.takeover_points(100, [10, 5], 0.2) == [(74, 5), (49, 10)]
     # points before decision 1 dropped, repeats kept once (the latest-first order)
     assert recorder.takeover_points(30, [1, 1.01, 5, 6, 20], 0.2) == [(24, 1), (4, 5)]
+
+
+def test_the_takeover_recorder_finds_each_flights_rescuer_by_its_files(rescue_file, tmp_path):
+    from alhat_mj.resources import policy_files_digest
+    recorder = _takeover_recorder()
+    path, _, _ = rescue_file
+    _, flights = read_rescues(path)
+    shipped, model, other = (tmp_path / n for n in ("shipped.zip", "model.zip", "other.zip"))
+    for f, data in ((shipped, b"failing"), (model, b"rescuer"), (other, b"other")):
+        f.write_bytes(data)
+    rescues = tmp_path / "r.npz"
+    write_rescues(rescues, [dict(flights[0], pilot_sha256=policy_files_digest(model))],
+                  TaskConfig(**ENV).to_dict(), 2, policy_files_digest(shipped), "a test")
+    jobs, meta = recorder.jobs_of(rescues, shipped, [other, model], [5.0])
+    assert len(jobs) == 1 and jobs[0]["model"] == str(model) and jobs[0]["seed"] == SEED
+    assert jobs[0]["task"]["condition"] == "calm" and jobs[0]["decision_s"] == pytest.approx(
+        meta["task"]["control_timestep"] * 2)
+    with pytest.raises(ValueError, match="--shipped .*not the policy files"):
+        recorder.jobs_of(rescues, other, [model], [5.0])
+    with pytest.raises(ValueError, match="--models: no model with the files of the pilots"):
+        recorder.jobs_of(rescues, shipped, [other], [5.0])

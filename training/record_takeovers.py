@@ -96,8 +96,8 @@ def main(argv=None) -> int:
     parser.add_argument("--out", required=True, help="the takeover rescue file to write")
     parser.add_argument("--workers", type=int, default=1)
     args = parser.parse_args(argv)
-    if not args.back or any(not (b > 0) for b in args.back):
-        parser.error(f"--back must be times > 0 s, got {args.back}")
+    if not args.back or any(not (0 < b < float("inf")) for b in args.back):
+        parser.error(f"--back must be finite times > 0 s, got {args.back}")
     jobs, meta = jobs_of(args.rescues, args.shipped, args.models, args.back)
     print(f"{len(jobs)} flights to take over", flush=True)
     os.environ.setdefault("OMP_NUM_THREADS", "1")

@@ -147,7 +147,8 @@ def read_rescues_arrays(arrays: dict, path) -> list[dict]:
         raise ValueError(f"{path}: commands must be brake pairs in [0, 1]")
     ends = np.cumsum(arrays["decisions"])
     starts = np.asarray(arrays.get("starts", np.zeros(n, dtype=np.int64)))
-    if len(starts) != n or not ((starts >= 0) & (starts < arrays["decisions"])).all():
+    if len(starts) != n or not np.issubdtype(starts.dtype, np.integer) or not (
+            (starts >= 0) & (starts < arrays["decisions"])).all():
         raise ValueError(f"{path}: starts must give each flight a decision of its own "
                          f"(0 <= start < decisions)")
     flights = []
