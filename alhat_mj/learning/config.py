@@ -106,7 +106,8 @@ class TrainConfig:
     demo_rescues      a rescue file (``learning.rescues``: other policies' safe flights of
                       episodes a policy failed, kept as their brake commands), flown again in
                       the training env's view before training and added to the
-                      demonstrations ("" = none; needs demo_policy)
+                      demonstrations, each flight from its ``start`` on (a takeover file's:
+                      from the takeover; "" = none; needs demo_policy)
     demo_rescues_bc   whether the rescues join the demonstrations and so the behaviour-cloning
                       term (True) or go into the agent's own replay buffer before its first
                       step, as reinforcement-learning data only (False: the critics learn
