@@ -23,6 +23,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from alhat_mj.checks import finite_parameter  # noqa: E402
 from alhat_mj.learning.rescues import read_rescues, write_rescues  # noqa: E402
 from alhat_mj.resources import policy_files_digest  # noqa: E402
 
@@ -56,13 +57,12 @@ def _takeover(job: dict) -> dict:
     if record["outcome"] == "safe_landing":
         raise RuntimeError(f"{job['shipped']} lands {job['condition']} seed {job['seed']}, "
                            f"which the rescue file says it failed (another env or code)")
-    failed = dict(failed=record["outcome"], failed_decisions=len(alone))
     for at, back in takeover_points(len(alone), job["back"], job["decision_s"]):
         commands, record = record_flight(TakeoverAgent(shipped, rescuer, at), job["seed"], task)
         if record["outcome"] == "safe_landing":
-            return dict(job, **failed, commands=commands, start=at, back_s=back,
+            return dict(job, commands=commands, start=at, back_s=back,
                         touchdown=tuple(record["touchdown_position"]))
-    return dict(job, **failed, start=None)
+    return dict(job, start=None)
 
 
 def jobs_of(rescues: Path, shipped: Path, models: list[Path], back) -> tuple[list, dict]:
@@ -96,8 +96,10 @@ def main(argv=None) -> int:
     parser.add_argument("--out", required=True, help="the takeover rescue file to write")
     parser.add_argument("--workers", type=int, default=1)
     args = parser.parse_args(argv)
-    if not args.back or any(not (0 < b < float("inf")) for b in args.back):
-        parser.error(f"--back must be finite times > 0 s, got {args.back}")
+    try:
+        args.back = [finite_parameter("--back", b, positive=True) for b in args.back]
+    except ValueError as exc:
+        parser.error(f"{exc} (seconds before the failing flight's end)")
     jobs, meta = jobs_of(args.rescues, args.shipped, args.models, args.back)
     print(f"{len(jobs)} flights to take over", flush=True)
     os.environ.setdefault("OMP_NUM_THREADS", "1")

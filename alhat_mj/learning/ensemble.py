@@ -32,6 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..checks import integer_parameter
 from .gated import is_gated, read_spec
 
 __all__ = ["ENSEMBLE_FILE", "EnsembleAgent", "TakeoverAgent", "load_ensemble", "is_ensemble",
@@ -100,10 +101,9 @@ class TakeoverAgent(EnsembleAgent):
     riding along."""
 
     def __init__(self, first, second, at: int, name: str = "takeover"):
-        if isinstance(at, bool) or not isinstance(at, (int, np.integer)) or at < 0:
-            raise ValueError(f"takeover: at must be an integer >= 0 (a decision), got {at!r}")
+        self.at = integer_parameter("takeover: at", at)   # a decision
         super().__init__([first, second], name=name)
-        self.at, self._decisions = int(at), 0
+        self._decisions = 0
 
     def reset(self, env=None, repeat: int | None = None) -> None:
         super().reset(env, repeat)

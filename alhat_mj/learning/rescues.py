@@ -186,10 +186,9 @@ def _flight_env(config, condition: str, task: dict):
 
 def fly_rescues(config, model, folder: Path | None, progress: bool = True):
     """Fly the rescue file ``config.demo_rescues`` again in the training env's view; returns
-    (a block of the transitions from each flight's start on of the flights that landed where
-    they were recorded, as
-    ``demonstrations`` keeps its parts' blocks; a summary dict).  With ``folder`` the block is
-    kept there (``FLOWN``) and taken from it on a resumed run."""
+    (a block of the transitions, each flight's from its start on, of the flights that landed
+    where they were recorded, as ``demonstrations`` keeps its parts' blocks; a summary dict).
+    With ``folder`` the block is kept there (``FLOWN``) and taken from it on a resumed run."""
     from .demonstrations import _FIELDS, _block
     kept = None if folder is None else Path(folder) / FLOWN
     meta, flights = read_rescues(config.demo_rescues)
