@@ -1,7 +1,9 @@
 """Policies made of trained policies: the gated policy (``learning.gated``: the calm agent
 until the frames-only wind estimate reaches the threshold, then the windy agent) and the
-ensemble (``learning.ensemble``: the mean of its members' commands); loading their folders
-(``gated.json``, ``ensemble.json``) and their errors."""
+ensemble (``learning.ensemble``: the mean of its members' commands), the critic-guided policy
+(``learning.guided``) and the brake-limited one (``learning.limited``: the symmetric brake
+capped); loading their folders (``gated.json``, ``ensemble.json``, ``guided.json``,
+``limited.json``) and their errors."""
 
 import json
 
@@ -300,5 +302,92 @@ def test_bad_guided_policies_are_refused_naming_the_field(agents, spec, match):
 def test_a_guided_policy_is_flown_with_its_policys_camera(tmp_path):
     from alhat_mj.learning.policies import SHIPPED_POLICY, policy_camera
     folder = _guided(tmp_path, {"policy": str(SHIPPED_POLICY), "samples": 4})
+    assert policy_camera(folder) == policy_camera(SHIPPED_POLICY) == {"fovy": 120.0,
+                                                                       "edge_visible": True}
+
+
+def test_limit_symmetric_cuts_only_the_deep_symmetric_brake():
+    """delta_s = min(left, right) capped, both lowered by the excess: delta_a unchanged."""
+    from alhat_mj.learning.limited import limit_symmetric
+    np.testing.assert_allclose(limit_symmetric([0.9, 0.8], 0.7), [0.8, 0.7], atol=1e-6)
+    np.testing.assert_allclose(limit_symmetric([1.0, 0.1], 0.7), [1.0, 0.1])   # a turn
+    np.testing.assert_allclose(limit_symmetric([0.7, 0.7], 0.7), [0.7, 0.7])
+    np.testing.assert_allclose(limit_symmetric([0.95, 0.95], 1.0), [0.95, 0.95])
+
+
+def test_limit_differential_lowers_the_deeper_brake():
+    from alhat_mj.learning.limited import limit_differential
+    np.testing.assert_allclose(limit_differential([1.0, 0.1], 0.75), [0.85, 0.1], atol=1e-6)
+    np.testing.assert_allclose(limit_differential([0.0, 0.9], 0.5), [0.0, 0.5], atol=1e-6)
+    np.testing.assert_allclose(limit_differential([0.6, 0.3], 0.5), [0.6, 0.3])
+
+
+def _limited(root, spec, folder_name="limited"):
+    return _composite(root, "limited.json", spec, folder_name)
+
+
+def test_a_brake_limited_policy_at_one_is_its_policy(agents):
+    from alhat_mj.learning.limited import BrakeLimitAgent
+    root, folders = agents
+    one = load_policy(_limited(root, {"policy": "../windy", "symmetric_max": 1.0}, "l1"), WINDY)
+    assert isinstance(one, BrakeLimitAgent) and one.name == "l1"
+    assert _records(one) == _records(load_policy(folders["windy"], WINDY))
+
+
+def test_a_brake_limited_policy_flies_its_agents_turn_with_the_symmetric_brake_capped(
+        agents, monkeypatch):
+    """Every command flown is the agent's own decision on the same frames with min(left,
+    right) capped and right - left kept; the view records the command flown; the cap binds in
+    this episode, so the episode is not the agent's."""
+    root, folders = agents
+    cap = 0.05
+    limited = load_policy(_limited(root, {"policy": "../calm", "symmetric_max": cap}, "l05"),
+                          WINDY)
+    decided, recorded = [], []
+    def decide(obs, own=limited.agent.decide):
+        decided.append(own(obs))
+        return decided[-1]
+    def record(action, own=limited.view.record):
+        recorded.append(np.array(action))
+        own(action)
+    monkeypatch.setattr(limited.agent, "decide", decide)
+    monkeypatch.setattr(limited.view, "record", record)
+    flown = _commands(limited)
+    own = np.asarray(decided)
+    assert len(flown) == len(own) == len(recorded)
+    np.testing.assert_array_equal(np.asarray(recorded), flown)
+    assert np.all(flown.min(axis=1) <= cap + 1e-6)
+    np.testing.assert_allclose(flown[:, 1] - flown[:, 0], own[:, 1] - own[:, 0], atol=1e-6)
+    low = own.min(axis=1) <= cap
+    np.testing.assert_array_equal(flown[low], own[low])
+    assert (~low).any()
+    monkeypatch.undo()
+    assert _records(limited) != _records(load_policy(folders["calm"], WINDY))
+
+
+@pytest.mark.parametrize("spec, match", [
+    ({"symmetric_max": 0}, "symmetric_max must be finite and > 0, got 0.0"),
+    ({"symmetric_max": -0.2}, "symmetric_max must be finite and > 0, got -0.2"),
+    ({"symmetric_max": float("nan")}, "symmetric_max must be finite and > 0, got nan"),
+    ({"symmetric_max": 1.5}, r"symmetric_max must be in \(0, 1\], got 1.5"),
+    ({"symmetric_max": "deep"}, "could not convert string to float: 'deep'"),
+    ({"differential_max": 0}, "differential_max must be finite and > 0, got 0.0"),
+    ({"differential_max": 2}, r"differential_max must be in \(0, 1\], got 2"),
+    ({"cap": 0.7}, r"unknown field\(s\) \['cap'\]"),
+    ({"policy": "../nowhere"}, "nowhere"),
+    ({"policy": "../gate_1.0"}, "is itself a composite policy"),
+    ({"policy": 3}, "limited.json policy must be a policy path, got 3"),
+])
+def test_bad_brake_limited_policies_are_refused_naming_the_field(agents, spec, match):
+    root, _ = agents
+    _gate(root, 1.0)
+    folder = _limited(root, {"policy": "../calm", "symmetric_max": 0.7, **spec}, "bad_limited")
+    with pytest.raises(PolicyLoadError, match=match):
+        load_policy(folder, ENV)
+
+
+def test_a_brake_limited_policy_is_flown_with_its_policys_camera(tmp_path):
+    from alhat_mj.learning.policies import SHIPPED_POLICY, policy_camera
+    folder = _limited(tmp_path, {"policy": str(SHIPPED_POLICY), "symmetric_max": 0.7})
     assert policy_camera(folder) == policy_camera(SHIPPED_POLICY) == {"fovy": 120.0,
                                                                        "edge_visible": True}

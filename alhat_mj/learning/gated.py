@@ -36,10 +36,13 @@ from ..baselines.drift import DriftEstimate
 from ..task.config import TaskConfig
 from .view import pool_frames
 
-__all__ = ["GATE_FILE", "GatedAgent", "load_gated", "is_gated", "read_spec"]
+__all__ = ["GATE_FILE", "GatedAgent", "load_gated", "is_gated", "read_spec", "wrapped_policy",
+           "COMPOSITE_NAMES"]
 
 #: the file that makes a folder a gated policy
 GATE_FILE = "gated.json"
+#: the kinds of composite policy (``policies.COMPOSITES``), as messages name them
+COMPOSITE_NAMES = ("gated", "ensemble", "guided", "limited")
 
 
 class GatedAgent:
@@ -134,6 +137,24 @@ def read_spec(folder: Path, file: str, required: tuple, optional: tuple) -> dict
         raise PolicyLoadError(f"policy {folder}: {file} has unknown field(s) {unknown} / "
                               f"lacks {missing} (fields: {', '.join(required + optional)})")
     return spec
+
+
+def wrapped_policy(folder: Path, file: str, required: tuple, optional: tuple) -> tuple[Path, dict]:
+    """(the path of the policy it wraps, resolved against ``folder``, and the spec) of a
+    composite policy that wraps one policy (``guided.json``, ``limited.json``: a ``policy``
+    field plus ``required`` and some of ``optional``, ``read_spec``); a ``policy`` that is not
+    a path, or is itself composite (``policies.COMPOSITES``), is a ``PolicyLoadError``."""
+    from .policies import COMPOSITES, PolicyLoadError
+    spec = read_spec(folder, file, required=("policy",) + tuple(required),
+                     optional=tuple(optional))
+    if not isinstance(spec["policy"], str) or not spec["policy"]:
+        raise PolicyLoadError(f"policy {folder}: {file} policy must be a policy path, "
+                              f"got {spec['policy']!r}")
+    path = folder / spec["policy"]
+    if any(is_kind(path) for is_kind, _ in COMPOSITES):
+        raise PolicyLoadError(f"policy {folder}: policy {spec['policy']!r} is itself a "
+                              f"composite policy ({', '.join(COMPOSITE_NAMES)})")
+    return path, spec
 
 
 def is_gated(folder) -> bool:

@@ -85,20 +85,9 @@ def is_guided(folder) -> bool:
 def guided_policy(folder) -> tuple[Path, dict]:
     """(the path of the policy it guides, its spec) of the critic-guided folder ``folder``; a
     bad ``guided.json`` is a ``PolicyLoadError`` naming the field."""
-    from .ensemble import is_ensemble
-    from .gated import is_gated, read_spec
-    from .policies import PolicyLoadError
-    folder = Path(folder)
-    spec = read_spec(folder, GUIDED_FILE, required=("policy", "samples"),
-                     optional=("seed", "name"))
-    if not isinstance(spec["policy"], str) or not spec["policy"]:
-        raise PolicyLoadError(f"policy {folder}: {GUIDED_FILE} policy must be a policy path, "
-                              f"got {spec['policy']!r}")
-    path = folder / spec["policy"]
-    if is_guided(path) or is_gated(path) or is_ensemble(path):
-        raise PolicyLoadError(f"policy {folder}: policy {spec['policy']!r} is itself a "
-                              f"composite policy (guided, gated or ensemble)")
-    return path, spec
+    from .gated import wrapped_policy
+    return wrapped_policy(Path(folder), GUIDED_FILE, required=("samples",),
+                          optional=("seed", "name"))
 
 
 def load_guided(folder, env_kwargs: dict | None = None, device: str = "cpu") -> CriticGuidedAgent:

@@ -29,6 +29,7 @@ from .config import TrainConfig
 from .ensemble import ensemble_members, is_ensemble, load_ensemble
 from .gated import is_gated, load_gated
 from .guided import guided_policy, is_guided, load_guided
+from .limited import is_limited, limited_policy, load_limited
 from .policy_file import WEIGHTS_FILE, read_policy, write_policy
 from .view import GroundMap, WindPlanes, agent_view, frame_space
 
@@ -44,7 +45,8 @@ DEFAULT_RECIPE = "training/configs/default.toml"
 
 
 #: the policies made of policies that ``load_policy`` loads: (is a folder one, its loader)
-COMPOSITES = ((is_gated, load_gated), (is_ensemble, load_ensemble), (is_guided, load_guided))
+COMPOSITES = ((is_gated, load_gated), (is_ensemble, load_ensemble), (is_guided, load_guided),
+              (is_limited, load_limited))
 
 
 class PolicyLoadError(ValueError):
@@ -119,11 +121,15 @@ def policy_camera(name_or_path=None) -> dict:
     ``render_episode`` put it under the caller's own task parameters, so a policy is flown with
     the camera it was trained with unless the caller says otherwise (and ``load_policy`` then
     refuses it).  An ensemble's is its first member's (``load_policy`` refuses members that
-    were trained with another), a critic-guided policy's its policy's."""
+    were trained with another), a critic-guided or brake-limited policy's its policy's."""
     path = policy_path(name_or_path) if name_or_path is not None else None
-    if path is not None and (is_ensemble(path) or is_guided(path)):
+    inner_of = ((is_ensemble, lambda p: ensemble_members(p)[0][0]),
+                (is_guided, lambda p: guided_policy(p)[0]),
+                (is_limited, lambda p: limited_policy(p)[0]))
+    kind = next((inner for is_kind, inner in inner_of if path is not None and is_kind(path)), None)
+    if kind is not None:
         try:
-            inner = ensemble_members(path)[0][0] if is_ensemble(path) else guided_policy(path)[0]
+            inner = kind(path)
         except PolicyLoadError:
             return {}               # load_policy reports what is wrong with it
         return policy_camera(inner)
