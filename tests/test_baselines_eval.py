@@ -592,3 +592,17 @@ def test_geometry_probe_ridge_scores_held_out_rows():
     noise = rng.normal(size=(400, 2))
     assert module.ridge_r2(x[:200], noise[:200], x[200:], noise[200:], "cv") < 0.05
     assert module.ALPHAS[0] > 0
+
+
+def test_flip_tracks_prints_the_last_seconds_of_an_episode(capsys):
+    """training/diagnostics/flip_tracks.py: the outcome, then every --every-th control step of
+    the last --last seconds (height, attitude, brakes); a bad --last is refused."""
+    module = _diagnostic("flip_tracks")
+    assert module.main(["--policy", "straight", "--seeds", "3", "--last", "1", "--every", "5",
+                        "--backend", "analytic"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0].startswith("seed 3: ") and " after " in lines[0]
+    assert len(lines) == 1 + 2                       # 10 control steps, every 5th
+    assert all("brakes 0.00 0.00" in line and "roll" in line for line in lines[1:])
+    with pytest.raises(SystemExit):
+        module.main(["--seeds", "3", "--last", "0"])
