@@ -56,8 +56,9 @@ def main(argv=None) -> int:
         outcome, track, dt = tracks(policy, _task_kwargs(args), seed)
         print(f"seed {seed}: {outcome} after {len(track) * dt:.1f} s")
         for row in track[-int(round(args.last / dt))::args.every]:
-            print("  h %5.1f m  roll %4.0f  pitch %4.0f  yaw %5.0f deg  brakes %.2f %.2f"
-                  % tuple(row))
+            h, roll, pitch, yaw, left, right = row
+            print(f"  h {h:5.1f} m  roll {roll:4.0f}  pitch {pitch:4.0f}  yaw {yaw:5.0f} deg  "
+                  f"brakes {left:.2f} {right:.2f}")
     return 0
 
 
