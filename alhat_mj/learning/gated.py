@@ -37,7 +37,7 @@ from ..task.config import TaskConfig
 from .view import pool_frames
 
 __all__ = ["GATE_FILE", "GatedAgent", "load_gated", "is_gated", "read_spec", "wrapped_policy",
-           "COMPOSITE_NAMES"]
+           "load_wrapped", "COMPOSITE_NAMES"]
 
 #: the file that makes a folder a gated policy
 GATE_FILE = "gated.json"
@@ -155,6 +155,21 @@ def wrapped_policy(folder: Path, file: str, required: tuple, optional: tuple) ->
         raise PolicyLoadError(f"policy {folder}: policy {spec['policy']!r} is itself a "
                               f"composite policy ({', '.join(COMPOSITE_NAMES)})")
     return path, spec
+
+
+def load_wrapped(folder, env_kwargs: dict | None, device: str, spec_of, build):
+    """The agent of a composite folder that wraps one policy: ``spec_of(folder)`` gives (the
+    wrapped policy's path, the spec) (``wrapped_policy``), that policy is loaded for the env of
+    task parameters ``env_kwargs`` on ``device``, and ``build(agent, spec, name)`` (name: the
+    spec's, else the folder's) makes the agent; what it refuses is a ``PolicyLoadError``."""
+    from .policies import PolicyLoadError, load_policy
+    folder = Path(folder)
+    path, spec = spec_of(folder)
+    agent = load_policy(path, env_kwargs, device=device)
+    try:
+        return build(agent, spec, str(spec.get("name", folder.name)))
+    except (ValueError, TypeError) as exc:
+        raise PolicyLoadError(f"policy {folder}: {exc}") from None
 
 
 def is_gated(folder) -> bool:

@@ -93,12 +93,7 @@ def guided_policy(folder) -> tuple[Path, dict]:
 def load_guided(folder, env_kwargs: dict | None = None, device: str = "cpu") -> CriticGuidedAgent:
     """The ``CriticGuidedAgent`` of the folder ``folder`` (module docstring) for the env of
     task parameters ``env_kwargs``; a bad ``guided.json`` or policy is a ``PolicyLoadError``."""
-    from .policies import PolicyLoadError, load_policy
-    folder = Path(folder)
-    path, spec = guided_policy(folder)
-    agent = load_policy(path, env_kwargs, device=device)
-    try:
-        return CriticGuidedAgent(agent, spec["samples"], spec.get("seed", 0),
-                                 name=str(spec.get("name", folder.name)))
-    except (ValueError, TypeError) as exc:
-        raise PolicyLoadError(f"policy {folder}: {exc}") from None
+    from .gated import load_wrapped
+    return load_wrapped(folder, env_kwargs, device, guided_policy,
+                        lambda agent, spec, name: CriticGuidedAgent(
+                            agent, spec["samples"], spec.get("seed", 0), name=name))

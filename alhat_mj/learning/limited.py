@@ -114,12 +114,8 @@ def limited_policy(folder) -> tuple[Path, dict]:
 def load_limited(folder, env_kwargs: dict | None = None, device: str = "cpu") -> BrakeLimitAgent:
     """The ``BrakeLimitAgent`` of the folder ``folder`` (module docstring) for the env of task
     parameters ``env_kwargs``; a bad ``limited.json`` or policy is a ``PolicyLoadError``."""
-    from .policies import PolicyLoadError, load_policy
-    folder = Path(folder)
-    path, spec = limited_policy(folder)
-    agent = load_policy(path, env_kwargs, device=device)
-    try:
-        return BrakeLimitAgent(agent, spec["symmetric_max"], spec.get("differential_max", 1.0),
-                               name=str(spec.get("name", folder.name)))
-    except (ValueError, TypeError) as exc:
-        raise PolicyLoadError(f"policy {folder}: {exc}") from None
+    from .gated import load_wrapped
+    return load_wrapped(folder, env_kwargs, device, limited_policy,
+                        lambda agent, spec, name: BrakeLimitAgent(
+                            agent, spec["symmetric_max"], spec.get("differential_max", 1.0),
+                            name=name))
