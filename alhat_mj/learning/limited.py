@@ -2,20 +2,22 @@
 
 The paper's eq. 8 splits the two brake deflections (0..1) into the differential one, delta_a =
 delta_R - delta_L, which turns the canopy, and the symmetric one, delta_s = min(delta_L,
-delta_R), which adds lift and drag (eq. 9: C_L = ... + C_Lds delta_s, C_D = ... + C_Dds
-delta_s; ``physics.aerodynamics``) and so slows and steepens the glide.  ``BrakeLimitAgent``
-flies its agent's command with delta_s capped at ``symmetric_max``: where min(delta_L,
-delta_R) exceeds it, both brakes are lowered by the excess, so that delta_a — the turn — is
-flown as commanded and only the deep symmetric part is cut.  ``differential_max`` (default 1:
-none) caps |delta_a| likewise, by lowering the deeper brake (session 32 measured it; it is not
-the shipped candidate's).  It reads nothing but the agent's
-own command, so the limited policy is frames-only like the agent.
+delta_R), which adds lift and drag (the same eq. 8's coefficients: C_L = ... + C_Lds delta_s,
+C_D = ... + C_Dds delta_s; ``physics.aerodynamics``) and so slows and steepens the glide.
+``BrakeLimitAgent`` flies its agent's command with delta_s capped at ``symmetric_max``: where
+min(delta_L, delta_R) exceeds it, both brakes are lowered by the excess, so that delta_a — the
+turn — is flown as commanded and only the deep symmetric part is cut.  ``differential_max``
+(default 1: none) caps |delta_a| likewise, by lowering the deeper brake (session 32 measured
+it; it is not the candidate's).  It reads nothing but the agent's own command, so the limited
+policy is frames-only like the agent.
 
-Why (``training/EXPERIMENTS.md``, session 32): in wind the shipped policy holds both brakes
-near full deflection near the ground, hovering into the wind with the canopy pitching by
-+-20-30 deg, and some of those descents end in a flip or on a hazard; on tuning seeds a cap at
-0.7 flew fewer of both.  A cap of 1 is the agent itself.  This is flight-envelope protection
-at the command, the way an autopilot limits its commands rather than retraining its guidance.
+Why (``training/EXPERIMENTS.md``, session 32): in wind the shipped policy can hold both brakes
+deep near the ground, hovering into the wind with the canopy pitching by +-20-30 deg, and some
+of those descents end in a flip.  Measured: on 1600 fresh windy episodes a cap at 0.7 flew 20
+flips against the shipped policy's 26 and as many hazard landings; +0.4 points in every air,
+not enough to ship (p = 0.35 over 2400 wind episodes).  A cap of 1 is the agent itself.  This
+is flight-envelope protection at the command, the way an autopilot limits its commands rather
+than retraining its guidance.
 
 A brake-limited policy is a folder holding ``limited.json``::
 
