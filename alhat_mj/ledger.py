@@ -45,8 +45,10 @@ def blocks_from_rule_folder(folder: str | Path, policy: str = "shipped") -> tupl
     manifest_file = folder / "flights.json"
     if not manifest_file.is_file():
         raise ValueError(f"pool: {folder} is not a rule folder (no flights.json) nor a ledger")
-    verdict = folder / "verdict.json"
-    rule = json.loads(verdict.read_text()).get("rule") if verdict.is_file() else None
+    rule = None                  # the verdict's, else the one the folder was flown for
+    for name in ("verdict.json", "rule.json"):
+        if rule is None and (folder / name).is_file():
+            rule = json.loads((folder / name).read_text()).get("rule")
     if rule and Path(rule).is_absolute() and Path(rule).is_relative_to(Path.cwd()):
         rule = str(Path(rule).relative_to(Path.cwd()))      # as the repository names it
     blocks, prints = [], set()

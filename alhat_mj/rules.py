@@ -21,9 +21,11 @@ evaluate`` run (camera backend unless ``task`` says otherwise) kept as
 ``OUT/{candidate,against}_{condition}_{seed}.json`` and reused when the command is run again
 with the same policy argument and task (``OUT/flights.json`` records who flew what), so an
 interrupted rule loses at most the flight it was in; ``OUT/verdict.json`` holds the figures
-and the verdict.  The manifest also records each saved policy's fingerprint
-(``policy_fingerprint``: the SHA-256 of the files in its folder), so a policy retrained or
-replaced under the same path is flown again, not taken from the old flight.
+and the verdict, ``OUT/rule.json`` the rule file's path (written before the first flight, so
+that a folder flown ``--against-only`` names its rule too: ``alhat pool``).  The manifest also
+records each saved policy's fingerprint (``policy_fingerprint``: the SHA-256 of the files in its
+folder), so a policy retrained or replaced under the same path is flown again, not taken from
+the old flight.
 """
 
 from __future__ import annotations
@@ -179,11 +181,18 @@ def _flight(policy: str, block: Block, rule: Rule, out: Path, role: str, workers
     return result
 
 
+def _rule_folder(rule: Rule, out: str | Path) -> Path:
+    """``out``, made if missing, with ``rule.json`` naming ``rule``'s file."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(out / "rule.json", json.dumps({"rule": rule.source}, indent=1))
+    return out
+
+
 def fly_against(rule: Rule, out: str | Path, workers: int = 1, progress: bool = True) -> None:
     """Only ``rule.against``'s flights (kept in ``out`` for ``apply_rule``): the side that does
     not wait for the candidate, flown while it trains."""
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = _rule_folder(rule, out)
     for block in (*rule.wind, *rule.calm):
         _flight(rule.against, block, rule, out, "against", workers, progress)
 
@@ -193,8 +202,7 @@ def apply_rule(rule: Rule, candidate: str, out: str | Path, workers: int = 1,
     """Fly ``candidate`` and ``rule.against`` on every block (reusing ``out``'s flights), and
     decide; the verdict (``verdict``, with each block's comparison) is written to
     ``out/verdict.json`` and its lines go to ``report``."""
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = _rule_folder(rule, out)
     pairs = {}
     for part in ("wind", "calm"):
         pairs[part] = []

@@ -103,5 +103,10 @@ def test_a_block_names_its_rule_as_the_repository_does(folder, tmp_path, monkeyp
     (copy / "verdict.json").write_text(json.dumps({"rule": str(tmp_path / "rules" / "r.toml")}))
     monkeypatch.chdir(tmp_path)                  # the rule given by an absolute path here
     assert {b["rule"] for b in read_sources([copy], "straight")["blocks"]} == {"rules/r.toml"}
-    (copy / "verdict.json").unlink()             # an --against-only folder: named by itself
+    (copy / "verdict.json").unlink()             # an --against-only folder: by its rule.json
+    assert json.loads((copy / "rule.json").read_text()) == {"rule": str(folder.parent /
+                                                                         "rule.toml")}
+    assert {b["rule"] for b in read_sources([copy], "straight")["blocks"]} == {
+        str(folder.parent / "rule.toml")}
+    (copy / "rule.json").unlink()                # a folder of neither: named by itself
     assert {b["rule"] for b in read_sources([copy], "straight")["blocks"]} == {str(copy)}

@@ -87,7 +87,7 @@ def test_a_rule_applied_flies_both_policies_decides_and_reuses_its_flights(tmp_p
     record = apply_rule(rule, "vector-field", out, progress=False, report=lines.append)
     names = sorted(p.name for p in out.iterdir())
     assert names == ["against_calm_7.json", "against_windy_7.json", "candidate_calm_7.json",
-                     "candidate_windy_7.json", "flights.json", "verdict.json"]
+                     "candidate_windy_7.json", "flights.json", "rule.json", "verdict.json"]
     saved = json.loads((out / "verdict.json").read_text())
     assert saved["passes"] == record["passes"] and saved["candidate"] == "vector-field"
     windy = json.loads((out / "candidate_windy_7.json").read_text())
@@ -124,7 +124,9 @@ def test_the_policy_to_beat_can_be_flown_first_and_is_then_reused(tmp_path, monk
     path, out = _rule(tmp_path), tmp_path / "o"
     assert main(["rule", str(path), "--against-only", "--out", str(out), "--no-progress"]) == 0
     assert sorted(p.name for p in out.iterdir()) == ["against_calm_7.json",
-                                                     "against_windy_7.json", "flights.json"]
+                                                     "against_windy_7.json", "flights.json",
+                                                     "rule.json"]
+    assert json.loads((out / "rule.json").read_text()) == {"rule": str(path)}
     import alhat_mj.parallel
     flown = []
     real = alhat_mj.parallel.evaluate_named
