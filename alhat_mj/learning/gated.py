@@ -37,12 +37,10 @@ from ..task.config import TaskConfig
 from .view import pool_frames
 
 __all__ = ["GATE_FILE", "GatedAgent", "load_gated", "is_gated", "read_spec", "wrapped_policy",
-           "load_wrapped", "COMPOSITE_NAMES"]
+           "load_wrapped"]
 
 #: the file that makes a folder a gated policy
 GATE_FILE = "gated.json"
-#: the kinds of composite policy (``policies.COMPOSITES``), as messages name them
-COMPOSITE_NAMES = ("gated", "ensemble", "guided", "limited")
 
 
 class GatedAgent:
@@ -152,8 +150,9 @@ def wrapped_policy(folder: Path, file: str, required: tuple, optional: tuple) ->
                               f"got {spec['policy']!r}")
     path = folder / spec["policy"]
     if any(is_kind(path) for is_kind, _ in COMPOSITES):
+        kinds = ", ".join(is_kind.__name__.removeprefix("is_") for is_kind, _ in COMPOSITES)
         raise PolicyLoadError(f"policy {folder}: policy {spec['policy']!r} is itself a "
-                              f"composite policy ({', '.join(COMPOSITE_NAMES)})")
+                              f"composite policy ({kinds})")
     return path, spec
 
 

@@ -28,16 +28,19 @@ def step_sample(env) -> tuple:
     return (env.physics.payload_position()[2], roll, pitch, yaw, left, right)
 
 
-def tracks(policy: str, env_kwargs: dict, seed: int) -> tuple[str, np.ndarray, float]:
-    """(outcome, the (T, 6) per-step samples of ``step_sample``, control timestep [s]) of one
-    episode."""
+def tracks(policy: str, env_kwargs: dict, seeds) -> list[tuple[str, np.ndarray, float]]:
+    """(outcome, the (T, 6) per-step samples of ``step_sample``, control timestep [s]) of the
+    episode of each of ``seeds``, the policy loaded once."""
     import torch
     torch.set_num_threads(1)
     env_kwargs = policy_task(policy, env_kwargs)
     recorder = SampledPolicy(policy_named(policy, env_kwargs), step_sample)
-    result = evaluate(recorder, 1, seed, env_kwargs=env_kwargs, progress=False)
-    return (result.records[0].outcome, np.asarray(recorder.tracks[0], dtype=float),
-            float(result.task["control_timestep"]))
+    episodes = []
+    for seed in seeds:
+        result = evaluate(recorder, 1, seed, env_kwargs=env_kwargs, progress=False)
+        episodes.append((result.records[0].outcome, np.asarray(recorder.tracks[-1], dtype=float),
+                         float(result.task["control_timestep"])))
+    return episodes
 
 
 def main(argv=None) -> int:
@@ -52,8 +55,8 @@ def main(argv=None) -> int:
     if args.last <= 0 or args.every < 1:
         parser.error(f"--last must be > 0 and --every >= 1, got {args.last} and {args.every}")
     policy = None if args.policy == "shipped" else args.policy
-    for seed in args.seeds:
-        outcome, track, dt = tracks(policy, _task_kwargs(args), seed)
+    for seed, (outcome, track, dt) in zip(args.seeds,
+                                          tracks(policy, _task_kwargs(args), args.seeds)):
         print(f"seed {seed}: {outcome} after {len(track) * dt:.1f} s")
         for row in track[-int(round(args.last / dt))::args.every]:
             h, roll, pitch, yaw, left, right = row
