@@ -11,10 +11,11 @@ import pytest
 
 from alhat_mj import suite
 from alhat_mj.physics.params import ParafoilParams
+from alhat_mj.physics.wind import WindField
 from alhat_mj.task.config import TaskConfig
 from alhat_mj.task.hazards import HazardField
 from alhat_mj.task.observation import AnalyticCamera, MujocoCamera
-from alhat_mj.task.reward import margin_penalty
+from alhat_mj.task.reward import margin_penalty, tailwind_charge
 from alhat_mj.task.scene import build_task_model, hazard_geom_range, place_hazards
 
 SMALL = dict(image_size=(32, 32))
@@ -192,6 +193,37 @@ def test_touchdown_margin_charges_close_safe_landings():
     assert margin_penalty(10.0, 10.0, -1000.0) == 0.0
 
 
+def test_tailwind_penalty_charges_safe_landings_with_the_wind_behind():
+    """tailwind_penalty p: a safe touchdown is charged p x max(0, w . h) for the mean wind w
+    and the canopy's heading h; into the wind, or with p = 0 (the default), nothing; the outcome
+    stays safe."""
+    charged = {}
+    for sign, penalty in ((1.0, 0.0), (1.0, 20.0), (-1.0, 20.0)):
+        env = suite.load("parafoil", "alhat_analytic", task_kwargs=dict(
+            random=0, n_hazards=0, tailwind_penalty=penalty))
+        env.reset()
+        phys, task = env.physics, env.task
+        hx, hy = phys.heading()
+        wind = WindField(steady=(3.0 * sign * hx, 3.0 * sign * hy, 0.0))
+        task.wind = wind
+        phys.flight.set_wind(wind)
+        qpos = phys.data.qpos.copy()
+        qpos[2] = 0.45
+        phys.flight.set_state(qpos, phys.data.qvel.copy(), phys.data.act.copy())
+        ts = env.step(np.zeros(2))
+        info = task.info
+        assert info["outcome"] == "safe_landing" and ts.last()
+        h = phys.heading()
+        tail = wind.mean_vector[0] * h[0] + wind.mean_vector[1] * h[1]
+        assert abs(tail) > 2.9
+        charged[sign, penalty] = info["penalty"]
+        assert info["penalty"] == pytest.approx(-penalty * max(tail, 0.0))
+        assert ts.reward == pytest.approx(info["shaping"] + info["penalty"])
+    assert charged[1.0, 20.0] < -58.0 and charged[1.0, 0.0] == charged[-1.0, 20.0] == 0.0
+    assert tailwind_charge((2.0, 0.0), (0.0, 1.0), 20.0) == 0.0           # across the wind
+    assert tailwind_charge((2.0, 0.0), (1.0, 0.0), 20.0) == -40.0
+
+
 def test_roll_past_threshold_gets_r_fail_over_10():
     env = suite.load("parafoil", "alhat_analytic", task_kwargs=dict(random=0, r_fail=-500.0))
     env.reset()
@@ -279,6 +311,8 @@ def test_actions_clipped_and_counted_non_finite_refused():
         (dict(steering_penalty=0.0), "steering_penalty"),
         (dict(steering_penalty=math.nan), "steering_penalty"),
         (dict(touchdown_margin=math.inf), "touchdown_margin"),
+        (dict(tailwind_penalty=-1.0), "tailwind_penalty"),
+        (dict(tailwind_penalty=math.nan), "tailwind_penalty"),
         (dict(edge_visible=1), "edge_visible"),
         (dict(edge_in_reward="no"), "edge_in_reward"),
         (dict(initial_velocity="air"), "initial_velocity.*'trim-air'"),

@@ -163,14 +163,20 @@ class WindField:
                 for f in fields(self) if f.init}
 
     @property
+    def mean_vector(self) -> tuple[float, float, float]:
+        """The mean wind [m/s] at the reference height, world frame: the steady vector plus
+        ``speed`` towards ``direction`` (no shear, gusts or turbulence)."""
+        (sx, sy, sz), (dx, dy) = self.steady, self._d
+        return (sx + self.speed * dx, sy + self.speed * dy, sz)
+
+    @property
     def uniform_vector(self) -> tuple[float, float, float] | None:
         """The wind vector [m/s] if it is one constant vector everywhere (no shear, gusts or
         turbulence), else None."""
         if (self.speed > 0 and self.shear != "none") or self.turbulence_w20 or any(
                 self.gust_amplitude):
             return None
-        (sx, sy, sz), (dx, dy) = self.steady, self._d
-        return (sx + self.speed * dx, sy + self.speed * dy, sz)
+        return self.mean_vector
 
     # -- the field ---------------------------------------------------------------------------
     def shear_factor(self, z: float) -> tuple[float, float]:

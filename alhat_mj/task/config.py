@@ -62,6 +62,12 @@ class TaskConfig:
                          c in [0, d)) is charged r_fail (1 - c / d) on top of its step reward —
                          r_fail at the edge, as a hazard landing, falling linearly to 0 at d.
                          Outcomes are unchanged (a safe landing stays safe)
+    tailwind_penalty     p [reward per m/s], a training shaping beyond the paper (0: off): a
+                         safe touchdown is charged p x the tailwind, the component along the
+                         canopy's heading of the episode's mean wind at its reference height
+                         (0 when landing into or across the wind; ``reward.tailwind_charge``).
+                         Real landings are flown into the wind (lower ground speed, less drift
+                         over the last metres).  Outcomes are unchanged
     edge_visible         beyond the paper (False: its frames): the ground beyond the world
                          edge (|x| or |y| > W) shows in the frames as hazard, and counts in eq.
                          18's measure, as a field bounded by ground that cannot be landed on;
@@ -129,6 +135,7 @@ class TaskConfig:
     r_fail: float = -1000.0
     steering_penalty: float = 0.1
     touchdown_margin: float = 0.0
+    tailwind_penalty: float = 0.0
     edge_visible: bool = False
     edge_in_reward: bool = True
     frame_stack: int = 4
@@ -298,7 +305,8 @@ _FIELD_CHECKS = {
         "physics_timestep", "spawn_half_extent", "flip_threshold", "time_limit",
         "steering_penalty")},
     **{name: _real(lambda v: v >= 0, "must be >= 0") for name in (
-        "epsilon", "heading_noise", "velocity_noise", "attitude_noise", "touchdown_margin")},
+        "epsilon", "heading_noise", "velocity_noise", "attitude_noise", "touchdown_margin",
+        "tailwind_penalty")},
     "aero_randomization": _real(lambda v: 0 <= v < 1, "must be >= 0 and below 1"),
     "calm_fraction": _real(lambda v: 0 <= v <= 1, "must be in [0, 1]"),
     "r_fail": _real(lambda v: v < 0, "must be negative"),

@@ -11,6 +11,9 @@
 * ``margin_penalty`` — not in the paper: a training shaping that charges a safe touchdown close
   to a hazard boundary, r_fail (1 - c / d) for a clearance c in [0, d), continuing eq. 22's
   r_fail at the edge down to 0 at the margin d.
+* ``tailwind_charge`` — not in the paper: a training shaping that charges a safe touchdown
+  flown with the wind behind it, -p max(0, w . h) for the mean wind w [m/s] and the canopy's
+  horizontal heading h (unit), p [reward per m/s] (a landing into the wind is charged nothing).
 """
 
 from __future__ import annotations
@@ -21,7 +24,8 @@ import numpy as np
 
 from ..physics import native
 
-__all__ = ["MASKS", "mask", "gate", "hazard_measure", "HazardMeasure", "logistic", "margin_penalty"]
+__all__ = ["MASKS", "mask", "gate", "hazard_measure", "HazardMeasure", "logistic", "margin_penalty",
+           "tailwind_charge"]
 
 MASKS = ("pyramid", "forward")
 
@@ -95,3 +99,12 @@ def margin_penalty(clearance: float, margin: float, r_fail: float) -> float:
     if margin <= 0.0 or clearance >= margin:
         return 0.0
     return float(r_fail) * (1.0 - max(float(clearance), 0.0) / float(margin))
+
+
+def tailwind_charge(wind_xy, heading_xy, penalty: float) -> float:
+    """The charge [-] of a safe touchdown with heading ``heading_xy`` (horizontal unit vector,
+    world frame) in the mean wind ``wind_xy`` [m/s, world frame]: -penalty x the tailwind
+    component max(0, w . h) [m/s]; 0 when ``penalty`` is 0 (eq. 22 alone) or the wind is
+    ahead of or across the canopy."""
+    tail = float(wind_xy[0]) * float(heading_xy[0]) + float(wind_xy[1]) * float(heading_xy[1])
+    return -float(penalty) * max(tail, 0.0) if penalty > 0.0 else 0.0

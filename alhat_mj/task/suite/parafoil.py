@@ -8,9 +8,10 @@ values raise ``ValueError``).  Reward: eq. 20 (logistic of the weighted hazard m
 the latest frame), replaced per eq. 22 by r_fail for a touchdown in a hazard and by r_fail/10
 for a flip or for leaving the world (``steering_penalty`` x r_fail, 0.1 by default); with
 ``touchdown_margin`` d > 0 (a training shaping, off by default) a safe touchdown at clearance
-c < d adds r_fail (1 - c / d) (``margin_penalty``).  With ``edge_visible`` the ground drawn
-beyond the world edge counts in r_bar unless ``edge_in_reward`` is false (the frames show it
-either way).
+c < d adds r_fail (1 - c / d) (``margin_penalty``), and with ``tailwind_penalty`` p > 0 (another
+training shaping) -p x the mean wind's component along the heading where it is positive
+(``tailwind_charge``).  With ``edge_visible`` the ground drawn beyond the world edge counts in
+r_bar unless ``edge_in_reward`` is false (the frames show it either way).
 
 Leaving the world is terminal with the flip penalty: like a flip it is a failure of the steering
 rather than a landing.  Where the shaping is positive (at most +2.55 per step, about 1000 over
@@ -52,7 +53,7 @@ from ..observation import (
     heading_vector,
     outside_world,
 )
-from ..reward import HazardMeasure, logistic, margin_penalty, mask
+from ..reward import HazardMeasure, logistic, margin_penalty, mask, tailwind_charge
 from ..scene import (
     build_task_model,
     hazard_geom_range,
@@ -270,7 +271,9 @@ class HazardLanding(base.Task):
                 outcome, shaping, penalty = "hazard_landing", 0.0, cfg.r_fail
             else:
                 outcome = "safe_landing"
-                penalty = margin_penalty(clearance, cfg.touchdown_margin, cfg.r_fail)
+                penalty = (margin_penalty(clearance, cfg.touchdown_margin, cfg.r_fail)
+                           + tailwind_charge(self.wind.mean_vector, heading,
+                                             cfg.tailwind_penalty))
         elif max(abs(roll), abs(pitch)) > math.radians(cfg.flip_threshold):
             outcome, shaping, penalty = "flipped", 0.0, cfg.steering_penalty * cfg.r_fail
         elif max(abs(c[0]), abs(c[1])) > cfg.world_half_extent:
