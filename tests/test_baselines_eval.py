@@ -606,3 +606,27 @@ def test_flip_tracks_prints_the_last_seconds_of_an_episode(capsys):
     assert all("brakes 0.00 0.00" in line and "roll" in line for line in lines[1:])
     with pytest.raises(SystemExit):
         module.main(["--seeds", "3", "--last", "0"])
+
+
+def test_touchdown_heading_reads_the_tailwind_by_outcome(tmp_path, capsys):
+    """training/diagnostics/touchdown_heading.py: in a steady 2 m/s wind every episode's mean
+    wind is 2 m/s and its tailwind within +-2; the printed counts cover every episode; the
+    summary's share and mean are those of its rows; bad --last and --min-wind are refused."""
+    module = _diagnostic("touchdown_heading")
+    out = tmp_path / "rows.json"
+    assert module.main(["--policy", "straight", "--seed", "3", "--episodes", "3", "--backend",
+                        "analytic", "--set", "wind=[2.0, 0.0, 0.0]", "--min-wind", "0",
+                        "--json", str(out)]) == 0
+    rows = json.loads(out.read_text())
+    assert [r["seed"] for r in rows] == [3, 4, 5]
+    assert all(r["wind"] == pytest.approx(2.0) and abs(r["tailwind"]) <= 2.0 + 1e-9
+               for r in rows)
+    lines = capsys.readouterr().out.splitlines()
+    assert sum(int(line.split()[1]) for line in lines[1:]) == 3
+    rows = [dict(outcome="safe_landing", wind=3.0, tailwind=-1.0),
+            dict(outcome="safe_landing", wind=3.0, tailwind=2.0),
+            dict(outcome="hazard_landing", wind=1.0, tailwind=2.0)]
+    assert module.summary(rows, 2.0) == [("safe_landing", 2, 0.5, 0.5)]
+    for bad in (["--last", "0"], ["--min-wind", "nan"]):
+        with pytest.raises(SystemExit):
+            module.main(["--seed", "3", *bad])
