@@ -189,6 +189,8 @@ def _env_label(env: dict) -> str:
         label += ", air-relative start"
     if env.get("touchdown_margin"):
         label += f", touchdown margin {env['touchdown_margin']:g} m"
+    if env.get("mask_shape", "pyramid") != "pyramid":
+        label += f", {env['mask_shape']} reward mask"
     if env.get("tailwind_penalty"):
         label += f", tailwind charged {env['tailwind_penalty']:g} per m/s"
     if env.get("steering_penalty", TaskConfig.steering_penalty) != TaskConfig.steering_penalty:

@@ -201,6 +201,11 @@ def test_recipe_comparison_from_archived_curves(tmp_path):
     assert "| margin (action repeat 2, touchdown margin 10 m) | 7 |" in compare_recipes(
         recipe_curves(tmp_path / "curves")
     )
+    (run / "config.json").write_text('{"action_repeat": 2, "eval_episodes": 7, "env": '
+                                     '{"mask_shape": "forward", "tailwind_penalty": 20.0}}')
+    archive_curve(run, "air", tmp_path / "curves")
+    assert ("| air (action repeat 2, forward reward mask, tailwind charged 20 per m/s) | 7 |"
+            in compare_recipes(recipe_curves(tmp_path / "curves")))
     (run / "config.json").write_text(
         '{"action_repeat": 2, "eval_episodes": 7, "env": {"fovy": 120.0, "edge_visible": true, '
         '"edge_in_reward": false, "steering_penalty": 1.0}}')
