@@ -47,6 +47,16 @@ def test_shear_profiles_and_their_gradient():
             np.testing.assert_allclose(rate, fd, rtol=1e-5, atol=1e-9)
 
 
+def test_the_mean_vector_is_the_wind_at_the_reference_height():
+    """WindField.mean_vector: the steady vector plus speed towards direction, which is the
+    field's velocity at the reference height without turbulence or gusts (shear factor 1)."""
+    wind = WindField(steady=(0.5, 0.0, 0.0), speed=3.0, direction=90.0, shear="log")
+    assert wind.mean_vector == pytest.approx((0.5, 3.0, 0.0))
+    assert wind.velocity(0.0, wind.reference_height) == pytest.approx(wind.mean_vector)
+    assert wind.velocity(0.0, 2.0)[1] < 3.0                   # sheared below it
+    assert WindField().mean_vector == (0.0, 0.0, 0.0)
+
+
 def test_dryden_filter_covariance_solves_the_lyapunov_equation():
     for tau in (0.4, 2.0, 30.0):
         a = np.array([[0.0, 1.0], [-1.0 / tau ** 2, -2.0 / tau]])
