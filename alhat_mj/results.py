@@ -144,11 +144,10 @@ def _recipe_label(config: dict) -> str:
     from .learning.config import TrainConfig
     for name, text in (("gamma", "discount {:g} per decision"), ("n_steps", "{}-step returns"),
                        ("learning_rate", "learning rate {:g}"), ("batch_size", "batches of {}"),
-                       ("gradient_steps", "{} gradient steps per update")):
+                       ("gradient_steps", "{} gradient steps per update"),
+                       ("geometry_weight", "geometry loss weight {:g}")):
         if config.get(name, getattr(TrainConfig, name)) != getattr(TrainConfig, name):
             demo += ", " + text.format(config[name])           # not the base recipe's
-    if config.get("geometry_weight"):
-        demo += f", geometry loss weight {config['geometry_weight']:g}"
     demo += f", started from {config['init_policy']}" if config.get("init_policy") else ""
     if config.get("drq") is False:
         demo += ", DrQ off"
@@ -168,9 +167,7 @@ def _recipe_label(config: dict) -> str:
         demo += f", {text}" if config.get(name) else ""
     if config.get("residual"):
         demo += f", corrects {config['residual']} (scale {config['residual_scale']:g})"
-    if config.get("seed"):
-        demo += f", seed {config['seed']}"
-    return demo
+    return demo + (f", seed {config['seed']}" if config.get("seed") else "")
 
 
 def _env_label(env: dict) -> str:
@@ -187,14 +184,12 @@ def _env_label(env: dict) -> str:
         label += " (not in the reward)"
     if env.get("initial_velocity") == "trim-air":     # recipes before it started "trim"
         label += ", air-relative start"
-    if env.get("touchdown_margin"):
-        label += f", touchdown margin {env['touchdown_margin']:g} m"
-    if env.get("mask_shape", "pyramid") != "pyramid":
-        label += f", {env['mask_shape']} reward mask"
-    if env.get("tailwind_penalty"):
-        label += f", tailwind charged {env['tailwind_penalty']:g} per m/s"
-    if env.get("steering_penalty", TaskConfig.steering_penalty) != TaskConfig.steering_penalty:
-        label += f", flips and exits cost {env['steering_penalty']:g} r_fail"
+    for name, text in (("touchdown_margin", ", touchdown margin {:g} m"),
+                       ("mask_shape", ", {} reward mask"),
+                       ("tailwind_penalty", ", tailwind charged {:g} per m/s"),
+                       ("steering_penalty", ", flips and exits cost {:g} r_fail")):
+        if env.get(name) and env[name] != getattr(TaskConfig, name):   # not at its default
+            label += text.format(env[name])
     return label
 
 

@@ -53,8 +53,29 @@ def test_ray_evaluation_gives_the_serial_records(local_ray):
         assert [r.seed for r in split.records] == list(range(300, 300 + episodes))
 
 
+def _parent(pid: int) -> int:
+    """The parent of process ``pid`` (0 where it is gone)."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return 0
+    return int(stat.rsplit(")", 1)[1].split()[1])      # the field after the state
+
+
+def _descends_from_this_process(pid: int) -> bool:
+    """Whether ``pid`` was started, through any chain of parents, by this test process (the
+    local Ray instance's raylet and its workers are), not by another run on the machine."""
+    me = os.getpid()
+    while pid > 1:
+        pid = _parent(pid)
+        if pid == me:
+            return True
+    return False
+
+
 def _kill_first_chunk_worker(stop: threading.Event, killed: list) -> None:
-    """SIGKILL the first Ray worker process seen running an evaluation chunk."""
+    """SIGKILL the first worker of this test's own Ray instance seen running an evaluation
+    chunk (never another run's on the same machine: a sweep or rule flying beside the tests)."""
     while not stop.is_set():
         for pid in os.listdir("/proc"):
             if not pid.isdigit():
@@ -63,7 +84,7 @@ def _kill_first_chunk_worker(stop: threading.Event, killed: list) -> None:
                 cmdline = Path(f"/proc/{pid}/cmdline").read_bytes()
             except OSError:
                 continue
-            if b"alhat_evaluate_chunk" in cmdline:
+            if b"alhat_evaluate_chunk" in cmdline and _descends_from_this_process(int(pid)):
                 os.kill(int(pid), signal.SIGKILL)
                 killed.append(int(pid))
                 return
