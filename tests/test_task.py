@@ -167,6 +167,18 @@ def test_edge_visible_draws_the_ground_beyond_the_world_as_hazard(backend):
     assert outside_world(cfg.image_size, cfg.fovy, (0.0, 0.0, 50.0), heading, 250.0) is None
 
 
+def _touch_down(env):
+    """Put the payload 0.45 m over the ground, take one step with the brakes up: (the time step,
+    the task's info), a safe landing checked."""
+    phys = env.physics
+    qpos = phys.data.qpos.copy()
+    qpos[2] = 0.45
+    phys.flight.set_state(qpos, phys.data.qvel.copy(), phys.data.act.copy())
+    ts = env.step(np.zeros(2))
+    assert env.task.info["outcome"] == "safe_landing" and ts.last()
+    return ts, env.task.info
+
+
 def test_touchdown_margin_charges_close_safe_landings():
     """touchdown_margin d: a safe touchdown at clearance c < d gets r_fail (1 - c / d) on top
     of its step reward; d = 0 (the default) and c >= d get none; the outcome stays safe."""
@@ -178,12 +190,7 @@ def test_touchdown_margin_charges_close_safe_landings():
         c = phys.confluence_position()
         task.hazards = HazardField(np.array([[c[0] + 36.0, c[1]]]), np.array([[30.0, 30.0]]),
                                    np.zeros(1))
-        qpos = phys.data.qpos.copy()
-        qpos[2] = 0.45
-        phys.flight.set_state(qpos, phys.data.qvel.copy(), phys.data.act.copy())
-        ts = env.step(np.zeros(2))
-        info = task.info
-        assert info["outcome"] == "safe_landing" and ts.last()
+        ts, info = _touch_down(env)
         clearance = info["touchdown_clearance"]
         assert 4.0 < clearance < 8.0
         penalty = -1000.0 * (1.0 - clearance / margin) if expect_penalty else 0.0
@@ -207,12 +214,7 @@ def test_tailwind_penalty_charges_safe_landings_with_the_wind_behind():
         wind = WindField(steady=(3.0 * sign * hx, 3.0 * sign * hy, 0.0))
         task.wind = wind
         phys.flight.set_wind(wind)
-        qpos = phys.data.qpos.copy()
-        qpos[2] = 0.45
-        phys.flight.set_state(qpos, phys.data.qvel.copy(), phys.data.act.copy())
-        ts = env.step(np.zeros(2))
-        info = task.info
-        assert info["outcome"] == "safe_landing" and ts.last()
+        ts, info = _touch_down(env)
         h = phys.heading()
         tail = wind.mean_vector[0] * h[0] + wind.mean_vector[1] * h[1]
         assert abs(tail) > 2.9
