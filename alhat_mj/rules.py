@@ -164,21 +164,29 @@ def _flight(policy: str, block: Block, rule: Rule, out: Path, role: str, workers
             progress: bool) -> EvaluationResult:
     """The evaluation of ``policy`` on ``block``: from ``out`` if its manifest
     (``flights.json``) says this policy (the same files) flew these episodes with this task
-    there, else flown and recorded."""
+    there, else flown and recorded.  The manifest is read again after the flight, before its
+    entry is added: a flight can take an hour, and another run on the same folder (the
+    ``--against-only`` side still flying while the candidate's starts) may have recorded its
+    own in the meantime."""
     from .parallel import evaluate_named
     path, manifest_file = out / f"{role}_{block.name()}.json", out / "flights.json"
     env = dict(rule.task, condition=block.condition)
     what = json.loads(json.dumps(dict(policy=policy, seed=block.seed, episodes=block.episodes,
                                       task=env, sha256=policy_fingerprint(policy))))
-    manifest = json.loads(manifest_file.read_text()) if manifest_file.is_file() else {}
-    if _kept(path, manifest.get(path.name), what):
+    if _kept(path, _manifest(manifest_file).get(path.name), what):
         return EvaluationResult.from_dict(json.loads(path.read_text()))
     result = evaluate_named(None if policy == "shipped" else policy, block.episodes, block.seed,
                             env, workers=workers, progress=progress)
     result.save_json(path)
+    manifest = _manifest(manifest_file)
     manifest[path.name] = what
     atomic_write_text(manifest_file, json.dumps(manifest, indent=1))
     return result
+
+
+def _manifest(manifest_file: Path) -> dict:
+    """The flights recorded in ``manifest_file`` (``flights.json``), {} before the first."""
+    return json.loads(manifest_file.read_text()) if manifest_file.is_file() else {}
 
 
 def _rule_folder(rule: Rule, out: str | Path) -> Path:

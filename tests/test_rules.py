@@ -141,6 +141,26 @@ def test_the_policy_to_beat_can_be_flown_first_and_is_then_reused(tmp_path, monk
     assert main(["rule", str(path), "--out", str(out)]) == 2    # neither side named
 
 
+def test_a_flight_keeps_what_another_run_recorded_while_it_flew(tmp_path, monkeypatch):
+    """Two runs on one folder (the --against-only side still flying when the candidate's
+    starts): an entry that the other run adds to flights.json during a flight survives it."""
+    import alhat_mj.parallel
+    path, out = _rule(tmp_path), tmp_path / "o"
+    real, flights = alhat_mj.parallel.evaluate_named, []
+
+    def beside(name, *args, **kwargs):
+        manifest = out / "flights.json"
+        seen = json.loads(manifest.read_text()) if manifest.is_file() else {}
+        manifest.write_text(json.dumps({**seen, f"other_{len(flights)}.json": {"policy": "x"}}))
+        flights.append(name)
+        return real(name, *args, **kwargs)
+
+    monkeypatch.setattr(alhat_mj.parallel, "evaluate_named", beside)
+    assert main(["rule", str(path), "--against-only", "--out", str(out), "--no-progress"]) == 0
+    assert sorted(json.loads((out / "flights.json").read_text())) == [
+        "against_calm_7.json", "against_windy_7.json", "other_0.json", "other_1.json"]
+
+
 def test_a_policy_s_fingerprint_follows_its_files_not_its_tables_or_run_state(tmp_path):
     from alhat_mj.rules import policy_fingerprint
 
