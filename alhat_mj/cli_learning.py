@@ -86,7 +86,41 @@ def cmd_pool(args) -> int:
     if args.write:
         path = write_ledger(ledger, args.write)
         print(f"ledger of {len(ledger['blocks'])} blocks written to {path}")
+    if args.plot:
+        print(f"windows of {args.window} episodes plotted in {_plot_pool(ledger, args)}")
     return 0
+
+
+def _plot_pool(ledger: dict, args):
+    """``alhat pool --plot``: each condition's window rates (``ledger.window_rates``), with the
+    test table's cell of the shipped policy ("CONDITION | sac") where ``--test`` names one."""
+    import json
+
+    from .ledger import pool, window_rates
+    from .plots import plot_ledger
+    from .task.config import CONDITIONS
+
+    cells = {}
+    if args.test:
+        try:
+            table = json.loads(Path(args.test).read_text())
+            cells, world = table["cells"], table["world"]
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            raise ValueError(f"pool --test {args.test}: not a robustness table JSON (alhat "
+                             f"results; {exc!r})") from None
+        task = ledger["blocks"][0]["task"] if ledger["blocks"] else {}
+        if world != task:
+            raise ValueError(f"pool --test {args.test}: its world {world} is not the task of "
+                             f"the flights pooled, {task}")
+    panels, pooled = {}, pool(ledger)
+    for condition, row in sorted(pooled.items(), key=lambda c: list(CONDITIONS).index(c[0])):
+        cell = cells.get(f"{condition} | sac")
+        panels[condition] = dict(
+            rates=window_rates(ledger, condition, args.window), safe=row["safe_landing"],
+            episodes=row["episodes"], test=None if cell is None else cell["safe_landing"],
+            test_label=None if cell is None else
+            f"test seeds {cell['seed']}-{cell['seed'] + cell['episodes'] - 1}")
+    return plot_ledger(panels, args.window, args.plot)
 
 
 def _add_pool(sub) -> None:
@@ -98,6 +132,14 @@ def _add_pool(sub) -> None:
                     "the rules flew it by; default shipped)")
     po.add_argument("--write", default=None, metavar="FILE", help="write the pooled blocks as "
                     "a ledger (one letter per episode; small enough to commit)")
+    po.add_argument("--plot", default=None, metavar="PNG", help="plot, per condition, the "
+                    "safe rates of consecutive --window-episode windows against the binomial "
+                    "spread at the pooled rate")
+    po.add_argument("--window", type=int, default=200, help="episodes per window of --plot "
+                    "(default 200, the size of a test table)")
+    po.add_argument("--test", default=None, metavar="JSON", help="a robustness table (alhat "
+                    "results, e.g. policies/sac_default/robustness.json): its shipped-policy "
+                    "cell of each condition is marked on --plot")
     po.set_defaults(func=cmd_pool)
 
 

@@ -29,7 +29,7 @@ from .evaluation import EvaluationResult, wilson_interval
 from .task.config import OUTCOMES
 
 __all__ = ["CODES", "blocks_from_rule_folder", "load_ledger", "merge", "pool", "pool_text",
-           "write_ledger", "read_sources"]
+           "write_ledger", "read_sources", "window_rates"]
 
 #: one letter per outcome (``task.config.OUTCOMES``)
 CODES = {"s": "safe_landing", "h": "hazard_landing", "f": "flipped", "o": "out_of_bounds",
@@ -191,3 +191,21 @@ def pool_text(ledger: dict, now: str | None = None) -> str:
                      f"[{100 * low:.1f}, {100 * high:.1f}] | {row['hazard_landing']} | "
                      f"{row['out_of_bounds']} | {row['flipped']} | {row['time_limit']} |")
     return "\n".join(lines)
+
+
+def window_rates(ledger: dict, condition: str, window: int) -> list[float]:
+    """The safe-landing rates of consecutive ``window``-episode windows of ``condition``'s
+    episodes (its blocks in seed order, windows running across block boundaries; a last,
+    shorter window left out): how far a table of ``window`` episodes moves by its draw alone.
+    A ``ValueError`` names ``window`` where it is not a positive integer or where the condition
+    has fewer episodes than one window."""
+    from .checks import integer_parameter
+
+    window = integer_parameter("window", window, 1)
+    letters = "".join(b["outcomes"] for b in sorted(ledger["blocks"], key=lambda b: b["seed"])
+                      if b["condition"] == condition)
+    if len(letters) < window:
+        raise ValueError(f"pool: window {window} is more than the {len(letters)} episodes of "
+                         f"condition {condition!r}")
+    return [letters[i:i + window].count("s") / window
+            for i in range(0, len(letters) - window + 1, window)]

@@ -403,3 +403,48 @@ def plot_wind_bins(panels: dict, path, width: float = 1.0) -> Path:
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def plot_ledger(panels: dict, window: int, path) -> Path:
+    """A policy's fresh-seed flights (``alhat pool --plot``): one panel per condition,
+    ``panels`` mapping it to ``dict(rates=..., safe=k, episodes=n, test=rate or None,
+    test_label=str)``.  The histogram of its ``window``-episode windows' safe rates
+    (``ledger.window_rates``), the binomial spread that ``window`` episodes at the pooled rate
+    k / n would give (scaled to the number of windows), the pooled rate, and, where given, the
+    rate of a test table (``test``, e.g. the robustness table's cell)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from scipy.stats import binom
+
+    path = Path(path)
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.6 * len(panels), 3.8), squeeze=False)
+    for ax, (condition, panel) in zip(axes[0], panels.items()):
+        rates, pooled = np.asarray(panel["rates"]), panel["safe"] / panel["episodes"]
+        test = panel.get("test")
+        k = np.arange(window + 1)
+        edges = 100 * (np.arange(window + 2) - 0.5) / window
+        ax.hist(100 * rates, bins=edges, color="C0", alpha=0.6,
+                label=f"{len(rates)} windows of {window} episodes")
+        expected = len(rates) * binom.pmf(k, window, pooled)
+        shown = expected > 0.05 * max(expected.max(), 1e-12)
+        ax.plot(100 * k[shown] / window, expected[shown], color="k", lw=1.2,
+                label=f"binomial, {window} episodes at the pooled rate")
+        ax.axvline(100 * pooled, color="k", lw=2,
+                   label=f"pooled: {100 * pooled:.1f} % of {panel['episodes']}")
+        if test is not None:
+            ax.axvline(100 * test, color="C3", ls="--", lw=1.8,
+                       label=f"{panel.get('test_label') or 'test'}: {100 * test:.1f} %")
+        marks = [100 * rates, 100 * k[shown] / window, [100 * (pooled if test is None else test)]]
+        lo, hi = float(np.min(np.hstack(marks))), float(np.max(np.hstack(marks)))
+        ax.set_xlim(max(0.0, lo - 1.5), min(100.5, hi + 1.5))
+        ax.set_title(condition, fontsize=10)
+        ax.set_xlabel(f"safe landings in a window of {window} episodes [%]")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=6.5, loc="best", framealpha=0.85)
+    axes[0][0].set_ylabel("windows")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

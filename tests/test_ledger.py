@@ -110,3 +110,38 @@ def test_a_block_names_its_rule_as_the_repository_does(folder, tmp_path, monkeyp
         str(folder.parent / "rule.toml")}
     (copy / "rule.json").unlink()                # a folder of neither: named by itself
     assert {b["rule"] for b in read_sources([copy], "straight")["blocks"]} == {str(copy)}
+
+
+def test_window_rates_run_across_blocks_in_seed_order_and_refuse_what_is_not_a_window():
+    from alhat_mj.ledger import window_rates
+
+    ledger = merge("p", [([_block(seed=10, outcomes="hhhh"), _block(seed=0, outcomes="sssh"),
+                           _block(condition="calm", seed=0, outcomes="hhhh")], "a")])
+    assert window_rates(ledger, "windy", 3) == [1.0, 0.0]       # sss|hhh, the last hh left out
+    assert window_rates(ledger, "windy", 4) == [0.75, 0.0]      # sssh|hhhh
+    assert window_rates(ledger, "windy", 1) == [1.0, 1.0, 1.0] + [0.0] * 5
+    with pytest.raises(ValueError, match="window"):
+        window_rates(ledger, "windy", 0)
+    with pytest.raises(ValueError, match="window 9 is more than the 8 episodes of condition "
+                                         "'windy'"):
+        window_rates(ledger, "windy", 9)
+
+
+def test_pool_plots_the_windows_and_marks_a_test_table_of_its_own_world(folder, tmp_path,
+                                                                        capsys):
+    task = read_sources([folder], "straight")["blocks"][0]["task"]
+    table = tmp_path / "robustness.json"
+    table.write_text(json.dumps(dict(world=task, cells={"windy | sac": dict(
+        safe_landing=0.5, seed=1000, episodes=200)})))
+    png = tmp_path / "pool.png"
+    assert main(["pool", str(folder), "--policy", "straight", "--plot", str(png), "--window",
+                 "2", "--test", str(table)]) == 0
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000
+    assert f"windows of 2 episodes plotted in {png}" in capsys.readouterr().out
+    table.write_text(json.dumps(dict(world={"edge_visible": True}, cells={})))
+    assert main(["pool", str(folder), "--policy", "straight", "--plot", str(png),
+                 "--test", str(table), "--window", "2"]) == 2
+    assert "is not the task of the flights pooled" in capsys.readouterr().err
+    assert main(["pool", str(folder), "--policy", "straight", "--plot", str(png),
+                 "--window", "4"]) == 2          # calm holds 3 episodes: no window of 4
+    assert "window 4 is more than the 3 episodes of condition 'calm'" in capsys.readouterr().err
