@@ -81,17 +81,20 @@ def cmd_pool(args) -> int:
     from .ledger import pool_text, read_sources, write_ledger
     from .rules import policy_fingerprint
 
+    if not args.plot and (args.window is not None or args.test is not None):
+        raise ValueError("pool: --window and --test shape --plot; give --plot PNG too")
     ledger = read_sources(args.paths, args.policy)
     print(pool_text(ledger, now=policy_fingerprint(args.policy)))
     if args.write:
         path = write_ledger(ledger, args.write)
         print(f"ledger of {len(ledger['blocks'])} blocks written to {path}")
     if args.plot:
-        print(f"windows of {args.window} episodes plotted in {_plot_pool(ledger, args)}")
+        window = 200 if args.window is None else args.window
+        print(f"windows of {window} episodes plotted in {_plot_pool(ledger, args, window)}")
     return 0
 
 
-def _plot_pool(ledger: dict, args):
+def _plot_pool(ledger: dict, args, window: int):
     """``alhat pool --plot``: each condition's window rates (``ledger.window_rates``), with the
     test table's cell of the shipped policy ("CONDITION | sac") where ``--test`` names one."""
     import json
@@ -102,6 +105,9 @@ def _plot_pool(ledger: dict, args):
 
     cells = {}
     if args.test:
+        if ledger["policy"] != "shipped":
+            raise ValueError(f"pool --test marks the shipped policy's cells (CONDITION | sac); "
+                             f"the flights pooled are of {ledger['policy']!r}")
         try:
             table = json.loads(Path(args.test).read_text())
             cells, world = table["cells"], table["world"]
@@ -116,11 +122,11 @@ def _plot_pool(ledger: dict, args):
     for condition, row in sorted(pooled.items(), key=lambda c: list(CONDITIONS).index(c[0])):
         cell = cells.get(f"{condition} | sac")
         panels[condition] = dict(
-            rates=window_rates(ledger, condition, args.window), safe=row["safe_landing"],
+            rates=window_rates(ledger, condition, window), safe=row["safe_landing"],
             episodes=row["episodes"], test=None if cell is None else cell["safe_landing"],
             test_label=None if cell is None else
             f"test seeds {cell['seed']}-{cell['seed'] + cell['episodes'] - 1}")
-    return plot_ledger(panels, args.window, args.plot)
+    return plot_ledger(panels, window, args.plot)
 
 
 def _add_pool(sub) -> None:
@@ -135,7 +141,7 @@ def _add_pool(sub) -> None:
     po.add_argument("--plot", default=None, metavar="PNG", help="plot, per condition, the "
                     "safe rates of consecutive --window-episode windows against the binomial "
                     "spread at the pooled rate")
-    po.add_argument("--window", type=int, default=200, help="episodes per window of --plot "
+    po.add_argument("--window", type=int, default=None, help="episodes per window of --plot "
                     "(default 200, the size of a test table)")
     po.add_argument("--test", default=None, metavar="JSON", help="a robustness table (alhat "
                     "results, e.g. policies/sac_default/robustness.json): its shipped-policy "

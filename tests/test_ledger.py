@@ -129,19 +129,26 @@ def test_window_rates_run_across_blocks_in_seed_order_and_refuse_what_is_not_a_w
 
 def test_pool_plots_the_windows_and_marks_a_test_table_of_its_own_world(folder, tmp_path,
                                                                         capsys):
-    task = read_sources([folder], "straight")["blocks"][0]["task"]
+    ledger = read_sources([folder], "straight")
+    shipped = tmp_path / "shipped.json"           # the straight glide's flights, as if shipped
+    write_ledger(dict(ledger, policy="shipped"), shipped)
     table = tmp_path / "robustness.json"
-    table.write_text(json.dumps(dict(world=task, cells={"windy | sac": dict(
-        safe_landing=0.5, seed=1000, episodes=200)})))
+    table.write_text(json.dumps(dict(world=ledger["blocks"][0]["task"], cells={
+        "windy | sac": dict(safe_landing=0.5, seed=1000, episodes=200)})))
     png = tmp_path / "pool.png"
-    assert main(["pool", str(folder), "--policy", "straight", "--plot", str(png), "--window",
-                 "2", "--test", str(table)]) == 0
+    assert main(["pool", str(shipped), "--plot", str(png), "--window", "2", "--test",
+                 str(table)]) == 0
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000
     assert f"windows of 2 episodes plotted in {png}" in capsys.readouterr().out
+    assert main(["pool", str(folder), "--policy", "straight", "--plot", str(png), "--window",
+                 "2", "--test", str(table)]) == 2     # the cells are the shipped policy's
+    assert "the flights pooled are of 'straight'" in capsys.readouterr().err
     table.write_text(json.dumps(dict(world={"edge_visible": True}, cells={})))
-    assert main(["pool", str(folder), "--policy", "straight", "--plot", str(png),
-                 "--test", str(table), "--window", "2"]) == 2
+    assert main(["pool", str(shipped), "--plot", str(png), "--test", str(table), "--window",
+                 "2"]) == 2
     assert "is not the task of the flights pooled" in capsys.readouterr().err
+    assert main(["pool", str(shipped), "--window", "2"]) == 2
+    assert "--window and --test shape --plot" in capsys.readouterr().err
     assert main(["pool", str(folder), "--policy", "straight", "--plot", str(png),
                  "--window", "4"]) == 2          # calm holds 3 episodes: no window of 4
     assert "window 4 is more than the 3 episodes of condition 'calm'" in capsys.readouterr().err
