@@ -99,7 +99,7 @@ def _plot_pool(ledger: dict, args, window: int):
     test table's cell of the shipped policy ("CONDITION | sac") where ``--test`` names one."""
     import json
 
-    from .ledger import pool, window_rates
+    from .ledger import pool, window_dispersion, window_rates
     from .plots import plot_ledger
     from .task.config import CONDITIONS
 
@@ -126,6 +126,10 @@ def _plot_pool(ledger: dict, args, window: int):
             episodes=row["episodes"], test=None if cell is None else cell["safe_landing"],
             test_label=None if cell is None else
             f"test seeds {cell['seed']}-{cell['seed'] + cell['episodes'] - 1}")
+    for condition, panel in panels.items():
+        ratio, p = window_dispersion(panel["rates"], panel["safe"] / panel["episodes"], window)
+        print(f"{condition}: {len(panel['rates'])} windows of {window}, variance {ratio:.2f} x "
+              f"the binomial's at the pooled rate, chi-square homogeneity p = {p:.2f}")
     return plot_ledger(panels, window, args.plot)
 
 

@@ -29,7 +29,7 @@ from .evaluation import EvaluationResult, wilson_interval
 from .task.config import OUTCOMES
 
 __all__ = ["CODES", "blocks_from_rule_folder", "load_ledger", "merge", "pool", "pool_text",
-           "write_ledger", "read_sources", "window_rates"]
+           "write_ledger", "read_sources", "window_rates", "window_dispersion"]
 
 #: one letter per outcome (``task.config.OUTCOMES``)
 CODES = {"s": "safe_landing", "h": "hazard_landing", "f": "flipped", "o": "out_of_bounds",
@@ -209,3 +209,21 @@ def window_rates(ledger: dict, condition: str, window: int) -> list[float]:
                          f"condition {condition!r}")
     return [letters[i:i + window].count("s") / window
             for i in range(0, len(letters) - window + 1, window)]
+
+
+def window_dispersion(rates: list[float], rate: float, window: int) -> tuple[float, float]:
+    """Whether ``window``-episode windows (``window_rates``) spread more than a binomial at the
+    pooled ``rate`` would: (the windows' sample variance over the binomial's, the chi-square
+    homogeneity p-value of sum (k - n p)^2 / (n p (1 - p)) on len(rates) - 1 degrees of
+    freedom).  A ratio near 1 and a large p say the blocks differ by chance alone; (nan, nan)
+    for fewer than two windows or a rate of 0 or 1."""
+    from scipy.stats import chi2
+
+    counts = [window * r for r in rates]
+    spread = window * rate * (1.0 - rate)
+    if len(counts) < 2 or spread <= 0.0:
+        return float("nan"), float("nan")
+    mean = sum(counts) / len(counts)
+    variance = sum((k - mean) ** 2 for k in counts) / (len(counts) - 1)
+    statistic = sum((k - window * rate) ** 2 for k in counts) / spread
+    return variance / spread, float(chi2.sf(statistic, len(counts) - 1))

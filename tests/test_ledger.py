@@ -139,7 +139,9 @@ def test_pool_plots_the_windows_and_marks_a_test_table_of_its_own_world(folder, 
     assert main(["pool", str(shipped), "--plot", str(png), "--window", "2", "--test",
                  str(table)]) == 0
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000
-    assert f"windows of 2 episodes plotted in {png}" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert f"windows of 2 episodes plotted in {png}" in out
+    assert "windy: 2 windows of 2, variance" in out and "chi-square homogeneity p = " in out
     assert main(["pool", str(folder), "--policy", "straight", "--plot", str(png), "--window",
                  "2", "--test", str(table)]) == 2     # the cells are the shipped policy's
     assert "the flights pooled are of 'straight'" in capsys.readouterr().err
@@ -152,3 +154,17 @@ def test_pool_plots_the_windows_and_marks_a_test_table_of_its_own_world(folder, 
     assert main(["pool", str(folder), "--policy", "straight", "--plot", str(png),
                  "--window", "4"]) == 2          # calm holds 3 episodes: no window of 4
     assert "window 4 is more than the 3 episodes of condition 'calm'" in capsys.readouterr().err
+
+
+def test_window_dispersion_tells_binomial_windows_from_blocks_that_differ():
+    import numpy as np
+
+    from alhat_mj.ledger import window_dispersion
+
+    draws = np.random.default_rng(0).binomial(200, 0.9, size=400) / 200
+    ratio, p = window_dispersion(list(draws), 0.9, 200)
+    assert 0.8 < ratio < 1.2 and p > 0.01                 # a binomial's own spread
+    ratio, p = window_dispersion([0.8, 1.0] * 20, 0.9, 200)
+    assert ratio > 10 and p < 1e-6                         # blocks that differ
+    assert np.isnan(window_dispersion([0.9], 0.9, 200)).all()
+    assert np.isnan(window_dispersion([1.0, 1.0], 1.0, 200)).all()
