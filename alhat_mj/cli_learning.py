@@ -101,6 +101,7 @@ def _plot_pool(ledger: dict, args, window: int):
 
     from .ledger import pool, window_dispersion, window_rates
     from .plots import plot_ledger
+    from .robustness import cell_key
     from .task.config import CONDITIONS
 
     cells = {}
@@ -118,17 +119,17 @@ def _plot_pool(ledger: dict, args, window: int):
         if world != task:
             raise ValueError(f"pool --test {args.test}: its world {world} is not the task of "
                              f"the flights pooled, {task}")
-    panels, pooled = {}, pool(ledger)
-    for condition, row in sorted(pooled.items(), key=lambda c: list(CONDITIONS).index(c[0])):
-        cell = cells.get(f"{condition} | sac")
+    panels = {}
+    for condition, row in sorted(pool(ledger).items(),
+                                 key=lambda c: list(CONDITIONS).index(c[0])):
+        cell, rates = cells.get(cell_key(condition, "sac")), window_rates(ledger, condition, window)
         panels[condition] = dict(
-            rates=window_rates(ledger, condition, window), safe=row["safe_landing"],
-            episodes=row["episodes"], test=None if cell is None else cell["safe_landing"],
+            rates=rates, safe=row["safe_landing"], episodes=row["episodes"],
+            test=None if cell is None else cell["safe_landing"],
             test_label=None if cell is None else
             f"test seeds {cell['seed']}-{cell['seed'] + cell['episodes'] - 1}")
-    for condition, panel in panels.items():
-        ratio, p = window_dispersion(panel["rates"], panel["safe"] / panel["episodes"], window)
-        print(f"{condition}: {len(panel['rates'])} windows of {window}, variance {ratio:.2f} x "
+        ratio, p = window_dispersion(rates, row["safe_rate"], window)
+        print(f"{condition}: {len(rates)} windows of {window}, variance {ratio:.2f} x "
               f"the binomial's at the pooled rate, chi-square homogeneity p = {p:.2f}")
     return plot_ledger(panels, window, args.plot)
 

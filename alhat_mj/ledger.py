@@ -217,13 +217,12 @@ def window_dispersion(rates: list[float], rate: float, window: int) -> tuple[flo
     homogeneity p-value of sum (k - n p)^2 / (n p (1 - p)) on len(rates) - 1 degrees of
     freedom).  A ratio near 1 and a large p say the blocks differ by chance alone; (nan, nan)
     for fewer than two windows or a rate of 0 or 1."""
+    import numpy as np
     from scipy.stats import chi2
 
-    counts = [window * r for r in rates]
+    counts = window * np.asarray(rates, dtype=float)
     spread = window * rate * (1.0 - rate)
-    if len(counts) < 2 or spread <= 0.0:
+    if counts.size < 2 or spread <= 0.0:
         return float("nan"), float("nan")
-    mean = sum(counts) / len(counts)
-    variance = sum((k - mean) ** 2 for k in counts) / (len(counts) - 1)
-    statistic = sum((k - window * rate) ** 2 for k in counts) / spread
-    return variance / spread, float(chi2.sf(statistic, len(counts) - 1))
+    statistic = float(((counts - window * rate) ** 2).sum()) / spread
+    return float(counts.var(ddof=1)) / spread, float(chi2.sf(statistic, counts.size - 1))

@@ -26,7 +26,7 @@ from .atomic import atomic_write_text
 from .task.seeds import TEST
 
 __all__ = ["CONDITIONS", "WORLD_FIELDS", "run_robustness", "format_robustness",
-           "plot_robustness_wind"]
+           "plot_robustness_wind", "cell_key"]
 
 #: the table's columns: label -> task parameters (on top of the observation backend)
 CONDITIONS = {
@@ -64,7 +64,7 @@ def run_robustness(policy_dir: Path, episodes: int = TEST.count, seed: int = TES
     for label, condition in CONDITIONS.items():
         env_kwargs = dict(observation_backend=backend, **world, **condition)
         for name in names:
-            key = _key(label, labels.get(name, name))
+            key = cell_key(label, labels.get(name, name))
             if key in cells:
                 continue
             result = evaluate_named(name, episodes, seed, env_kwargs, workers, progress,
@@ -94,15 +94,16 @@ def plot_robustness_wind(cells: dict, names, path: Path) -> Path:
     from .plots import plot_wind_bins
     panels = {}
     for label, top in _wind_tops().items():
-        policies = {n: cells[_key(label, n)]["records"] for n in names
-                    if _key(label, n) in cells}
+        policies = {n: cells[cell_key(label, n)]["records"] for n in names
+                    if cell_key(label, n) in cells}
         if policies:
             n = len(next(iter(policies.values())))
             panels[f"{label} (mean wind 0-{top:g} m/s), {n} test episodes"] = (top, policies)
     return plot_wind_bins(panels, path) if panels else path
 
 
-def _key(condition: str, policy: str) -> str:
+def cell_key(condition: str, policy: str) -> str:
+    """The key of a table cell in ``cells`` (robustness.json): "LABEL | POLICY"."""
     return f"{condition} | {policy}"
 
 
@@ -164,7 +165,7 @@ def _load_cells(store: Path, episodes: int, seed: int, backend: str, policy_dir,
         for entry in json.loads(results.read_text()):
             if (entry["seed"] == seed and entry["episodes"] == episodes
                     and _same_world(entry, world)):
-                cells[_key("calm", entry["policy"])] = dict(entry, condition="calm")
+                cells[cell_key("calm", entry["policy"])] = dict(entry, condition="calm")
     if store.is_file():
         saved = json.loads(store.read_text())
         if (saved.get("episodes"), saved.get("seed"), saved.get("backend")) == (
@@ -203,7 +204,7 @@ def format_robustness(results: dict, names, episodes: int, seed: int, backend: s
     for name in names:
         row = []
         for label in CONDITIONS:
-            r = results.get(_key(label, name))
+            r = results.get(cell_key(label, name))
             if r is None:
                 row.append("-")
                 continue
