@@ -35,6 +35,11 @@ def test_conditions_fill_the_fields_left_at_none_and_explicit_values_win():
     (dict(wind_reference_height=0.0), "wind_reference_height"),
     (dict(wind_direction=(0.0, "north")), "wind_direction"),
     (dict(calm_fraction=1.5), "calm_fraction"), (dict(calm_fraction=math.nan), "calm_fraction"),
+    (dict(turbulence_w20=("severe", "light")), "turbulence_w20.*min <= max"),
+    (dict(turbulence_w20=(1.0, 2.0, 3.0)), "turbulence_w20.*pair"),
+    (dict(turbulence_w20=(-1.0, 2.0)), "turbulence_w20.*>= 0"),
+    (dict(turbulence_w20=("light", "gale")), "turbulence_w20.*moderate"),
+    (dict(turbulence_w20=(0.0, math.nan)), "turbulence_w20.*finite"),
 ])
 def test_bad_wind_parameters_name_the_field(kwargs, name):
     with pytest.raises(ValueError, match=name):
@@ -129,6 +134,32 @@ def test_calm_fraction_mixes_calm_episodes_into_a_windy_condition():
     _, info = env.reset(seed=11)
     assert info["wind_speed"] == 0.0 and env.unwrapped.task.wind.turbulence_w20 == 0.0
     env.close()
+
+
+def test_a_turbulence_range_draws_each_episode_its_intensity_and_keeps_the_rest():
+    """turbulence_w20 = (min, max): each episode's W20 is uniform in the range (levels named),
+    and the episode's mean wind and gust seed are those of a single W20 (the draw comes
+    after them)."""
+    from alhat_mj.task.scene import sample_wind
+
+    ranged = TaskConfig(condition="windy", turbulence_w20=["light", "severe"])
+    low, high = TURBULENCE_W20["light"], TURBULENCE_W20["severe"]
+    assert ranged.turbulence_w20 == (low, high) and ranged.has_wind_field
+    assert ranged.to_dict()["turbulence_w20"] == [low, high]
+    rng, fixed_rng = np.random.RandomState(5), np.random.RandomState(5)
+    fixed = TaskConfig(condition="windy")
+    draws = []
+    for _ in range(200):
+        wind, single = sample_wind(ranged, rng, 120.0), sample_wind(fixed, fixed_rng, 120.0)
+        assert (wind.speed, wind.direction, wind.turbulence_seed) == (
+            single.speed, single.direction, single.turbulence_seed)
+        fixed_rng.uniform()                          # keep the two streams in step
+        draws.append(wind.turbulence_w20)
+    assert low <= min(draws) < low + 1.0 and high - 1.0 < max(draws) <= high
+    assert abs(np.mean(draws) - 0.5 * (low + high)) < 1.0   # U(7.7, 23.2): sd of mean 0.3
+    # a range with nothing in it still draws no wind field; a zero-width one is allowed
+    assert not TaskConfig(turbulence_w20=(0.0, 0.0)).has_wind_field
+    assert TaskConfig(turbulence_w20=(2.0, 2.0)).turbulence_w20 == (2.0, 2.0)
 
 
 def test_registered_ids_and_suite_tasks():

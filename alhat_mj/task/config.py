@@ -96,7 +96,11 @@ class TaskConfig:
     wind_reference_height  height at which wind_speed holds [m] (10: the meteorological one)
     turbulence_w20       Dryden turbulence intensity, the W20 of MIL-HDBK-1797 [m/s], or a
                          level ("none", "light", "moderate", "severe"); each episode draws its
-                         own seeded gust history (calm none, breezy light, windy moderate)
+                         own seeded gust history (calm none, breezy light, windy moderate).
+                         A (min, max) pair of them (e.g. ("light", "severe")) draws each
+                         episode's W20 uniformly from that range (domain randomisation over
+                         the intensity; one draw more than a single W20 takes, after the gust
+                         seed, so the mean wind and gust seed of every seed are unchanged)
     aero_randomization   relative bound r: every aerodynamic coefficient is scaled by
                          U(1 - r, 1 + r) each episode (0: off; calm 0, breezy and windy 0.2)
     calm_fraction        probability, in [0, 1], that an episode of a condition with a wind
@@ -150,7 +154,7 @@ class TaskConfig:
     wind_shear: str = "power"
     wind_shear_exponent: float = 1.0 / 7.0
     wind_reference_height: float = 10.0
-    turbulence_w20: float | str | None = None
+    turbulence_w20: float | str | tuple | None = None
     aero_randomization: float | None = None
     calm_fraction: float = 0.0
     spawn_height: tuple[float, float] = (100.0, 150.0)
@@ -168,11 +172,7 @@ class TaskConfig:
         for name, value in CONDITIONS[self.condition].items():
             if getattr(self, name) is None:
                 object.__setattr__(self, name, value)
-        if isinstance(self.turbulence_w20, str):
-            if self.turbulence_w20 not in TURBULENCE_W20:
-                _fail("turbulence_w20", self.turbulence_w20,
-                      f"must be a W20 [m/s] or one of {sorted(TURBULENCE_W20)}")
-            object.__setattr__(self, "turbulence_w20", TURBULENCE_W20[self.turbulence_w20])
+        object.__setattr__(self, "turbulence_w20", _turbulence(self.turbulence_w20))
         for name, check in _FIELD_CHECKS.items():
             value = check(name, getattr(self, name))
             if value is not None:                       # a normalised form (tuples of floats)
@@ -323,7 +323,6 @@ _FIELD_CHECKS = {
     "wind_shear": _choice(SHEARS, f"must be one of {SHEARS}"),
     "wind_shear_exponent": _real(lambda v: 0 <= v <= 1, "must be in [0, 1]"),
     "wind_reference_height": _real(lambda v: v > 0, "must be > 0 [m]"),
-    "turbulence_w20": _real(lambda v: v >= 0, "must be >= 0 [m/s]"),
     "edge_visible": _flag,
     "edge_in_reward": _flag,
 }
@@ -343,5 +342,29 @@ def as_flown(task: dict) -> dict:
 
 
 def _draws_wind(wind_speed, turbulence_w20) -> bool:
-    """Whether a task of these (mean wind speed range [m/s], W20 [m/s]) draws a wind field."""
-    return wind_speed[1] > 0 or turbulence_w20 > 0
+    """Whether a task of these (mean wind speed range [m/s], W20 [m/s] or its (min, max)
+    range) draws a wind field."""
+    top = max(turbulence_w20) if isinstance(turbulence_w20, (tuple, list)) else turbulence_w20
+    return wind_speed[1] > 0 or top > 0
+
+
+def _turbulence(value):
+    """``turbulence_w20`` normalised: a W20 [m/s] >= 0 as a float, or a (min, max) range of
+    them as a pair of floats (min <= max); a level name stands for its W20."""
+    def w20(v):
+        if isinstance(v, str):
+            if v not in TURBULENCE_W20:
+                _fail("turbulence_w20", value,
+                      f"must be a W20 [m/s] or one of {sorted(TURBULENCE_W20)}")
+            return TURBULENCE_W20[v]
+        if _number("turbulence_w20", v) < 0:
+            _fail("turbulence_w20", value, "must be >= 0 [m/s]")
+        return float(v)
+    if isinstance(value, (tuple, list)):
+        if len(value) != 2:
+            _fail("turbulence_w20", value, "must be a W20, a level or a (min, max) pair of them")
+        lo, hi = (w20(v) for v in value)
+        if lo > hi:
+            _fail("turbulence_w20", value, "must be a range (min <= max)")
+        return (lo, hi)
+    return w20(value)

@@ -143,9 +143,10 @@ def randomized_aero(base: AeroCoefficients, bound: float, rng) -> AeroCoefficien
 def sample_wind(config: TaskConfig, rng, start_height: float) -> WindField:
     """The episode's wind field: the steady ``wind`` plus a mean wind of speed
     U(``wind_speed``) towards U(``wind_direction``) with the configured shear, and Dryden
-    turbulence of intensity ``turbulence_w20`` seeded from ``rng`` and generated along the
-    nominal descent from ``start_height`` [m].  Draws nothing from ``rng`` when the condition
-    has no wind field (calm episodes stay those of earlier versions).  With ``calm_fraction``
+    turbulence of intensity ``turbulence_w20`` (or one drawn from its range) seeded from ``rng``
+    and generated along the nominal descent from ``start_height`` [m].  Draws nothing from
+    ``rng`` when the condition has no wind field (calm episodes stay those of earlier
+    versions).  With ``calm_fraction``
     > 0 one uniform draw first decides whether the episode is calm (the steady ``wind``
     alone)."""
     if not config.has_wind_field:
@@ -155,9 +156,12 @@ def sample_wind(config: TaskConfig, rng, start_height: float) -> WindField:
     speed = float(rng.uniform(*config.wind_speed))
     direction = float(rng.uniform(*config.wind_direction))
     seed = int(rng.randint(0, 2 ** 31 - 1))
+    w20 = config.turbulence_w20
+    if isinstance(w20, tuple):                  # a range: this episode's intensity
+        w20 = rng.uniform(*w20)
     return WindField(steady=config.wind, speed=speed, direction=direction,
                      shear=config.wind_shear, shear_exponent=config.wind_shear_exponent,
                      reference_height=config.wind_reference_height,
-                     turbulence_w20=float(config.turbulence_w20), turbulence_seed=seed,
+                     turbulence_w20=float(w20), turbulence_seed=seed,
                      start_height=float(start_height),
                      turbulence_duration=float(config.time_limit) + 1.0)
