@@ -15,6 +15,19 @@ Session 16 (these two commands, the shipped policy of session 15): |estimate - w
 calm: plain 1.09 (2.41), STEADY 1.00 (2.11), the running start alone 1.29 (it takes early noisy
 samples whole); the windy condition's turbulence puts the wind now a median 2.42 m/s from the
 episode's mean wind, so the mean wind is not the target.
+
+``--low`` compares, below 30 m (15-30 m and 0-15 m, where the plain estimate takes no samples
+and holds its last value), the plain estimate with ones that go on sampling lower
+(``min_height``) and faster (``tau``):
+
+    python training/diagnostics/estimate_variants.py --condition windy --seed 64840 \\
+        --episodes 60 --low
+
+Session 35 (this command, the shipped policy): the wind now lies a median 2.75 / 2.93 / 3.31 m/s
+from the mean wind above 30 m / at 15-30 m / below 15 m; |estimate - wind now| medians
+plain 2.43 / 2.79 / 3.57, sampling down to 5 m 2.42 / 2.55 / 3.29, down to 5 m with tau 1 s
+2.22 / 2.64 / 3.65 m/s: sampling lower gains about 0.3 m/s below 30 m, against gusts of about
+3 m/s, so the frames-only estimate does not follow the gusts at any height.
 """
 
 import argparse
@@ -38,6 +51,15 @@ VARIANTS = {
     "arc_air": dict(arc_air=True),
     "running_start": dict(running_start=True),
 }
+#: ``--low``: the plain estimate against ones sampling lower and faster, in height bands [m]
+LOW_VARIANTS = {
+    "plain": {},
+    "min_height 10 m": dict(min_height=10.0),
+    "min_height 5 m": dict(min_height=5.0),
+    "min_height 10 m, tau 1.5 s": dict(min_height=10.0, tau=1.5),
+    "min_height 5 m, tau 1 s": dict(min_height=5.0, tau=1.0),
+}
+LOW_BANDS = ((30.0, np.inf), (15.0, 30.0), (0.0, 15.0))
 
 
 def record(condition: str, seed: int, episodes: int, policy=None) -> list[dict]:
@@ -77,15 +99,17 @@ def record(condition: str, seed: int, episodes: int, policy=None) -> list[dict]:
     return flights
 
 
-def errors(flights: list[dict], params: dict, target: str = "now") -> np.ndarray:
-    """|estimate - truth| [m/s] at every decision above 30 m with an estimate."""
+def errors(flights: list[dict], params: dict, target: str = "now",
+           band: tuple[float, float] = (30.0, np.inf)) -> np.ndarray:
+    """|estimate - truth| [m/s] at every decision with an estimate whose height [m] lies in
+    ``band`` = [low, high) (default: above 30 m)."""
     out = []
     for f in flights:
         estimate = DriftEstimate(**params)
         estimate.reset(f["task"], f["period"])
         for k, (frame, action) in enumerate(zip(f["frames"], f["actions"])):
             estimate.update(frame)
-            if estimate.wind is not None and f["height"][k] >= 30.0:
+            if estimate.wind is not None and band[0] <= f["height"][k] < band[1]:
                 out.append(np.linalg.norm(np.asarray(estimate.wind) - f[target][k]))
             estimate.record(action)
     return np.array(out)
@@ -98,16 +122,20 @@ def main():
     parser.add_argument("--episodes", type=int, default=60)
     parser.add_argument("--policy", default=None,
                         help="a policy with wind_estimate (default: the shipped one)")
+    parser.add_argument("--low", action="store_true",
+                        help="compare estimates that sample lower and faster, in height bands")
     args = parser.parse_args()
     flights = record(args.condition, args.seed, args.episodes, args.policy)
-    gap = np.concatenate([np.linalg.norm(f["now"] - f["mean"], axis=1)[f["height"] >= 30]
-                          for f in flights])
-    print(f"{args.condition}: the wind now lies a median {np.median(gap):.2f} m/s from the "
-          f"mean wind (turbulence)")
-    for name, params in VARIANTS.items():
-        e = errors(flights, params)
-        print(f"  {name:36s} |estimate - wind now| median {np.median(e):.2f} m/s "
-              f"(90th percentile {np.percentile(e, 90):.2f}), {len(e)} decisions")
+    variants, bands = (LOW_VARIANTS, LOW_BANDS) if args.low else (VARIANTS, LOW_BANDS[:1])
+    for band in bands:
+        gap = np.concatenate([np.linalg.norm(f["now"] - f["mean"], axis=1)[
+            (f["height"] >= band[0]) & (f["height"] < band[1])] for f in flights])
+        print(f"{args.condition}, heights [{band[0]:g}, {band[1]:g}) m: the wind now lies a "
+              f"median {np.median(gap):.2f} m/s from the mean wind (turbulence)")
+        for name, params in variants.items():
+            e = errors(flights, params, band=band)
+            print(f"  {name:36s} |estimate - wind now| median {np.median(e):.2f} m/s "
+                  f"(90th percentile {np.percentile(e, 90):.2f}), {len(e)} decisions")
 
 
 if __name__ == "__main__":
