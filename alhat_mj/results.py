@@ -178,6 +178,9 @@ def _env_label(env: dict) -> str:
         label += f", trained {env['condition']}"
         if env.get("calm_fraction"):
             label += f" with {100 * env['calm_fraction']:g} % of episodes calm"
+        if isinstance(env.get("turbulence_w20"), (list, tuple)):
+            low, high = env["turbulence_w20"]
+            label += f", turbulence W20 drawn in {low}-{high}"
     label += (f", {env['fovy']:g}° camera" if env.get("fovy") else "") + (
         ", world edge visible" if env.get("edge_visible") else "")
     if env.get("edge_visible") and env.get("edge_in_reward") is False:

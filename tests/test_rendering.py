@@ -206,6 +206,12 @@ def test_recipe_comparison_from_archived_curves(tmp_path):
     archive_curve(run, "air", tmp_path / "curves")
     assert ("| air (action repeat 2, forward reward mask, tailwind charged 20 per m/s) | 7 |"
             in compare_recipes(recipe_curves(tmp_path / "curves")))
+    (run / "config.json").write_text('{"action_repeat": 2, "eval_episodes": 7, "env": '
+                                     '{"condition": "windy", "calm_fraction": 0.5, '
+                                     '"turbulence_w20": ["light", "severe"]}}')
+    archive_curve(run, "gusts", tmp_path / "curves")
+    assert ("| gusts (action repeat 2, trained windy with 50 % of episodes calm, turbulence W20 "
+            "drawn in light-severe) | 7 |" in compare_recipes(recipe_curves(tmp_path / "curves")))
     (run / "config.json").write_text(
         '{"action_repeat": 2, "eval_episodes": 7, "env": {"fovy": 120.0, "edge_visible": true, '
         '"edge_in_reward": false, "steering_penalty": 1.0}}')
