@@ -146,9 +146,8 @@ def sample_wind(config: TaskConfig, rng, start_height: float) -> WindField:
     turbulence of intensity ``turbulence_w20`` (or one drawn from its range) seeded from ``rng``
     and generated along the nominal descent from ``start_height`` [m].  Draws nothing from
     ``rng`` when the condition has no wind field (calm episodes stay those of earlier
-    versions).  With ``calm_fraction``
-    > 0 one uniform draw first decides whether the episode is calm (the steady ``wind``
-    alone)."""
+    versions).  With ``calm_fraction`` > 0 one uniform draw first decides whether the episode
+    is calm (the steady ``wind`` alone)."""
     if not config.has_wind_field:
         return WindField(steady=config.wind)
     if config.calm_fraction > 0 and rng.uniform() < config.calm_fraction:
