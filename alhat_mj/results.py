@@ -123,8 +123,7 @@ def compare_recipes(recipes: dict[str, tuple[Path, dict]]) -> str:
             f"{_recipe_label(config)}) "
             f"| {config.get('eval_episodes', '?')} | {last['env_steps']} "
             f"| {100 * float(best['safe_landing']):.0f} ({best['env_steps']}) "
-            f"| {_range(rows[1:])} | {100 * float(last['safe_landing']):.0f} |"
-        )
+            f"| {_range(rows[1:])} | {100 * float(last['safe_landing']):.0f} |")
     return "\n".join(lines)
 
 
@@ -178,9 +177,8 @@ def _env_label(env: dict) -> str:
         label += f", trained {env['condition']}"
         if env.get("calm_fraction"):
             label += f" with {100 * env['calm_fraction']:g} % of episodes calm"
-        if isinstance(env.get("turbulence_w20"), (list, tuple)):
-            low, high = env["turbulence_w20"]
-            label += f", turbulence W20 drawn in {low}-{high}"
+        if isinstance(w20 := env.get("turbulence_w20"), (list, tuple)):   # a range
+            label += f", turbulence W20 drawn in {w20[0]}-{w20[1]}"
     label += (f", {env['fovy']:g}° camera" if env.get("fovy") else "") + (
         ", world edge visible" if env.get("edge_visible") else "")
     if env.get("edge_visible") and env.get("edge_in_reward") is False:
