@@ -16,7 +16,7 @@ import math
 import numpy as np
 
 from ..checks import finite_parameter, integer_parameter
-from ..task.observation import focal_length
+from ..task.geometry import focal_length, nadir_resampling
 from .base import task_and_period
 from .heuristics import ImageHeuristicPolicy, height_ratio
 
@@ -151,6 +151,12 @@ class DriftEstimate:
     ``rotation_steps`` 4 these cut |estimate - true wind| from a median of 2.39 to 2.06 m/s in
     the windy condition and from 1.09 to 1.00 m/s in calm air (``STEADY``).
 
+    A camera tilted forward (``TaskConfig.camera_pitch`` tau > 0) shows the ground in
+    perspective, which the nadir geometry above does not describe: its frames are read through
+    ``task.geometry.nadir_resampling``, the nadir view of angle fovy - 2 tau inside the tilted
+    frame (``nadir``; ``fovy`` is then that view's angle), so that the image motion, the scale
+    h / f and the rotation about the frame's centre hold as for a nadir camera.
+
     Use: ``reset(task_config, period)`` at an episode's start; at each decision ``update(frame)``
     (the latest frame, uint8 (V, U)) returns (the hazard mask, h), then ``record(action)`` the
     brakes flown until the next decision.  ``wind`` is None until the first accepted sample.
@@ -214,6 +220,11 @@ class DriftEstimate:
             cfg = TaskConfig()
         self.period = float(period)
         self.fovy, self.eta = float(cfg.fovy), float(cfg.eta)
+        #: the camera's forward tilt [deg] (0: nadir); frames are read through ``nadir``
+        self.pitch = float(getattr(cfg, "camera_pitch", 0.0))
+        self._camera_fovy, self._resampling = self.fovy, None
+        if self.pitch:
+            self.fovy = self._camera_fovy - 2.0 * self.pitch
         self.spawn_heights = tuple(float(v) for v in cfg.spawn_height)
         self.lag = max(1, int(round(self.baseline / self.period)))
         self.memory = max(self.lag, int(round(1.0 / self.period)))
@@ -237,9 +248,20 @@ class DriftEstimate:
         u = abs(float(action[0]) - float(action[1]))
         return self.sink - self.sym_sink * float(min(action)) + self.turn_sink * u ** 1.6
 
-    def update(self, frame: np.ndarray) -> tuple[np.ndarray, float]:
-        """Take the decision's latest frame: (its hazard mask, the height estimate [m])."""
+    def nadir(self, frame: np.ndarray) -> np.ndarray:
+        """``frame`` (V, U) as the estimate reads it: itself for a nadir camera, else its
+        nadir view (class docstring)."""
         frame = np.asarray(frame)
+        if not self.pitch:
+            return frame
+        if self._resampling is None or self._resampling[0].shape != frame.shape:
+            self._resampling = nadir_resampling(frame.shape, self._camera_fovy, self.pitch)[:2]
+        return frame[self._resampling]
+
+    def update(self, frame: np.ndarray) -> tuple[np.ndarray, float]:
+        """Take the decision's latest frame: (its hazard mask, the height estimate [m]; a
+        tilted camera's mask is of its nadir view, ``nadir``)."""
+        frame = self.nadir(frame)
         hazard = frame > 1
         self._hazard_seen = bool(hazard.any())
         h = self._update_height(frame)

@@ -183,6 +183,7 @@ class CircleHeuristicPolicy(ImageHeuristicPolicy):
         ``TaskConfig``'s) and the decision period (``Policy.reset``); forget the commitment."""
         cfg, self.period = task_and_period(env, repeat)
         self.fovy, self.eta = float(cfg.fovy), float(cfg.eta)
+        self.pitch = float(cfg.camera_pitch)
         self.h0_min = float(cfg.spawn_height[0])
         self.committed = 0
         self._h_lo = None
@@ -203,13 +204,17 @@ class CircleHeuristicPolicy(ImageHeuristicPolicy):
     def _pixel_offsets(self, shape):
         """Per metre of height: (ahead, right) ground offsets of every pixel centre from C
         (eq. 16, ``observation.ground_points`` with C at 1 m heading +x, so right = -y), and
-        the frame's half extents (ahead, right)."""
-        key = ("offsets", shape, self.fovy)
+        the half extents (ahead, right) of the frame — of a tilted camera's, the largest
+        rectangle centred below C inside its footprint (its near edge)."""
+        key = ("offsets", shape, self.fovy, self.pitch)
         if key not in self._cache:
             rows, cols = shape
-            points = ground_points(shape, self.fovy, (0.0, 0.0, 1.0), (1.0, 0.0))
+            points = ground_points(shape, self.fovy, (0.0, 0.0, 1.0), (1.0, 0.0), self.pitch)
             f = focal_length(rows, self.fovy)
-            self._cache[key] = ((points[..., 0], -points[..., 1]), (rows / 2.0 / f, cols / 2.0 / f))
+            c, s = math.cos(math.radians(self.pitch)), math.sin(math.radians(self.pitch))
+            t = rows / 2.0 / f                                 # tan(fovy / 2)
+            half = ((t * c - s) / (c + t * s), cols / 2.0 / f / (c + t * s))
+            self._cache[key] = ((points[..., 0], -points[..., 1]), half)
         return self._cache[key]
 
     def circle_clear(self, hazard: np.ndarray, side: int, h: float) -> bool:

@@ -95,7 +95,11 @@ class GroundMap:
         self.reset()
 
     def reset(self) -> None:
-        """Forget the episode: nothing seen, at the origin, heading 0."""
+        """Forget the episode: nothing seen, at the origin, heading 0.  The map places frames
+        by eq. 16's nadir geometry: a tilted camera's estimate is refused."""
+        if getattr(self.estimate, "pitch", 0.0):
+            raise ValueError(f"GroundMap: camera_pitch must be 0 (the map assumes a nadir "
+                             f"camera), got {self.estimate.pitch!r}")
         self.grid.fill(self.UNSEEN)
         self.position = np.zeros(2)
         self.heading = 0.0

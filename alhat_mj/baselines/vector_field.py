@@ -274,6 +274,9 @@ class SeenMapVectorFieldPolicy(VectorFieldPolicy):
     def observe(self, env) -> None:
         """Take in the frame of the current pose: seen hazards and observed ground cells."""
         hazards, cfg, physics = env.task.hazards, env.task.config, env.physics
+        if cfg.camera_pitch:
+            raise ValueError(f"{self.name}: camera_pitch must be 0 (it keeps the footprint of "
+                             f"a nadir camera), got {cfg.camera_pitch!r}")
         if self.seen is None:
             self.seen = np.zeros(len(hazards), dtype=bool)
             self._half_extent = w = float(cfg.world_half_extent)

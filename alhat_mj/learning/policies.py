@@ -65,7 +65,8 @@ def load_policy(name_or_path: str | Path | None = None, env_kwargs: dict | None 
     ``ship_policy`` would write them), or None for the shipped policy.
     ``env_kwargs`` are the task parameters of the env it will act in.  ``device``: where the
     network acts ("cpu", the fastest for one frame stack at a time; "cuda", "auto").  A saved
-    policy flown with a camera (``CAMERA_FIELDS``: angle of view ``fovy``, ``edge_visible``)
+    policy flown with a camera (``CAMERA_FIELDS``: angle of view ``fovy``, tilt ``camera_pitch``,
+    ``edge_visible``)
     other than the one it was trained with is refused (a 60 deg policy sees hazards at half
     their size through a 120 deg camera and lands worse, EXPERIMENTS.md, session 18) unless
     ``any_camera`` (a teacher flown so on purpose).
@@ -104,7 +105,7 @@ def load_policy(name_or_path: str | Path | None = None, env_kwargs: dict | None 
 
 #: the task parameters that shape what the camera shows without changing the frames' shape: a
 #: saved policy is flown with its training values of them (``policy_camera``, ``load_policy``)
-CAMERA_FIELDS = ("fovy", "edge_visible")
+CAMERA_FIELDS = ("fovy", "camera_pitch", "edge_visible")
 
 
 def trained_camera(meta: dict) -> dict:

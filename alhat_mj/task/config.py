@@ -49,6 +49,11 @@ class TaskConfig:
     world_half_extent    W: the world is [-W, W]^2 [m] (Table 1 "250 x 250", read as W)
     image_size           (V rows, U columns) of each frame [px] (default 64 x 64; >= 16)
     fovy                 camera angle of view [deg] (Table 1: 60)
+    camera_pitch         beyond the paper (0: its nadir camera): the camera's forward tilt
+                         [deg] from straight down, towards the canopy heading
+                         (``task.geometry``); in [0, fovy/2) so that the ground below the
+                         vehicle stays in view, and with camera_pitch + fovy/2 < 90 so that every
+                         pixel sees the ground
     eta                  height gain of eq. 16, in [0, 1] (Table 1: 0.5)
     epsilon, logistic_scale, logistic_slope
                          eps, L, k of the logistic reward, eq. 21 (Table 1: 0.15, 10, 7.5)
@@ -132,6 +137,7 @@ class TaskConfig:
     world_half_extent: float = 250.0
     image_size: tuple[int, int] = (64, 64)
     fovy: float = 60.0
+    camera_pitch: float = 0.0
     eta: float = 0.5
     epsilon: float = 0.15
     logistic_scale: float = 10.0
@@ -179,6 +185,13 @@ class TaskConfig:
                 object.__setattr__(self, name, value)
         if not self.fovy < 180:
             _fail("fovy", self.fovy, "must be below 180 deg")
+        if not self.camera_pitch < self.fovy / 2:
+            _fail("camera_pitch", self.camera_pitch,
+                  f"must be below fovy / 2 = {self.fovy / 2:g} deg (the ground below in view)")
+        if not self.camera_pitch + self.fovy / 2 < 90:
+            _fail("camera_pitch", self.camera_pitch,
+                  f"must be below 90 - fovy / 2 = {90 - self.fovy / 2:g} deg (every pixel "
+                  "sees the ground)")
         if self.spawn_half_extent >= self.world_half_extent:
             _fail("spawn_half_extent", self.spawn_half_extent,
                   f"must be inside the world (world_half_extent = {self.world_half_extent})")
@@ -306,7 +319,7 @@ _FIELD_CHECKS = {
         "steering_penalty")},
     **{name: _real(lambda v: v >= 0, "must be >= 0") for name in (
         "epsilon", "heading_noise", "velocity_noise", "attitude_noise", "touchdown_margin",
-        "tailwind_penalty")},
+        "tailwind_penalty", "camera_pitch")},
     "aero_randomization": _real(lambda v: 0 <= v < 1, "must be >= 0 and below 1"),
     "calm_fraction": _real(lambda v: 0 <= v <= 1, "must be in [0, 1]"),
     "r_fail": _real(lambda v: v < 0, "must be negative"),

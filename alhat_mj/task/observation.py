@@ -1,16 +1,9 @@
 """Eq. 16 frames of the down-looking camera, two backends, and the frame stack of eq. 17.
 
-The camera sits at the confluence point C, looks straight down (gimbal-stabilised) and turns
-with the canopy heading only (eq. 16 rotates by psi_P alone).  Image convention: row 0 is the
-top of the image = ahead along the canopy heading, column 0 is the left; so the pixel centre
-(i, j) of a V x U image sees the ground point
-
-    p = C_xy + (h / f) * ((j + 1/2 - U/2) * right + (V/2 - i - 1/2) * ahead)        (eq. 16)
-
-with h the height of C above the ground [m], f = (V/2) / tan(fovy/2) the focal length [px],
-``ahead`` the unit horizontal heading of the canopy x-axis and ``right`` = ahead rotated
-90 deg clockwise (world frame, z up).  The frame is G = ceil(255 (1 - eta h_bar)) where p lies in
-a hazard and 1 elsewhere, h_bar = h / h_0 clipped to [0, 1].
+Where each pixel looks (eq. 16's pinhole geometry, nadir or tilted forward by ``camera_pitch``)
+is ``task.geometry``'s; its functions are importable from here too.  The frame is G = ceil(255
+(1 - eta h_bar)) where a pixel's ground point lies in a hazard and 1 elsewhere, h_bar = h / h_0
+clipped to [0, 1].
 
 Backends:
 * ``MujocoCamera`` renders the hazards (thin ellipsoid geoms) with MuJoCo's offscreen renderer
@@ -27,77 +20,24 @@ import mujoco
 import numpy as np
 
 from ..physics import native
+from .geometry import (
+    focal_length,
+    footprint_candidates,
+    footprint_reach,
+    ground_footprint,
+    ground_points,
+    heading_vector,
+    nadir_resampling,
+    outside_world,
+)
 from .hazards import HazardField
 
 _GEOM = int(mujoco.mjtObj.mjOBJ_GEOM)   # a plain int: comparing arrays with the enum is slow
 
 __all__ = ["pool_frames", "ground_points", "ground_footprint", "footprint_reach",
-           "footprint_candidates", "frame_from_mask", "outside_world",
+           "footprint_candidates", "frame_from_mask", "outside_world", "nadir_resampling",
            "frame_value",
            "AnalyticCamera", "MujocoCamera", "FrameStack", "heading_vector"]
-
-
-def heading_vector(canopy_rotation: np.ndarray) -> tuple[float, float]:
-    """Unit horizontal direction of the canopy x-axis in the world frame."""
-    hx, hy = float(canopy_rotation[0, 0]), float(canopy_rotation[1, 0])
-    n = math.hypot(hx, hy)
-    if n < 1e-9:
-        raise ValueError("canopy x-axis is vertical: the heading is undefined")
-    return hx / n, hy / n
-
-
-def focal_length(height_px: int, fovy_deg: float) -> float:
-    """Pinhole focal length [px] for a vertical angle of view ``fovy_deg``."""
-    return 0.5 * height_px / math.tan(math.radians(fovy_deg) / 2.0)
-
-
-def footprint_reach(size: tuple[int, int], fovy_deg: float) -> float:
-    """Half-diagonal of the ground footprint per metre of height [m/m]: a hazard whose centre is
-    farther from C than this times h plus its largest semi-axis cannot appear in the frame."""
-    return math.hypot(*ground_footprint(size, fovy_deg, 1.0))
-
-
-def footprint_candidates(hazards: HazardField, size: tuple[int, int], fovy_deg: float,
-                         position) -> np.ndarray:
-    """(N,) bool: the hazards that can reach the footprint of a frame taken from ``position``
-    (x, y, h) [m] — the culling test of ``footprint_reach``, whatever the heading."""
-    reach = np.linalg.norm(hazards.centers - np.asarray(position[:2], dtype=float), axis=1)
-    return reach <= (float(position[2]) * footprint_reach(size, fovy_deg)
-                     + hazards.semi_axes.max(axis=1))
-
-
-def ground_footprint(size: tuple[int, int], fovy_deg: float, height: float) -> tuple[float, float]:
-    """Half-extents [m] of the ground a V x U frame covers from ``height`` [m]: (along the
-    heading, across it) = (h tan(fovy/2), h tan(fovy/2) U/V) (the pixel grid's outer edges)."""
-    rows, cols = size
-    half = float(height) * math.tan(math.radians(fovy_deg) / 2.0)
-    return half, half * cols / rows
-
-
-def ground_points(size: tuple[int, int], fovy_deg: float, position, heading) -> np.ndarray:
-    """World (x, y) [m] seen by every pixel centre, shape (V, U, 2) (module docstring)."""
-    rows, cols = size
-    x, y, h = (float(v) for v in position)
-    ax, ay = heading
-    rx, ry = ay, -ax
-    scale = h / focal_length(rows, fovy_deg)
-    ju = (np.arange(cols) + 0.5 - cols / 2.0) * scale
-    iv = (rows / 2.0 - np.arange(rows) - 0.5) * scale
-    px = x + ju[None, :] * rx + iv[:, None] * ax
-    py = y + ju[None, :] * ry + iv[:, None] * ay
-    return np.stack([px, py], axis=-1)
-
-
-def outside_world(size: tuple[int, int], fovy_deg: float, position, heading,
-                  half_extent: float) -> np.ndarray | None:
-    """(V, U) bool: the pixels whose ground point lies beyond the world edge (|x| or |y| >
-    ``half_extent`` [m]), the ``edge_visible`` hazard; None (nothing to add, nothing computed)
-    when the frame's footprint from ``position`` (x, y, h) [m] cannot reach the edge."""
-    x, y, h = (float(v) for v in position)
-    if max(abs(x), abs(y)) + h * footprint_reach(size, fovy_deg) <= half_extent:
-        return None
-    pts = ground_points(size, fovy_deg, position, heading)
-    return np.abs(pts).max(axis=-1) > half_extent
 
 
 def pool_frames(obs: np.ndarray, factor: int) -> np.ndarray:
@@ -128,14 +68,18 @@ def frame_from_mask(mask: np.ndarray, h_bar: float, eta: float) -> np.ndarray:
 
 
 class AnalyticCamera:
-    """Eq. 16 without rendering: exact ellipse membership of each pixel's ground point."""
+    """Eq. 16 without rendering: exact ellipse membership of each pixel's ground point, the
+    camera looking straight down or tilted forward by ``pitch_deg`` (``task.geometry``)."""
 
-    def __init__(self, size: tuple[int, int], fovy_deg: float = 60.0, native: bool = True):
+    def __init__(self, size: tuple[int, int], fovy_deg: float = 60.0, native: bool = True,
+                 pitch_deg: float = 0.0):
         self.size = size
         self.fovy = fovy_deg
-        #: use the compiled kernel (``physics.native.hazard_mask``) where it is available
-        self.native = native
-        self._reach = footprint_reach(size, fovy_deg)
+        self.pitch = float(pitch_deg)
+        #: use the compiled kernel (``physics.native.hazard_mask``) where it is available; it
+        #: draws the nadir camera only, so a tilted one takes the numpy path
+        self.native = native and self.pitch == 0.0
+        self._reach = footprint_reach(size, fovy_deg, self.pitch)
         self._focal = focal_length(size[0], fovy_deg)
         self._table = (None, None)           # (hazard field, its (n, 7) table for the kernel)
         self._buffer = np.zeros(size, dtype=bool)          # the kernel's output, then copied
@@ -207,11 +151,15 @@ class AnalyticCamera:
                                   (self._table_address, self._buffer_address)):
                 return out.copy()
         mask = np.zeros(self.size, dtype=bool)
-        keep = np.flatnonzero(footprint_candidates(hazards, self.size, self.fovy, position))
+        keep = np.flatnonzero(footprint_candidates(hazards, self.size, self.fovy, position,
+                                                   self.pitch))
         if len(keep) == 0:
             return mask
         centers, axes = hazards.centers[keep], hazards.semi_axes[keep]
         cos, sin = np.cos(hazards.angles[keep]), np.sin(hazards.angles[keep])
+        if self.pitch != 0.0:
+            return self._tilted_mask(mask, ground_points(self.size, self.fovy, position, heading,
+                                                         self.pitch), centers, axes, cos, sin)
         # each hazard's box of pixels: its bounding circle (plus one pixel) around its centre
         # in pixel coordinates, column j (right) and row i (row 0 ahead)
         reach = axes.max(axis=1) / scale + 1.0           # [px]
@@ -231,6 +179,17 @@ class AnalyticCamera:
             dy = pts[i0:i1, j0:j1, 1] - centers[k, 1]
             xl, yl = cos[k] * dx + sin[k] * dy, -sin[k] * dx + cos[k] * dy
             mask[i0:i1, j0:j1] |= (xl / axes[k, 0]) ** 2 + (yl / axes[k, 1]) ** 2 <= 1.0
+        return mask
+
+    @staticmethod
+    def _tilted_mask(mask, pts, centers, axes, cos, sin) -> np.ndarray:
+        """``mask`` with every pixel whose ground point (``pts``, (V, U, 2) [m]) lies in one of
+        the candidate ellipses set: ``HazardField.contains``'s test on every pixel (a tilted
+        frame's scale varies along it, so the nadir path's pixel boxes do not apply)."""
+        for k in range(len(centers)):
+            dx, dy = pts[..., 0] - centers[k, 0], pts[..., 1] - centers[k, 1]
+            xl, yl = cos[k] * dx + sin[k] * dy, -sin[k] * dx + cos[k] * dy
+            mask |= (xl / axes[k, 0]) ** 2 + (yl / axes[k, 1]) ** 2 <= 1.0
         return mask
 
 
@@ -318,8 +277,11 @@ class MujocoCamera:
     NUMSTACKS = 2
 
     def __init__(self, model: mujoco.MjModel, size: tuple[int, int], camera_id: int,
-                 hazard_geoms: tuple[int, int], fovy_deg: float = 60.0, native: bool = True):
+                 hazard_geoms: tuple[int, int], fovy_deg: float = 60.0, native: bool = True,
+                 pitch_deg: float = 0.0):
         rows, cols = size
+        #: forward tilt of the camera [deg] (``task.geometry``; 0: straight down)
+        self.pitch = float(pitch_deg)
         #: cull and read the frame with the compiled helpers (``physics.native``) where they
         #: are available (the same groups and pixels as the numpy path)
         self.native = native
@@ -346,8 +308,8 @@ class MujocoCamera:
         # the model's arrays are views of its memory: their addresses hold for its lifetime
         self._cull_addresses = (model.geom_pos.ctypes.data, model.geom_rbound.ctypes.data,
                                 self._groups.ctypes.data)
-        # footprint half-diagonal per metre of height, for culling far hazards
-        self._reach = footprint_reach(size, fovy_deg)
+        # the footprint's farthest point per metre of height, for culling far hazards
+        self._reach = footprint_reach(size, fovy_deg, self.pitch)
 
     def hazard_mask(self, data: mujoco.MjData, position, heading) -> np.ndarray:
         """(V, U) bool: the pixels that show a hazard from ``position`` (x, y, h) [m] looking
@@ -381,8 +343,10 @@ class MujocoCamera:
         x, y, h = (float(v) for v in position)
         ax, ay = heading
         data.cam_xpos[self.camera_id] = (x, y, h)
-        # camera axes (columns): x = image right, y = image up = ahead, z = up (looks down -z)
-        data.cam_xmat[self.camera_id] = (ay, ax, 0.0, -ax, ay, 0.0, 0.0, 0.0, 1.0)
+        # camera axes (columns): x = image right, y = image up = cos(pitch) ahead + sin(pitch)
+        # up, z = -(the view axis) (nadir: y = ahead, z = up, looking down -z)
+        c, s = math.cos(math.radians(self.pitch)), math.sin(math.radians(self.pitch))
+        data.cam_xmat[self.camera_id] = (ay, c * ax, -s * ax, -ax, c * ay, -s * ay, 0.0, s, c)
         # draw only the hazards that can reach the footprint (the same test as the analytic
         # backend's culling): leaving the others out saves most of the render
         m = self.model

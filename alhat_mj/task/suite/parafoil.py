@@ -180,7 +180,8 @@ class HazardLanding(base.Task):
         self.hazards = HazardField(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0))
         self.info: dict = {}
         self._camera = None
-        self._analytic = AnalyticCamera(config.image_size, config.fovy)
+        self._analytic = AnalyticCamera(config.image_size, config.fovy,
+                                        pitch_deg=config.camera_pitch)
 
     def seed(self, seed) -> None:
         """Re-seed the task's random state (hazard fields, initial states, randomisation)."""
@@ -304,7 +305,8 @@ class HazardLanding(base.Task):
         cfg = self.config
         if not cfg.edge_visible:
             return False
-        outside = outside_world(cfg.image_size, cfg.fovy, c, heading, cfg.world_half_extent)
+        outside = outside_world(cfg.image_size, cfg.fovy, c, heading, cfg.world_half_extent,
+                                cfg.camera_pitch)
         if outside is None or not outside.any():
             return False
         frame[outside] = frame_value(h_bar, cfg.eta)
@@ -318,7 +320,8 @@ class HazardLanding(base.Task):
             self._camera = MujocoCamera(
                 physics.model.ptr, self.config.image_size,
                 physics.model.ptr.camera(names.AGENT_CAMERA).id,
-                hazard_geom_range(physics.model.ptr, self.config), fovy_deg=self.config.fovy)
+                hazard_geom_range(physics.model.ptr, self.config), fovy_deg=self.config.fovy,
+                pitch_deg=self.config.camera_pitch)
         return self._camera
 
     def get_observation(self, physics):
