@@ -186,7 +186,7 @@ def _env_label(env: dict) -> str:
     if env.get("initial_velocity") == "trim-air":     # recipes before it started "trim"
         label += ", air-relative start"
     for name, text in (("touchdown_margin", ", touchdown margin {:g} m"),
-                       ("mask_shape", ", {} reward mask"),
+                       ("mask_shape", ", {} reward mask"), ("camera_pitch", ", camera tilt {:g}°"),
                        ("tailwind_penalty", ", tailwind charged {:g} per m/s"),
                        ("steering_penalty", ", flips and exits cost {:g} r_fail")):
         if env.get(name) and env[name] != getattr(TaskConfig, name):   # not at its default

@@ -202,10 +202,11 @@ def test_recipe_comparison_from_archived_curves(tmp_path):
         recipe_curves(tmp_path / "curves")
     )
     (run / "config.json").write_text('{"action_repeat": 2, "eval_episodes": 7, "env": '
-                                     '{"mask_shape": "forward", "tailwind_penalty": 20.0}}')
+                                     '{"mask_shape": "forward", "tailwind_penalty": 20.0, '
+                                     '"camera_pitch": 15.0}}')
     archive_curve(run, "air", tmp_path / "curves")
-    assert ("| air (action repeat 2, forward reward mask, tailwind charged 20 per m/s) | 7 |"
-            in compare_recipes(recipe_curves(tmp_path / "curves")))
+    assert ("| air (action repeat 2, forward reward mask, camera tilt 15°, tailwind charged 20 "
+            "per m/s) | 7 |" in compare_recipes(recipe_curves(tmp_path / "curves")))
     (run / "config.json").write_text('{"action_repeat": 2, "eval_episodes": 7, "env": '
                                      '{"condition": "windy", "calm_fraction": 0.5, '
                                      '"turbulence_w20": ["light", "severe"]}}')
