@@ -72,8 +72,9 @@ def footprint_candidates(hazards: HazardField, size: tuple[int, int], fovy_deg: 
 
 
 def ground_footprint(size: tuple[int, int], fovy_deg: float, height: float) -> tuple[float, float]:
-    """Half-extents [m] of the ground a V x U frame covers from ``height`` [m]: (along the
-    heading, across it) = (h tan(fovy/2), h tan(fovy/2) U/V) (the pixel grid's outer edges)."""
+    """Half-extents [m] of the ground a V x U frame of the nadir camera covers from ``height``
+    [m]: (along the heading, across it) = (h tan(fovy/2), h tan(fovy/2) U/V) (the pixel grid's
+    outer edges; a tilted camera's footprint is a trapezoid, ``footprint_reach``)."""
     rows, cols = size
     half = float(height) * math.tan(math.radians(fovy_deg) / 2.0)
     return half, half * cols / rows
