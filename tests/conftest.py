@@ -26,3 +26,29 @@ def flight_callback(request, monkeypatch):
     """The implementation every flight model of the test uses (``ALHAT_CALLBACK``)."""
     monkeypatch.setenv("ALHAT_CALLBACK", request.param)
     return request.param
+
+
+@pytest.fixture
+def hazard_scene():
+    """``hazard_scene(seed, config=None)`` -> (config, model, data, hazards, rng): the task
+    model of ``config`` (default ``TaskConfig()``) with 75 seeded hazards placed and its
+    kinematics computed, and the random stream that drew them (for the poses)."""
+    import mujoco
+    import numpy as np
+
+    from alhat_mj.physics.params import ParafoilParams
+    from alhat_mj.task.config import TaskConfig
+    from alhat_mj.task.hazards import HazardField
+    from alhat_mj.task.scene import build_task_model, place_hazards
+
+    def build(seed: int, config: TaskConfig | None = None):
+        config = TaskConfig() if config is None else config
+        model = build_task_model(ParafoilParams(), config)
+        data = mujoco.MjData(model)
+        rng = np.random.default_rng(seed)
+        hazards = HazardField.sample(rng, 75, 250.0, (10.0, 40.0))
+        place_hazards(model, config, hazards)
+        mujoco.mj_forward(model, data)
+        return config, model, data, hazards, rng
+
+    return build

@@ -10,13 +10,12 @@ import numpy as np
 import pytest
 
 from alhat_mj import suite
-from alhat_mj.physics.params import ParafoilParams
 from alhat_mj.physics.wind import WindField
 from alhat_mj.task.config import TaskConfig
 from alhat_mj.task.hazards import HazardField
 from alhat_mj.task.observation import AnalyticCamera, MujocoCamera
 from alhat_mj.task.reward import margin_penalty, tailwind_charge
-from alhat_mj.task.scene import build_task_model, hazard_geom_range, place_hazards
+from alhat_mj.task.scene import hazard_geom_range
 
 SMALL = dict(image_size=(32, 32))
 
@@ -333,30 +332,15 @@ def test_unknown_domain_and_task():
         suite.load("parafoil", "swingup")
 
 
-def _hazard_scene(seed: int):
-    """(config, model, data, hazards, rng): the task model with 75 seeded hazards placed and
-    its kinematics computed, and the random stream that drew them (for the poses)."""
-    import mujoco
-
-    config = TaskConfig()
-    model = build_task_model(ParafoilParams(), config)
-    data = mujoco.MjData(model)
-    rng = np.random.default_rng(seed)
-    hazards = HazardField.sample(rng, 75, 250.0, (10.0, 40.0))
-    place_hazards(model, config, hazards)
-    mujoco.mj_forward(model, data)
-    return config, model, data, hazards, rng
-
-
 def _random_pose(rng):
     """((x, y, h) [m], unit heading) over the hazard field."""
     th = rng.uniform(-math.pi, math.pi)
     return (*rng.uniform(-150, 150, size=2), rng.uniform(0.5, 150)), (math.cos(th), math.sin(th))
 
 
-def test_backends_agree_on_random_states():
+def test_backends_agree_on_random_states(hazard_scene):
     """Camera (MuJoCo rendering) and analytic eq. 16 frames: >= 98% identical pixels."""
-    config, model, data, hazards, rng = _hazard_scene(8)
+    config, model, data, hazards, rng = hazard_scene(8)
     cam = MujocoCamera(
         model,
         config.image_size,
@@ -376,12 +360,12 @@ def test_backends_agree_on_random_states():
     assert np.mean(agreement) > 0.995
 
 
-def test_the_agent_camera_draws_two_stacks_with_the_same_pixels(monkeypatch):
+def test_the_agent_camera_draws_two_stacks_with_the_same_pixels(monkeypatch, hazard_scene):
     """The agent camera's context draws the ellipsoids with ``MujocoCamera.NUMSTACKS`` = 2
     stacks (cheaper) and leaves the model's own setting alone: on random poses its masks are
     those of a camera with the model's 4 stacks, pixel for pixel; with 1 stack (no equator)
     they are not, so the comparison can fail."""
-    config, model, data, _, rng = _hazard_scene(12)
+    config, model, data, _, rng = hazard_scene(12)
     poses = [_random_pose(rng) for _ in range(40)]
 
     def masks(stacks):
@@ -399,7 +383,7 @@ def test_the_agent_camera_draws_two_stacks_with_the_same_pixels(monkeypatch):
     assert (masks(1) != four).any()
 
 
-def test_the_rendered_camera_compiled_helpers_match_numpy():
+def test_the_rendered_camera_compiled_helpers_match_numpy(hazard_scene):
     """``MujocoCamera`` with the compiled culling and frame read (``native``) against the numpy
     path on random poses: the same geom groups drawn, the same mask, and ``frame_measure``
     writes ``frame_from_mask(hazard_mask(...))`` into its slot and returns its eq. 18
@@ -407,7 +391,7 @@ def test_the_rendered_camera_compiled_helpers_match_numpy():
     from alhat_mj.task.observation import frame_from_mask
     from alhat_mj.task.reward import HazardMeasure, hazard_measure, mask
 
-    config, model, data, _, rng = _hazard_scene(13)
+    config, model, data, _, rng = hazard_scene(13)
     weights = mask(config.image_size, config.mask_shape)
     cams = {n: MujocoCamera(model, config.image_size, model.camera("agent").id,
                             hazard_geom_range(model, config), fovy_deg=config.fovy, native=n)

@@ -8,12 +8,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from alhat_mj.physics.params import ParafoilParams
 from alhat_mj.task.config import TaskConfig
 from alhat_mj.task.geometry import footprint_reach, ground_points, nadir_resampling
 from alhat_mj.task.hazards import HazardField
 from alhat_mj.task.observation import AnalyticCamera, MujocoCamera
-from alhat_mj.task.scene import build_task_model, hazard_geom_range, place_hazards
+from alhat_mj.task.scene import hazard_geom_range
 
 
 def _ahead_right(points, position, heading):
@@ -61,24 +60,11 @@ def test_the_footprint_reach_bounds_every_ground_point():
         assert reach >= math.tan(math.radians(tau + fovy / 2.0)) * 0.999
 
 
-def _scene(seed: int, pitch: float):
-    import mujoco
-
-    config = TaskConfig(fovy=120.0, camera_pitch=pitch)
-    model = build_task_model(ParafoilParams(), config)
-    data = mujoco.MjData(model)
-    rng = np.random.default_rng(seed)
-    hazards = HazardField.sample(rng, 75, 250.0, (10.0, 40.0))
-    place_hazards(model, config, hazards)
-    mujoco.mj_forward(model, data)
-    return config, model, data, hazards, rng
-
-
-def test_the_rendered_and_analytic_tilted_frames_agree():
+def test_the_rendered_and_analytic_tilted_frames_agree(hazard_scene):
     """Tilted by 15 deg, MuJoCo's render and the analytic ray test agree on >= 98 % of the
     pixels of every random pose (>= 99.5 % on average), and the tilted frame is not the nadir
     one (the comparison can fail)."""
-    config, model, data, hazards, rng = _scene(21, 15.0)
+    config, model, data, hazards, rng = hazard_scene(21, TaskConfig(fovy=120.0, camera_pitch=15.0))
     cam = MujocoCamera(model, config.image_size, model.camera("agent").id,
                        hazard_geom_range(model, config), fovy_deg=config.fovy, pitch_deg=15.0)
     ana = AnalyticCamera(config.image_size, config.fovy, pitch_deg=15.0)
