@@ -630,3 +630,43 @@ def test_touchdown_heading_reads_the_tailwind_by_outcome(tmp_path, capsys):
     for bad in (["--last", "0"], ["--min-wind", "nan"]):
         with pytest.raises(SystemExit):
             module.main(["--seed", "3", *bad])
+
+
+def test_decision_rate_holds_a_baselines_command(tmp_path, capsys):
+    """training/diagnostics/decision_rate.py: ``HeldPolicy`` asks its agent at steps 0, N, 2N,
+    ... and flies that command in between (a new episode restarts the count); ``main`` writes
+    each hold's flight and pairs them; a policy that counts time and hold 0 are refused."""
+    module = _diagnostic("decision_rate")
+
+    class Counter:
+        name = "counter"
+
+        def __init__(self):
+            self.calls = 0
+
+        def reset(self, env=None):
+            pass
+
+        def act(self, obs, env=None):
+            self.calls += 1
+            return np.array([self.calls / 10.0, 0.0])
+
+    agent = Counter()
+    held = module.HeldPolicy(agent, 3)
+    held.reset()
+    flown = [float(held.act(None)[0]) for _ in range(7)]
+    assert flown == pytest.approx([0.1] * 3 + [0.2] * 3 + [0.3])
+    held.reset()
+    assert float(held.act(None)[0]) == pytest.approx(0.4) and agent.calls == 4
+    with pytest.raises(ValueError, match="hold must be"):
+        module.HeldPolicy(agent, 0)
+    prefix = tmp_path / "straight_hold"
+    assert module.main(["--policy", "straight", "--seed", "3", "--episodes", "2", "--holds",
+                        "1", "2", "--backend", "analytic", "--json-prefix", str(prefix)]) == 0
+    out = capsys.readouterr().out
+    assert "hold 1 against 2: " in out
+    one, two = (json.loads((tmp_path / f"straight_hold{h}.json").read_text()) for h in (1, 2))
+    assert [r["seed"] for r in one["records"]] == [r["seed"] for r in two["records"]] == [3, 4]
+    for bad in (["--policy", "circle-heuristic"], ["--holds", "0"]):
+        with pytest.raises(SystemExit):
+            module.main(["--episodes", "1", *bad])

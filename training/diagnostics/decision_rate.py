@@ -1,0 +1,88 @@
+"""Diagnostic (it chooses nothing): a baseline deciding only every N control steps (session 37).
+
+The learnt agent decides every ``action_repeat`` = 2 control steps (0.2 s) and holds its
+command in between; the baselines decide at every control step (0.1 s).  This flies a baseline
+with its command held for each of ``--holds`` N control steps (zero-order hold: the policy is
+asked at steps 0, N, 2N, ... of the episode, and sees the env only then) on the same seeds, so
+that what the decision rate costs it can be read against the same episodes flown at N = 1.
+A policy that counts time itself (the circle heuristic) is refused: it would count wrongly.
+
+    python training/diagnostics/decision_rate.py --policy vector-field --condition windy \\
+        --set edge_visible=true --backend analytic --seed 71500 --episodes 400 --holds 1 2 \\
+        --json-prefix DIR/vf_hold
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+
+from alhat_mj.baselines import BASELINES, make_baseline
+from alhat_mj.cli import _add_task_options, _task_kwargs
+from alhat_mj.evaluation import evaluate, paired_comparison
+
+#: baselines whose command depends on how often they are asked (they count decisions)
+COUNTS_TIME = ("circle-heuristic",)
+
+
+class HeldPolicy:
+    """``agent`` asked every ``hold`` control steps, its command flown in between."""
+
+    def __init__(self, agent, hold: int):
+        if int(hold) != hold or hold < 1:
+            raise ValueError(f"hold must be an integer >= 1, got {hold!r}")
+        self.agent, self.hold = agent, int(hold)
+        self.name = f"{getattr(agent, 'name', type(agent).__name__)} (hold {self.hold})"
+        self._step, self._action = 0, None
+
+    def reset(self, env=None) -> None:
+        self.agent.reset(env)
+        self._step, self._action = 0, None
+
+    def act(self, obs, env=None):
+        if self._step % self.hold == 0:
+            self._action = np.asarray(self.agent.act(obs, env), dtype=np.float32)
+        self._step += 1
+        return self._action
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--policy", default="vector-field", choices=sorted(BASELINES),
+                        help="a baseline (default vector-field)")
+    parser.add_argument("--seed", type=int, default=71500)
+    parser.add_argument("--episodes", type=int, default=400)
+    parser.add_argument("--holds", type=int, nargs="+", default=[1, 2],
+                        help="control steps each command is held (default 1 2)")
+    parser.add_argument("--json-prefix", default=None,
+                        help="write each flight to PREFIX{N}.json (alhat evaluate's format)")
+    _add_task_options(parser)
+    args = parser.parse_args(argv)
+    if args.policy in COUNTS_TIME:
+        parser.error(f"--policy {args.policy}: it counts its own decisions; a hold would "
+                     "confuse its clock")
+    if any(h < 1 for h in args.holds) or args.episodes < 1:
+        parser.error(f"--holds must be >= 1 and --episodes >= 1, got {args.holds} and "
+                     f"{args.episodes}")
+    env_kwargs = _task_kwargs(args)
+    results = {}
+    for hold in args.holds:
+        policy = HeldPolicy(make_baseline(args.policy, args.seed), hold)
+        results[hold] = r = evaluate(policy, args.episodes, args.seed, env_kwargs=env_kwargs,
+                                     progress=True)
+        print(f"hold {hold} ({hold * r.task['control_timestep']:.1f} s): "
+              f"{sum(x.outcome == 'safe_landing' for x in r.records)} of {args.episodes} safe")
+        if args.json_prefix:
+            r.save_json(f"{args.json_prefix}{hold}.json")
+    first = args.holds[0]
+    for hold in args.holds[1:]:
+        c = paired_comparison(results[first], results[hold])
+        print(f"hold {first} against {hold}: {c['first_safe']} against {c['second_safe']}; "
+              f"only {first}: {c['only_first_safe']}, only {hold}: {c['only_second_safe']}, "
+              f"exact McNemar p = {c['mcnemar_p']:.2g}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
