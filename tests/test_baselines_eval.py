@@ -635,7 +635,8 @@ def test_touchdown_heading_reads_the_tailwind_by_outcome(tmp_path, capsys):
 def test_decision_rate_holds_a_baselines_command(tmp_path, capsys):
     """training/diagnostics/decision_rate.py: ``HeldPolicy`` asks its agent at steps 0, N, 2N,
     ... and flies that command in between (a new episode restarts the count); ``main`` writes
-    each hold's flight and pairs them; a policy that counts time and hold 0 are refused."""
+    each hold's flight and pairs them; a policy that counts time and hold 0 are refused; the
+    shipped policy gets its view's decision period (and its wind estimate's) instead."""
     module = _diagnostic("decision_rate")
 
     class Counter:
@@ -670,3 +671,7 @@ def test_decision_rate_holds_a_baselines_command(tmp_path, capsys):
     for bad in (["--policy", "circle-heuristic"], ["--holds", "0"]):
         with pytest.raises(SystemExit):
             module.main(["--episodes", "1", *bad])
+    from alhat_mj.results import policy_task
+    agent = module.with_period("shipped", 1, policy_task(None, {}), 0)
+    assert agent.view.action_repeat == 1 and agent.view.wind.action_repeat == 1
+    assert agent.name.endswith("(every 1)")

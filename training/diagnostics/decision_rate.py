@@ -1,15 +1,21 @@
-"""Diagnostic (it chooses nothing): a baseline deciding only every N control steps (session 37).
+"""Diagnostic (it chooses nothing): a policy deciding every N control steps (session 37).
 
 The learnt agent decides every ``action_repeat`` = 2 control steps (0.2 s) and holds its
-command in between; the baselines decide at every control step (0.1 s).  This flies a baseline
-with its command held for each of ``--holds`` N control steps (zero-order hold: the policy is
-asked at steps 0, N, 2N, ... of the episode, and sees the env only then) on the same seeds, so
-that what the decision rate costs it can be read against the same episodes flown at N = 1.
-A policy that counts time itself (the circle heuristic) is refused: it would count wrongly.
+command in between; the baselines decide at every control step (0.1 s).  This flies a policy
+with each of ``--holds`` N control steps between decisions on the same seeds, so that what the
+decision rate costs it can be read against the same episodes flown at another N.  A baseline's
+command is held (zero-order hold: it is asked at steps 0, N, 2N, ... and sees the env only
+then; a baseline that counts time itself, the circle heuristic, is refused).  A trained policy
+(``shipped``, a policy folder or a run model) is flown with its view's decision period set to N
+(``AgentView.action_repeat``, and its wind estimate's period with it: the frame stack and the
+history lags are per control step, so nothing else changes) — a network trained at another
+period, flown untrained at this one.
 
     python training/diagnostics/decision_rate.py --policy vector-field --condition windy \\
         --set edge_visible=true --backend analytic --seed 71500 --episodes 400 --holds 1 2 \\
         --json-prefix DIR/vf_hold
+    python training/diagnostics/decision_rate.py --policy shipped --condition windy \\
+        --set edge_visible=true --seed 71500 --episodes 400 --holds 1 --json-prefix DIR/sac_hold
 """
 
 from __future__ import annotations
@@ -18,9 +24,10 @@ import argparse
 
 import numpy as np
 
-from alhat_mj.baselines import BASELINES, make_baseline
+from alhat_mj.baselines import BASELINES
 from alhat_mj.cli import _add_task_options, _task_kwargs
 from alhat_mj.evaluation import evaluate, paired_comparison
+from alhat_mj.results import policy_named, policy_task
 
 #: baselines whose command depends on how often they are asked (they count decisions)
 COUNTS_TIME = ("circle-heuristic",)
@@ -47,10 +54,26 @@ class HeldPolicy:
         return self._action
 
 
+def with_period(policy: str, hold: int, env_kwargs: dict, seed: int):
+    """``policy`` (a name) deciding every ``hold`` control steps (module docstring)."""
+    agent = policy_named(None if policy == "shipped" else policy, env_kwargs, seed=seed)
+    view = getattr(agent, "view", None)
+    if view is None:
+        return HeldPolicy(agent, hold)
+    if int(hold) != hold or hold < 1:
+        raise ValueError(f"hold must be an integer >= 1, got {hold!r}")
+    view.action_repeat = int(hold)
+    if view.wind is not None:
+        view.wind.action_repeat = int(hold)
+    agent.name = f"{agent.name} (every {int(hold)})"
+    return agent
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--policy", default="vector-field", choices=sorted(BASELINES),
-                        help="a baseline (default vector-field)")
+    parser.add_argument("--policy", default="vector-field",
+                        help="a baseline (default vector-field), shipped, a policy folder or a "
+                        "run model")
     parser.add_argument("--seed", type=int, default=71500)
     parser.add_argument("--episodes", type=int, default=400)
     parser.add_argument("--holds", type=int, nargs="+", default=[1, 2],
@@ -66,9 +89,13 @@ def main(argv=None) -> int:
         parser.error(f"--holds must be >= 1 and --episodes >= 1, got {args.holds} and "
                      f"{args.episodes}")
     env_kwargs = _task_kwargs(args)
+    if args.policy not in BASELINES:
+        import torch
+        torch.set_num_threads(1)
+        env_kwargs = policy_task(None if args.policy == "shipped" else args.policy, env_kwargs)
     results = {}
     for hold in args.holds:
-        policy = HeldPolicy(make_baseline(args.policy, args.seed), hold)
+        policy = with_period(args.policy, hold, env_kwargs, args.seed)
         results[hold] = r = evaluate(policy, args.episodes, args.seed, env_kwargs=env_kwargs,
                                      progress=True)
         print(f"hold {hold} ({hold * r.task['control_timestep']:.1f} s): "
