@@ -155,11 +155,13 @@ class AnalyticCamera:
                                                    self.pitch))
         if len(keep) == 0:
             return mask
+        if self.pitch != 0.0:
+            # a tilted frame's scale varies along it, so the pixel boxes below do not apply:
+            # the candidates' exact membership test on every pixel's ground point
+            pts = ground_points(self.size, self.fovy, position, heading, self.pitch)
+            return hazards.subset(keep).contains(pts.reshape(-1, 2)).reshape(self.size)
         centers, axes = hazards.centers[keep], hazards.semi_axes[keep]
         cos, sin = np.cos(hazards.angles[keep]), np.sin(hazards.angles[keep])
-        if self.pitch != 0.0:
-            return self._tilted_mask(mask, ground_points(self.size, self.fovy, position, heading,
-                                                         self.pitch), centers, axes, cos, sin)
         # each hazard's box of pixels: its bounding circle (plus one pixel) around its centre
         # in pixel coordinates, column j (right) and row i (row 0 ahead)
         reach = axes.max(axis=1) / scale + 1.0           # [px]
@@ -179,17 +181,6 @@ class AnalyticCamera:
             dy = pts[i0:i1, j0:j1, 1] - centers[k, 1]
             xl, yl = cos[k] * dx + sin[k] * dy, -sin[k] * dx + cos[k] * dy
             mask[i0:i1, j0:j1] |= (xl / axes[k, 0]) ** 2 + (yl / axes[k, 1]) ** 2 <= 1.0
-        return mask
-
-    @staticmethod
-    def _tilted_mask(mask, pts, centers, axes, cos, sin) -> np.ndarray:
-        """``mask`` with every pixel whose ground point (``pts``, (V, U, 2) [m]) lies in one of
-        the candidate ellipses set: ``HazardField.contains``'s test on every pixel (a tilted
-        frame's scale varies along it, so the nadir path's pixel boxes do not apply)."""
-        for k in range(len(centers)):
-            dx, dy = pts[..., 0] - centers[k, 0], pts[..., 1] - centers[k, 1]
-            xl, yl = cos[k] * dx + sin[k] * dy, -sin[k] * dx + cos[k] * dy
-            mask |= (xl / axes[k, 0]) ** 2 + (yl / axes[k, 1]) ** 2 <= 1.0
         return mask
 
 
@@ -282,6 +273,7 @@ class MujocoCamera:
         rows, cols = size
         #: forward tilt of the camera [deg] (``task.geometry``; 0: straight down)
         self.pitch = float(pitch_deg)
+        self._tilt = (math.cos(math.radians(self.pitch)), math.sin(math.radians(self.pitch)))
         #: cull and read the frame with the compiled helpers (``physics.native``) where they
         #: are available (the same groups and pixels as the numpy path)
         self.native = native
@@ -345,7 +337,7 @@ class MujocoCamera:
         data.cam_xpos[self.camera_id] = (x, y, h)
         # camera axes (columns): x = image right, y = image up = cos(pitch) ahead + sin(pitch)
         # up, z = -(the view axis) (nadir: y = ahead, z = up, looking down -z)
-        c, s = math.cos(math.radians(self.pitch)), math.sin(math.radians(self.pitch))
+        c, s = self._tilt
         data.cam_xmat[self.camera_id] = (ay, c * ax, -s * ax, -ax, c * ay, -s * ay, 0.0, s, c)
         # draw only the hazards that can reach the footprint (the same test as the analytic
         # backend's culling): leaving the others out saves most of the render
