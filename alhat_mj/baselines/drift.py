@@ -221,7 +221,7 @@ class DriftEstimate:
         self.period = float(period)
         self.fovy, self.eta = float(cfg.fovy), float(cfg.eta)
         #: the camera's forward tilt [deg] (0: nadir); frames are read through ``nadir``
-        self.pitch = float(getattr(cfg, "camera_pitch", 0.0))
+        self.pitch = float(cfg.camera_pitch)
         self._camera_fovy, self._resampling = self.fovy, None
         if self.pitch:
             self.fovy = self._camera_fovy - 2.0 * self.pitch

@@ -26,20 +26,25 @@ import numpy as np
 
 from alhat_mj.baselines import BASELINES
 from alhat_mj.cli import _add_task_options, _task_kwargs
-from alhat_mj.evaluation import evaluate, paired_comparison
+from alhat_mj.evaluation import comparison_text, evaluate, paired_comparison
 from alhat_mj.results import policy_named, policy_task
 
 #: baselines whose command depends on how often they are asked (they count decisions)
 COUNTS_TIME = ("circle-heuristic",)
 
 
+def control_steps(hold) -> int:
+    """``hold`` as a count of control steps, an integer >= 1; else a ValueError naming it."""
+    if int(hold) != hold or hold < 1:
+        raise ValueError(f"hold must be an integer >= 1, got {hold!r}")
+    return int(hold)
+
+
 class HeldPolicy:
     """``agent`` asked every ``hold`` control steps, its command flown in between."""
 
     def __init__(self, agent, hold: int):
-        if int(hold) != hold or hold < 1:
-            raise ValueError(f"hold must be an integer >= 1, got {hold!r}")
-        self.agent, self.hold = agent, int(hold)
+        self.agent, self.hold = agent, control_steps(hold)
         self.name = f"{getattr(agent, 'name', type(agent).__name__)} (hold {self.hold})"
         self._step, self._action = 0, None
 
@@ -60,12 +65,10 @@ def with_period(policy: str, hold: int, env_kwargs: dict, seed: int):
     view = getattr(agent, "view", None)
     if view is None:
         return HeldPolicy(agent, hold)
-    if int(hold) != hold or hold < 1:
-        raise ValueError(f"hold must be an integer >= 1, got {hold!r}")
-    view.action_repeat = int(hold)
+    view.action_repeat = control_steps(hold)
     if view.wind is not None:
-        view.wind.action_repeat = int(hold)
-    agent.name = f"{agent.name} (every {int(hold)})"
+        view.wind.action_repeat = view.action_repeat
+    agent.name = f"{agent.name} (every {view.action_repeat})"
     return agent
 
 
@@ -104,10 +107,8 @@ def main(argv=None) -> int:
             r.save_json(f"{args.json_prefix}{hold}.json")
     first = args.holds[0]
     for hold in args.holds[1:]:
-        c = paired_comparison(results[first], results[hold])
-        print(f"hold {first} against {hold}: {c['first_safe']} against {c['second_safe']}; "
-              f"only {first}: {c['only_first_safe']}, only {hold}: {c['only_second_safe']}, "
-              f"exact McNemar p = {c['mcnemar_p']:.2g}")
+        print(comparison_text(paired_comparison(results[first], results[hold]),
+                              f"hold {first} against {hold}"))
     return 0
 
 
