@@ -176,6 +176,15 @@ def test_a_tilted_camera_env_flies_and_the_seen_ground_diagnostics_refuse_it():
             with pytest.raises(ValueError, match="camera_pitch must be 0"):
                 policy.act(obs, env)
         env.close()
+    from alhat_mj.baselines.drift import DriftEstimate
+    from alhat_mj.baselines.seen_ground import GroundMap
+
+    estimate = DriftEstimate()
+    estimate.reset(TaskConfig(fovy=120.0, camera_pitch=15.0), 0.2)
+    with pytest.raises(ValueError, match="GroundMap: camera_pitch must be 0"):
+        GroundMap(estimate)
+    estimate.reset(TaskConfig(fovy=120.0), 0.2)
+    assert GroundMap(estimate).estimate is estimate
 
 
 def test_a_policy_trained_with_a_tilted_camera_is_flown_with_it():
