@@ -645,15 +645,17 @@ def _calm_tensors():
     return load_file(str(POLICIES / "sac_calm" / "policy.safetensors"))
 
 
-def test_init_policy_starts_from_a_committed_policys_weights(tmp_path):
+@pytest.mark.parametrize("repeat", [2, 1])
+def test_init_policy_starts_from_a_committed_policys_weights(repeat, tmp_path):
     """A run with init_policy = "sac_calm" (a committed policy, by name) starts from every
     tensor of that policy (no
     gradient step is taken before learning_starts, so its final model still holds them) and
-    records where they came from."""
+    records where they came from, also when it decides at another period than the policy was
+    trained at (``repeat`` 1; sac_calm decides every 2 env steps)."""
     cfg = TrainConfig(total_steps=30, learning_starts=50, buffer_size=100, batch_size=16,
                       eval_every=30, eval_episodes=1, checkpoint_every=30, torch_threads=1,
                       env={"observation_backend": "analytic"}, demo_policy="", bc_weight=0.0,
-                      init_policy="sac_calm")
+                      init_policy="sac_calm", action_repeat=repeat)
     model = train(cfg, tmp_path, progress=False)
     shipped = _calm_tensors()
     trained = model.policy.state_dict()
@@ -665,6 +667,7 @@ def test_init_policy_starts_from_a_committed_policys_weights(tmp_path):
     assert json.loads((tmp_path / "config.json").read_text())["init_policy"] == "sac_calm"
     shipped_meta = json.loads((POLICIES / "sac_calm" / "metadata.json").read_text())
     assert state["init_policy"]["sha256"] == shipped_meta["weights"]["sha256"]
+    assert state["init_policy"]["trained_action_repeat"] == shipped_meta["action_repeat"] == 2
 
 
 def test_fresh_run_differs_from_the_committed_weights():
@@ -728,28 +731,33 @@ def test_calm_episodes_of_a_mixture_are_flown_by_demo_policy_calm():
     env.close()
 
 
-def test_a_saved_policy_flies_demonstrations_as_it_flies_alone():
+@pytest.mark.parametrize("repeat", [2, 1])
+def test_a_saved_policy_flies_demonstrations_as_it_flies_alone(repeat):
     """``demo_policy = "shipped"``: the demonstration episode is the shipped policy's own
     episode on that seed (it is fed every env frame through ``AgentObservation.frames``): the
     stored actions are the ones it commands flying the plain env, decision by decision, and the
-    outcome is its evaluation's.  A policy deciding at another period is refused."""
+    outcome is its evaluation's.  A run deciding at another period (``repeat`` 1; the shipped
+    policy was trained at 2) has it flown at the run's (``AgentView.set_decision_period``)."""
     from alhat_mj.learning import build_model
     from alhat_mj.learning.demonstrations import PolicyTeacher, collect_demonstrations
     from alhat_mj.learning.view import make_train_env
 
     env_kwargs = {"observation_backend": "analytic"}
-    cfg = _tiny(history=(), demo_policy="shipped", demo_episodes=1, env=env_kwargs)
+    cfg = _tiny(history=(), demo_policy="shipped", demo_episodes=1, env=env_kwargs,
+                action_repeat=repeat)
     model = build_model(cfg, make_train_env(cfg))
     buffer, outcomes, pilots = collect_demonstrations(cfg, model, progress=False)
     assert pilots == ["shipped"]
     # the teacher flies the env's camera, whatever its own (as PolicyTeacher does)
     agent, env = load_policy(None, env_kwargs, any_camera=True), gym.make(ENV_ID, **env_kwargs)
+    assert agent.action_repeat == 2
+    agent.view.set_decision_period(repeat)
     obs, _ = env.reset(seed=cfg.demo_seed)
     agent.reset(env.unwrapped)
     actions, done = [], False
     while not done:
         action = agent.act(obs)
-        if len(actions) == 0 or agent._count % 2 == 1:      # a decision: the model was asked
+        if (agent._count - 1) % repeat == 0:                # a decision: the model was asked
             actions.append(action)
         obs, _, terminated, truncated, info = env.step(action)
         done = terminated or truncated
@@ -757,8 +765,9 @@ def test_a_saved_policy_flies_demonstrations_as_it_flies_alone():
     stored = buffer.actions[: buffer.size(), 0]
     np.testing.assert_allclose(stored, 2.0 * np.asarray(actions) - 1.0, atol=1e-6)
     assert outcomes == [info["outcome"]]
-    with pytest.raises(ValueError, match="action_repeat"):
-        PolicyTeacher("shipped", cfg.replace(action_repeat=4))
+    assert PolicyTeacher("shipped", cfg.replace(action_repeat=4)).agent.view.action_repeat == 4
+    with pytest.raises(ValueError, match="action_repeat must be an integer >= 1, got 0"):
+        agent.view.set_decision_period(0)
     with pytest.raises(ValueError, match="demo_policy_calm"):
         TrainConfig(demo_policy_calm="autopilot")
 

@@ -42,18 +42,24 @@ _FIELDS = ("obs", "next_obs", "actions", "rewards", "dones", "timeouts")
 class PolicyTeacher:
     """A saved SAC policy (``policies.load_policy``) flying demonstrations in the training env:
     it is fed every env frame of each decision (``view.AgentObservation.frames``), as in its
-    own evaluation, and decides with its own view; its action repeat must be the env's.  It
-    flies the training env's camera even where it was trained with another angle of view
-    (``load_policy``'s ``any_camera``: a recipe's choice, such as windy_wide.toml's)."""
+    own evaluation, and decides with its own view.  It flies the training env's camera even
+    where it was trained with another angle of view (``load_policy``'s ``any_camera``: a
+    recipe's choice, such as windy_wide.toml's), and the run's decision period even where it
+    was trained at another (``AgentView.set_decision_period``: windy_repeat1.toml's); a
+    composite policy (gated, ensemble) must already decide at the run's period."""
 
     def __init__(self, name: str, config, field: str = "demo_policy"):
         from .policies import load_policy
         self.name = name
         self.agent = load_policy(name, config.env, any_camera=True)
         if self.agent.action_repeat != config.action_repeat:
-            raise ValueError(f"training parameter {field} {name!r} decides every "
-                             f"{self.agent.action_repeat} env steps, the run every "
-                             f"{config.action_repeat} (action_repeat)")
+            view = getattr(self.agent, "view", None)
+            if view is None:
+                raise ValueError(f"training parameter {field} {name!r} decides every "
+                                 f"{self.agent.action_repeat} env steps, the run every "
+                                 f"{config.action_repeat} (action_repeat), and a composite "
+                                 f"policy's period cannot be changed")
+            view.set_decision_period(config.action_repeat)
 
     def reset(self, env, repeat=None) -> None:
         self.agent.reset(env.unwrapped)

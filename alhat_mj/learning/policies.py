@@ -282,9 +282,12 @@ def convert_policy(folder: str | Path) -> Path:
 
 
 #: the fields that shape the network and its input: a policy whose weights start a run
-#: (``TrainConfig.init_policy``) must have the run's values of all of them
+#: (``TrainConfig.init_policy``) must have the run's values of all of them.  ``action_repeat``
+#: is not one: the frame stack and history lags count env steps, so a network decides at any
+#: period on the same input (``AgentView.set_decision_period``; a run records the period its
+#: start was trained at)
 NETWORK_FIELDS = ("channels", "features_dim", "net_arch", "drq", "history", "pool",
-                  "action_repeat", "wind_estimate", "ground_map")
+                  "wind_estimate", "ground_map")
 
 
 def init_from_policy(model, config: TrainConfig) -> dict:
@@ -329,7 +332,8 @@ def init_from_policy(model, config: TrainConfig) -> dict:
         weights = _widen_for_planes(weights, model.policy.state_dict(), sum(added.values()))
     model.policy.load_state_dict(weights, strict=True)
     return dict(folder=str(folder), sha256=meta["weights"]["sha256"], widened=bool(added),
-                trained_on=saved.env, trained_decisions=meta.get("trained_decisions"))
+                trained_on=saved.env, trained_decisions=meta.get("trained_decisions"),
+                trained_action_repeat=saved.action_repeat)
 
 
 def _widen_for_planes(weights: dict, target: dict, planes: int) -> dict:

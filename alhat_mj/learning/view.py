@@ -144,6 +144,19 @@ class AgentView:
         self.observation_space = gym.spaces.Box(
             0, 255, (extra + c + len(self.history.lags), h // pool, w // pool), np.uint8)
 
+    def set_decision_period(self, action_repeat: int) -> None:
+        """Decide every ``action_repeat`` env steps from now on (an integer >= 1, else a
+        ValueError naming it), the wind estimate's period with it.  The frame stack and the
+        history lags count env steps, so nothing else the network sees changes: a network
+        trained at one period can be flown, or trained on, at another (session 37 measured the
+        shipped one flown untrained every step: level with its own period, EXPERIMENTS.md)."""
+        if isinstance(action_repeat, bool) or int(action_repeat) != action_repeat \
+                or action_repeat < 1:
+            raise ValueError(f"action_repeat must be an integer >= 1, got {action_repeat!r}")
+        self.action_repeat = int(action_repeat)
+        if self.wind is not None:
+            self.wind.action_repeat = self.action_repeat
+
     def set_task(self, task) -> None:
         """The task (``TaskConfig``) of the env the view now sees."""
         if self.wind is not None:

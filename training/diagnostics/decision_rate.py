@@ -65,9 +65,7 @@ def with_period(policy: str, hold: int, env_kwargs: dict, seed: int):
     view = getattr(agent, "view", None)
     if view is None:
         return HeldPolicy(agent, hold)
-    view.action_repeat = control_steps(hold)
-    if view.wind is not None:
-        view.wind.action_repeat = view.action_repeat
+    view.set_decision_period(control_steps(hold))
     agent.name = f"{agent.name} (every {view.action_repeat})"
     return agent
 
