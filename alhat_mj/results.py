@@ -57,10 +57,11 @@ def plot_curve(curve_csv: Path, out: Path, others: dict[str, Path] | None = None
     groups = [{k: v for k, v in others.items() if k not in windy}]
     if any(k in windy for k in others):
         groups.append({k: v for k, v in others.items() if k in windy})
-    fig, axes = plt.subplots(1, len(groups), figsize=(6.5 * len(groups), 5.5), squeeze=False)
+    fig, axes = plt.subplots(1, len(groups), figsize=(6.5 * len(groups), 4.5), squeeze=False)
     titles = ["calm air", "trained in wind (their own validation episodes)"]
     styles = itertools.cycle(itertools.product(".sv^", ["--", ":"]))
     own = 1 if in_wind and len(groups) > 1 else 0
+    legends = []
     for k, (ax, group) in enumerate(zip(axes[0], groups)):
         if k == own:
             ax.fill_between(x, lo, hi, alpha=0.25, label="95% Wilson interval")
@@ -73,10 +74,14 @@ def plot_curve(curve_csv: Path, out: Path, others: dict[str, Path] | None = None
         ax.set(xlabel="env steps (0.1 s each)", ylabel="safe landings [%]", ylim=(0, 100),
                title=titles[k] if len(groups) > 1 else None)
         ax.grid(True, alpha=0.4)
-        ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=3, fontsize="x-small")
+        legend = ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=3,
+                           fontsize="x-small")
+        legend.set_in_layout(False)    # below the axis label; the saved figure's bbox holds it
+        legends.append(legend)
     fig.suptitle("Training curves (validation episodes, deterministic actions)")
     fig.tight_layout()
-    fig.savefig(out, dpi=90, bbox_inches="tight")
+    fig.savefig(out, dpi=90, bbox_inches="tight",
+                bbox_extra_artists=[*fig.get_default_bbox_extra_artists(), *legends])
     plt.close(fig)
     return out
 
