@@ -52,6 +52,20 @@ def _records(policy, seed=7, env_kwargs=WINDY):
                               progress=False).records]
 
 
+def test_a_composite_teacher_must_decide_at_the_runs_period(agents):
+    """A saved SAC policy teaches at the run's decision period (``PolicyTeacher``), but a
+    composite one has no single view to set: at another period it is refused, naming the field
+    and both periods; at its own it is taken."""
+    from alhat_mj.learning.demonstrations import PolicyTeacher
+    root, _ = agents
+    gate = str(_gate(root, 1.0))
+    cfg = TrainConfig(env=WINDY, demo_policy=gate, torch_threads=1)
+    assert PolicyTeacher(gate, cfg).agent.action_repeat == 2
+    with pytest.raises(ValueError, match=r"demo_policy .* decides every 2 env steps, the run "
+                                         r"every 1 \(action_repeat\), and a composite"):
+        PolicyTeacher(gate, cfg.replace(action_repeat=1))
+
+
 def test_a_gate_never_reached_is_the_calm_agent_and_zero_is_the_windy_one(agents):
     """Threshold above any estimate: the calm agent's own episode; threshold 0: the windy
     agent's own episode from the first decision (its view saw the same frames and commands)."""

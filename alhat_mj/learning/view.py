@@ -149,7 +149,8 @@ class AgentView:
         ValueError naming it), the wind estimate's period with it.  The frame stack and the
         history lags count env steps, so nothing else the network sees changes: a network
         trained at one period can be flown, or trained on, at another (session 37 measured the
-        shipped one flown untrained every step: level with its own period, EXPERIMENTS.md)."""
+        shipped one flown untrained every step: level with its own period, EXPERIMENTS.md).
+        Call it between episodes: the wind estimate takes its period at the view's reset."""
         if isinstance(action_repeat, bool) or int(action_repeat) != action_repeat \
                 or action_repeat < 1:
             raise ValueError(f"action_repeat must be an integer >= 1, got {action_repeat!r}")
