@@ -30,8 +30,7 @@ CURVES_DIR = Path(__file__).resolve().parent.parent / "training" / "curves"
 
 
 def _read_curve(curve_csv: Path) -> list[dict]:
-    rows = list(csv.DictReader(open(curve_csv)))
-    if not rows:
+    if not (rows := list(csv.DictReader(Path(curve_csv).read_text().splitlines()))):
         raise ValueError(f"{curve_csv} holds no validation rows")
     return rows
 
@@ -41,7 +40,7 @@ def plot_curve(curve_csv: Path, out: Path, others: dict[str, Path] | None = None
     """Validation safe-landing rate (with its 95% Wilson interval) against env steps; the
     curves ``others`` (label -> CSV) are drawn beside it, without their intervals.  The labels
     in ``windy`` (recipes trained and validated in wind, on other episodes) get a panel of their
-    own; each panel's legend sits below it, so that no curve is hidden.  ``in_wind``: the
+    own; each panel's legend sits below its axis label, hiding no curve.  ``in_wind``: the
     curve of ``curve_csv`` was trained in wind (it is drawn in that panel, else in calm air's)."""
     import itertools
 
@@ -50,9 +49,8 @@ def plot_curve(curve_csv: Path, out: Path, others: dict[str, Path] | None = None
     import matplotlib.pyplot as plt
     rows = _read_curve(curve_csv)
     x = [int(r["env_steps"]) for r in rows]
-    y = [100 * float(r["safe_landing"]) for r in rows]
-    lo = [100 * float(r["safe_low"]) for r in rows]
-    hi = [100 * float(r["safe_high"]) for r in rows]
+    y, lo, hi = ([100 * float(r[k]) for r in rows] for k in ("safe_landing", "safe_low",
+                                                             "safe_high"))
     others = dict(others or {})
     groups = [{k: v for k, v in others.items() if k not in windy}]
     if any(k in windy for k in others):
@@ -61,7 +59,6 @@ def plot_curve(curve_csv: Path, out: Path, others: dict[str, Path] | None = None
     titles = ["calm air", "trained in wind (their own validation episodes)"]
     styles = itertools.cycle(itertools.product(".sv^", ["--", ":"]))
     own = 1 if in_wind and len(groups) > 1 else 0
-    legends = []
     for k, (ax, group) in enumerate(zip(axes[0], groups)):
         if k == own:
             ax.fill_between(x, lo, hi, alpha=0.25, label="95% Wilson interval")
@@ -74,14 +71,12 @@ def plot_curve(curve_csv: Path, out: Path, others: dict[str, Path] | None = None
         ax.set(xlabel="env steps (0.1 s each)", ylabel="safe landings [%]", ylim=(0, 100),
                title=titles[k] if len(groups) > 1 else None)
         ax.grid(True, alpha=0.4)
-        legend = ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=3,
-                           fontsize="x-small")
-        legend.set_in_layout(False)    # below the axis label; the saved figure's bbox holds it
-        legends.append(legend)
+        ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=3,   # below the label
+                  fontsize="x-small").set_in_layout(False)   # the saved figure's bbox holds it
     fig.suptitle("Training curves (validation episodes, deterministic actions)")
     fig.tight_layout()
-    fig.savefig(out, dpi=90, bbox_inches="tight",
-                bbox_extra_artists=[*fig.get_default_bbox_extra_artists(), *legends])
+    fig.savefig(out, dpi=90, bbox_inches="tight", bbox_extra_artists=[
+        *fig.get_default_bbox_extra_artists(), *(ax.get_legend() for ax in axes[0])])
     plt.close(fig)
     return out
 
