@@ -174,29 +174,6 @@ def cmd_results(args) -> int:
     return 0
 
 
-def cmd_compare(args) -> int:
-    import json as _json
-
-    from . import evaluation as ev
-    if len(args.files) % 2:
-        raise ValueError(f"compare: files come in pairs (A B [A2 B2 ...]), got {len(args.files)}")
-    results, pairs = [], []
-    for path in args.files:
-        try:
-            results.append(ev.EvaluationResult.from_dict(_json.loads(Path(path).read_text())))
-        except (OSError, ValueError, KeyError, TypeError) as exc:
-            raise ValueError(f"{path} is not an `alhat evaluate --json` file ({exc})") from None
-    for k in range(0, len(results), 2):
-        pairs.append(r := ev.paired_comparison(results[k], results[k + 1]))
-        if r["first"] == r["second"]:        # two runs of one policy name: name them by file
-            r["first"], r["second"] = Path(args.files[k]).stem, Path(args.files[k + 1]).stem
-        print(ev.comparison_text(r))
-    if len(pairs) > 1:
-        r = ev.pooled_comparison(pairs)
-        print(ev.comparison_text(r, f"pooled over {len(pairs)} pairs, {r['episodes']} episodes"))
-    return 0
-
-
 def cmd_robustness(args) -> int:
     from .learning.policies import SHIPPED_POLICY
     from .robustness import run_robustness
@@ -461,12 +438,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_policy_commands(sub)
     _add_results_commands(sub)
     _add_robustness_command(sub)
-    cp = sub.add_parser("compare", help="paired comparison of two evaluations on their shared "
-                        "seeds (exact McNemar test); more pairs are also pooled")
-    cp.add_argument("files", nargs="+", metavar="A B", help="`alhat evaluate --json` files in "
-                    "pairs on the same seeds, one policy first in every pair (A B [A2 B2 ...], "
-                    "e.g. a pair per condition)")
-    cp.set_defaults(func=cmd_compare)
+    from .cli_compare import add_compare_command
+    add_compare_command(sub)
     _add_tool_commands(sub)
     from .cli_learning import add_learning_commands
     add_learning_commands(sub)

@@ -25,7 +25,7 @@ from .checks import integer_parameter
 from .task import ENV_ID, OUTCOMES
 
 __all__ = ["wilson_interval", "mcnemar_exact", "paired_comparison", "pooled_comparison",
-           "comparison_text", "SampledPolicy",
+           "paired_by_wind", "comparison_text", "SampledPolicy",
            "EpisodeRecord", "EvaluationResult", "evaluate", "format_table"]
 
 
@@ -90,6 +90,37 @@ def paired_comparison(first, second) -> dict:
                 neither_safe=sum(not (a[s] or b[s]) for s in shared),
                 difference_pp=100.0 * (only_first - only_second) / len(shared),
                 mcnemar_p=mcnemar_exact(only_first, only_second))
+
+
+def paired_by_wind(first, second, edges) -> list[dict]:
+    """``paired_comparison`` of two ``EvaluationResult`` within each mean-wind bin [e_k,
+    e_k+1) of ``edges`` [m/s] (the last bin closed), the bin read from ``first``'s record of
+    each seed (the same draw as ``second``'s: a seed's wind does not depend on the policy);
+    each dict gains ``wind_bin`` (low, high).  Empty bins are left out.  ``edges``: at least
+    two finite speeds >= 0, increasing, else a ValueError naming it; records without a wind
+    speed (evaluations older than the wind) are a ValueError too."""
+    from dataclasses import replace
+
+    edges = [float(e) for e in edges]
+    if len(edges) < 2 or not all(math.isfinite(e) and e >= 0 for e in edges) \
+            or any(b <= a for a, b in zip(edges, edges[1:])):
+        raise ValueError(f"wind bin edges must be at least two finite speeds >= 0 [m/s], "
+                         f"increasing, got {edges}")
+    speed = {r.seed: r.wind_speed for r in first.records}
+    if any(v is None for v in speed.values()):
+        raise ValueError(f"paired_by_wind: {first.policy}'s records carry no wind speed")
+    rows = []
+    for k, (low, high) in enumerate(zip(edges, edges[1:])):
+        last = k == len(edges) - 2
+        seeds = {s for s, v in speed.items() if low <= v < high or (last and v == high)}
+        if not seeds:
+            continue
+        pick = [replace(res, records=[r for r in res.records if r.seed in seeds])
+                for res in (first, second)]
+        if not set(seeds) & {r.seed for r in pick[1].records}:
+            continue
+        rows.append({**paired_comparison(*pick), "wind_bin": (low, high)})
+    return rows
 
 
 def pooled_comparison(comparisons: list[dict]) -> dict:

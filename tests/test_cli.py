@@ -207,3 +207,46 @@ def test_every_help_prints(capsys):
             main([*argv, "--help"])
         assert exit_.value.code == 0, argv
         assert "usage: alhat" in capsys.readouterr().out
+
+
+def _wind_result(policy, safe_by_seed, speed_by_seed):
+    from alhat_mj.evaluation import EpisodeRecord, EvaluationResult
+    return EvaluationResult(policy, 0, len(safe_by_seed), [
+        EpisodeRecord(s, "safe_landing" if ok else "hazard_landing", None, None, 0.0, 1, 0,
+                      wind_speed=speed_by_seed[s]) for s, ok in safe_by_seed.items()])
+
+
+def test_paired_by_wind_splits_the_pairs_by_the_episodes_mean_wind():
+    """Each bin holds the seeds whose mean wind lies in it (the last bin closed, a speed above
+    it left out), and its counts are ``paired_comparison``'s on those seeds alone."""
+    from alhat_mj.evaluation import paired_by_wind
+    speed = {0: 0.2, 1: 0.9, 2: 1.0, 3: 2.5, 4: 5.0, 5: 6.0}
+    a = _wind_result("a", {0: True, 1: True, 2: False, 3: True, 4: True, 5: True}, speed)
+    b = _wind_result("b", {0: False, 1: True, 2: True, 3: True, 4: False, 5: False}, speed)
+    rows = paired_by_wind(a, b, [0, 1, 3, 5])
+    assert [r["wind_bin"] for r in rows] == [(0.0, 1.0), (1.0, 3.0), (3.0, 5.0)]
+    assert [r["episodes"] for r in rows] == [2, 2, 1]
+    assert [(r["only_first_safe"], r["only_second_safe"]) for r in rows] == [(1, 0), (0, 1),
+                                                                            (1, 0)]
+    assert paired_by_wind(a, b, [3, 4]) == []        # no seed in [3, 4]: no row
+    for bad in ([1], [0, float("nan")], [2, 1], [-1, 1]):
+        with pytest.raises(ValueError, match="wind bin edges must be"):
+            paired_by_wind(a, b, bad)
+    calm = _wind_result("c", {0: True}, {0: None})
+    with pytest.raises(ValueError, match="carry no wind speed"):
+        paired_by_wind(calm, calm, [0, 1])
+
+
+def test_compare_prints_each_wind_bin_under_its_pair(tmp_path, capsys):
+    a, b = tmp_path / "a.json", tmp_path / "b.json"
+    for path, policy in ((a, "straight"), (b, "random")):
+        assert main(["evaluate", "--policy", policy, "--episodes", "3", "--seed", "3",
+                     "--backend", "analytic", "--condition", "windy", "--json", str(path),
+                     "--no-progress"]) == 0
+    capsys.readouterr()
+    assert main(["compare", str(a), str(b), "--wind-bins", "0", "5"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert len(lines) == 4 and lines[2].startswith("  mean wind 0-5 m/s, 3 episodes: straight ")
+    assert lines[2].split(": ", 1)[1] == lines[0].split(": ", 1)[1]   # every windy seed in 0-5
+    assert main(["compare", str(a), str(b), "--wind-bins", "3"]) == 2
+    assert "wind bin edges must be" in capsys.readouterr().err
