@@ -89,9 +89,9 @@ def test_wilson_interval_bad_input(k, n, name):
 
 # -- policies ---------------------------------------------------------------------------------
 def test_registry_and_unknown_name():
-    assert set(BASELINES) == {"straight", "random", "vector-field", "vector-field-seen",
-                              "vector-field-seen-ground", "image-heuristic", "circle-heuristic",
-                              "drift-heuristic", "map-heuristic"}
+    assert set(BASELINES) == {"straight", "random", "vector-field", "vector-field-wind",
+                              "vector-field-seen", "vector-field-seen-ground", "image-heuristic",
+                              "circle-heuristic", "drift-heuristic", "map-heuristic"}
     for name in BASELINES:
         policy = make_baseline(name, seed=3)
         assert policy.name == name and isinstance(policy, Policy)
@@ -354,6 +354,62 @@ def test_vector_field_beats_straight(env):
     n_field = sum(r.outcome == "safe_landing" for r in field.records)
     assert n_field >= 11 and n_field >= n_straight + 3, (n_field, n_straight)
     assert field.summary()["mean_clearance"] > straight.summary()["mean_clearance"] + 5.0
+
+
+class _GlidingPhysics:
+    """A stand-in for the task's ``Physics``: C at (x, y, 50) gliding with ground velocity
+    ``v`` [m/s, world] and sink 2 m/s (T = 25 s to the ground) in the wind ``w``, heading
+    ``h``."""
+
+    def __init__(self, v, w, h=(1.0, 0.0)):
+        self.v, self.w, self.h = np.array([*v, -2.0]), np.array([*w, 0.0]), tuple(h)
+        self.flight = self
+
+    def confluence_velocity(self):
+        return self.v.copy()
+
+    def confluence_position(self):
+        return np.array([10.0, -5.0, 51.0])
+
+    def payload_position(self):
+        return np.array([10.0, -5.0, 50.5])
+
+    def payload_bottom(self):
+        return 50.0
+
+    def heading(self):
+        return self.h
+
+    def wind_at(self, point):
+        assert point[2] == 51.0          # read at C
+        return self.w.copy()
+
+
+def test_the_wind_aware_law_glides_along_the_ground_track_and_turns_in_the_wind():
+    """``vector-field-wind``'s straight glide: P + T v_g along the ground track (the law's
+    runs T |v_g| along the heading); a candidate turned by delta: P + T (R(delta) v_a + w)."""
+    from alhat_mj.baselines import WindAwareVectorFieldPolicy
+    # heading +x, air velocity (7, 0) along it, a 3 m/s wind towards +y: ground (7, 3)
+    phys = _GlidingPhysics(v=(7.0, 3.0), w=(0.0, 3.0))
+    law, aware = VectorFieldPolicy(), WindAwareVectorFieldPolicy()
+    start = np.array([10.0, -5.0])
+    np.testing.assert_allclose(aware.predicted_touchdown(phys), start + 25.0 * np.array([7, 3]))
+    np.testing.assert_allclose(law.predicted_touchdown(phys),
+                               start + 25.0 * np.hypot(7, 3) * np.array([1.0, 0.0]))
+    turns = np.array([0.0, np.pi / 2, np.pi])
+    glide = aware.glide_range(phys)
+    pts = aware.turned_touchdowns(phys, start, turns, glide)
+    np.testing.assert_allclose(pts, start + 25.0 * np.array([[7, 3], [0, 10], [-7, 3]]),
+                               atol=1e-9)
+    # in calm air the turned glides are the ground velocity turned (the law's, along the track)
+    calm = _GlidingPhysics(v=(0.0, 6.0), w=(0.0, 0.0), h=(0.0, 1.0))
+    np.testing.assert_allclose(aware.turned_touchdowns(calm, start, turns, 150.0),
+                               law.turned_touchdowns(calm, start, turns, 150.0), atol=1e-9)
+    # hardly moving over the ground (held by the wind): the heading, as the law
+    held = _GlidingPhysics(v=(0.05, 0.0), w=(-7.0, 0.0), h=(1.0, 0.0))
+    np.testing.assert_allclose(aware.glide_direction(held), [1.0, 0.0])
+    np.testing.assert_allclose(aware.turned_touchdowns(held, start, turns, 1.0),
+                               law.turned_touchdowns(held, start, turns, 1.0))
 
 
 def test_summary_json_round_trip_and_table(env, tmp_path):

@@ -21,6 +21,8 @@ Policies (module)
   they have shown, placed by its own dead reckoning registered on its frames
   (``seen_ground.GroundMap``), and turns its straight-glide touchdown point onto ground seen
   clear.
+* ``WindAwareVectorFieldPolicy`` ("vector-field-wind"): a diagnostic, not a contender: the
+  vector-field law also told the true wind, its glides along the ground track.
 * ``SeenMapVectorFieldPolicy`` ("vector-field-seen") and ``SeenGroundVectorFieldPolicy``
   ("vector-field-seen-ground"): diagnostics, not contenders: the vector-field law knowing only
   what the episode's frames have shown, placed with the true pose.
@@ -42,10 +44,16 @@ from .drift import DriftHeuristicPolicy
 from .heuristics import CircleHeuristicPolicy, ImageHeuristicPolicy
 from .map_heuristic import MapHeuristicPolicy
 from .simple import RandomPolicy, StraightPolicy
-from .vector_field import SeenGroundVectorFieldPolicy, SeenMapVectorFieldPolicy, VectorFieldPolicy
+from .vector_field import (
+    SeenGroundVectorFieldPolicy,
+    SeenMapVectorFieldPolicy,
+    VectorFieldPolicy,
+    WindAwareVectorFieldPolicy,
+)
 
 __all__ = ["Policy", "StraightPolicy", "RandomPolicy", "VectorFieldPolicy",
-           "SeenMapVectorFieldPolicy", "SeenGroundVectorFieldPolicy", "ImageHeuristicPolicy",
+           "WindAwareVectorFieldPolicy", "SeenMapVectorFieldPolicy",
+           "SeenGroundVectorFieldPolicy", "ImageHeuristicPolicy",
            "CircleHeuristicPolicy", "DriftHeuristicPolicy", "MapHeuristicPolicy", "BASELINES",
            "make_baseline", "differential_brakes"]
 
@@ -54,6 +62,7 @@ BASELINES: dict[str, Callable[..., Policy]] = {
     StraightPolicy.name: StraightPolicy,
     RandomPolicy.name: RandomPolicy,
     VectorFieldPolicy.name: VectorFieldPolicy,
+    WindAwareVectorFieldPolicy.name: WindAwareVectorFieldPolicy,
     SeenMapVectorFieldPolicy.name: SeenMapVectorFieldPolicy,
     SeenGroundVectorFieldPolicy.name: SeenGroundVectorFieldPolicy,
     ImageHeuristicPolicy.name: ImageHeuristicPolicy,

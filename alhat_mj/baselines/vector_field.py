@@ -13,8 +13,8 @@ import numpy as np
 from ..task.observation import footprint_candidates, ground_footprint, ground_points
 from .base import differential_brakes, unwrapped, wrap_angle
 
-__all__ = ["VectorFieldPolicy", "SeenMapVectorFieldPolicy", "SeenGroundVectorFieldPolicy",
-           "hazard_clearance"]
+__all__ = ["VectorFieldPolicy", "WindAwareVectorFieldPolicy", "SeenMapVectorFieldPolicy",
+           "SeenGroundVectorFieldPolicy", "hazard_clearance"]
 
 
 def _ellipse_geometry(hazards, points) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -143,15 +143,19 @@ class VectorFieldPolicy:
         """Whether the law may aim at each world (x, y) point (M, 2): always, knowing the map."""
         return np.ones(len(points), dtype=bool)
 
+    def time_to_ground(self, physics) -> float:
+        """T of step 1 [s]."""
+        return max(physics.payload_bottom(), 0.0) / max(-physics.confluence_velocity()[2],
+                                                        self.min_sink)
+
     def glide_range(self, physics) -> float:
         """L of step 1 [m]."""
         v = physics.confluence_velocity()
-        t_ground = max(physics.payload_bottom(), 0.0) / max(-v[2], self.min_sink)
-        return t_ground * math.hypot(v[0], v[1])
+        return self.time_to_ground(physics) * math.hypot(v[0], v[1])
 
     def predicted_touchdown(self, physics) -> np.ndarray:
         """p of step 1, world (x, y) [m]."""
-        h = np.asarray(physics.heading(), dtype=float)
+        h = self.glide_direction(physics)
         return physics.payload_position()[:2] + self.glide_range(physics) * h
 
     def hazard_repulsion(self, hazards, point) -> np.ndarray:
@@ -171,13 +175,25 @@ class VectorFieldPolicy:
         excess = np.maximum(np.abs(p) - (half_extent - self.edge_margin), 0.0)
         return -self.edge_gain * np.sign(p) * excess
 
-    def escape_turn(self, hazards, position, psi: float, glide: float, half_extent: float):
+    def glide_direction(self, physics) -> np.ndarray:
+        """The unit direction [world (x, y)] the straight glide of step 1 runs along: the
+        heading h (the law as published; ``WindAwareVectorFieldPolicy`` takes the ground
+        track)."""
+        return np.asarray(physics.heading(), dtype=float)
+
+    def turned_touchdowns(self, physics, position, turns: np.ndarray, glide: float):
+        """Step 5's candidates: the straight-glide touchdown point after each turn [rad] (> 0
+        left) of the heading, world (x, y) [m], (len(turns), 2)."""
+        h = self.glide_direction(physics)
+        ang = math.atan2(h[1], h[0]) + turns
+        return np.asarray(position, dtype=float)[None, :] + glide * np.stack(
+            [np.cos(ang), np.sin(ang)], axis=1)
+
+    def escape_turn(self, hazards, position, physics, glide: float, half_extent: float):
         """Step 5: the turn [rad] (> 0 left) to the nearest clear straight-glide touchdown
         point, or None if every candidate is blocked."""
         turns = np.concatenate([self._ESCAPE, -self._ESCAPE])
-        ang = psi + turns
-        pts = np.asarray(position, dtype=float)[None, :] + glide * np.stack(
-            [np.cos(ang), np.sin(ang)], axis=1)
+        pts = self.turned_touchdowns(physics, position, turns, glide)
         dist = hazard_clearance(hazards, pts)
         ok = (dist >= self.escape_margin) & np.all(
             np.abs(pts) <= half_extent - self.edge_margin, axis=1) & self.ground_known(pts)
@@ -200,14 +216,14 @@ class VectorFieldPolicy:
         env = unwrapped(env)
         physics = env.physics
         hazards = self.known_hazards(env)
-        h = np.asarray(physics.heading(), dtype=float)
+        h = self.glide_direction(physics)
         glide = self.glide_range(physics)
         position = physics.payload_position()[:2]
         target = position + glide * h
         self.last_target = target
         w = env.task.config.world_half_extent
         if hazards.contains(target[None])[0] or not self.ground_known(target[None])[0]:
-            turn = self.escape_turn(hazards, position, math.atan2(h[1], h[0]), glide, w)
+            turn = self.escape_turn(hazards, position, physics, glide, w)
             if turn is not None:
                 return turn
         else:
@@ -229,6 +245,36 @@ class VectorFieldPolicy:
         self._prev_psi = psi
         error = self.heading_error(env)
         return differential_brakes(self.heading_gain * error - self.rate_gain * omega)
+
+
+class WindAwareVectorFieldPolicy(VectorFieldPolicy):
+    """The vector-field law told the wind: a diagnostic, not a contender (privileged beyond the
+    law: it also reads the true wind at C now, ``FlightModel.wind_at``, turbulence included).
+    Its straight glide runs along the ground track instead of the heading h: step 1's touchdown
+    point is p = P_xy + T v_g, with v_g the horizontal velocity of C over the ground [m/s,
+    world] (the law's P_xy + T |v_g| h misplaces it by the crab angle), and step 5's candidate
+    after a turn delta [rad] (> 0 left) is P_xy + T (R(delta) v_a + w), with w the horizontal
+    wind and v_a = v_g - w the air velocity [m/s, world]: the turned glide drifts with the same
+    wind.  Steps 2-4 and 6 are the law's with the unit ground track in place of h (the push
+    along it is dropped where forward; the heading error is measured from it).  The law's gains,
+    not tuned for wind.  Where C hardly moves over the ground (< 0.1 m/s) it takes h."""
+
+    name = "vector-field-wind"
+
+    def glide_direction(self, physics) -> np.ndarray:
+        v = physics.confluence_velocity()[:2]
+        speed = math.hypot(v[0], v[1])
+        return v / speed if speed >= 0.1 else super().glide_direction(physics)
+
+    def turned_touchdowns(self, physics, position, turns: np.ndarray, glide: float):
+        v = physics.confluence_velocity()[:2]
+        if math.hypot(v[0], v[1]) < 0.1:
+            return super().turned_touchdowns(physics, position, turns, glide)
+        w = np.asarray(physics.flight.wind_at(physics.confluence_position()), float)[:2]
+        air = v - w
+        c, s = np.cos(turns), np.sin(turns)
+        ground = np.stack([c * air[0] - s * air[1], s * air[0] + c * air[1]], axis=1) + w
+        return np.asarray(position, dtype=float)[None, :] + self.time_to_ground(physics) * ground
 
 
 class SeenMapVectorFieldPolicy(VectorFieldPolicy):
