@@ -412,6 +412,28 @@ def test_the_wind_aware_law_glides_along_the_ground_track_and_turns_in_the_wind(
                                law.turned_touchdowns(held, start, turns, 1.0))
 
 
+def test_the_wind_aware_law_takes_its_wind_from_the_truth_nothing_or_the_frames_estimate():
+    """``wind="none"``: the ground velocity turned; ``"estimate"``: the drift estimate's
+    (ahead, right) turned into the world by the heading (right of +x is -y), zero before its
+    first sample; another source is refused naming ``wind``."""
+    from alhat_mj.baselines import WindAwareVectorFieldPolicy
+    phys = _GlidingPhysics(v=(7.0, 3.0), w=(0.0, 3.0))
+    start, turns = np.array([10.0, -5.0]), np.array([0.0, np.pi / 2])
+    none = WindAwareVectorFieldPolicy(wind="none")
+    np.testing.assert_allclose(none.turned_touchdowns(phys, start, turns, 0.0),
+                               start + 25.0 * np.array([[7, 3], [-3, 7]]), atol=1e-9)
+    est = WindAwareVectorFieldPolicy(wind="estimate")
+    est.reset(None, 1)
+    np.testing.assert_allclose(est.wind_now(phys), [0.0, 0.0])
+    est.estimate.wind = np.array([1.0, 3.0])           # 1 m/s ahead (+x), 3 m/s to the right
+    np.testing.assert_allclose(est.wind_now(phys), [1.0, -3.0])
+    np.testing.assert_allclose(est.turned_touchdowns(phys, start, turns, 0.0),
+                               start + 25.0 * np.array([[7, 3], [-5, 3]]), atol=1e-9)
+    assert WindAwareVectorFieldPolicy().wind_now(phys).tolist() == [0.0, 3.0]
+    with pytest.raises(ValueError, match="wind must be one of .*got 'gps'"):
+        WindAwareVectorFieldPolicy(wind="gps")
+
+
 def test_summary_json_round_trip_and_table(env, tmp_path):
     result = evaluate(StraightPolicy(), episodes=2, seed=0, env=env)
     s = result.summary()
@@ -731,3 +753,26 @@ def test_decision_rate_holds_a_baselines_command(tmp_path, capsys):
     agent = module.with_period("shipped", 1, policy_task(None, {}), 0)
     assert agent.view.action_repeat == 1 and agent.view.wind.action_repeat == 1
     assert agent.name.endswith("(every 1)")
+
+
+def test_wind_knowledge_flies_each_source_on_the_same_seeds(tmp_path, capsys):
+    """training/diagnostics/wind_knowledge.py: one flight per wind source on the same seeds,
+    each written as an evaluation JSON and compared with the first; the law's own episodes are
+    ``vector-field``'s; an unknown source is refused."""
+    module = _diagnostic("wind_knowledge")
+    prefix = tmp_path / "wind_"
+    assert module.main(["--condition", "windy", "--backend", "analytic", "--seed", "3",
+                        "--episodes", "1", "--sources", "none", "law",
+                        "--json-prefix", str(prefix)]) == 0
+    out = capsys.readouterr().out
+    assert "vector-field-wind (none): " in out and "1 shared episodes: " in out
+    law = json.loads((tmp_path / "wind_law.json").read_text())
+    assert law["policy"] == "vector-field"
+    alone = evaluate(VectorFieldPolicy(), episodes=1, seed=3,
+                     env_kwargs={"observation_backend": "analytic", "condition": "windy"})
+    assert law["records"][0]["outcome"] == alone.records[0].outcome
+    assert law["records"][0]["length"] == alone.records[0].length
+    with pytest.raises(SystemExit):
+        module.main(["--episodes", "1", "--sources", "gps"])
+    with pytest.raises(ValueError, match="wind must be one of"):
+        module.law_for("gps")

@@ -257,9 +257,52 @@ class WindAwareVectorFieldPolicy(VectorFieldPolicy):
     wind and v_a = v_g - w the air velocity [m/s, world]: the turned glide drifts with the same
     wind.  Steps 2-4 and 6 are the law's with the unit ground track in place of h (the push
     along it is dropped where forward; the heading error is measured from it).  The law's gains,
-    not tuned for wind.  Where C hardly moves over the ground (< 0.1 m/s) it takes h."""
+    not tuned for wind.  Where C hardly moves over the ground (< 0.1 m/s) it takes h.
+
+    ``wind`` says which w the turned glides drift with: "true" (the registered baseline), "none"
+    (w = 0: the ground track alone, the turned glides the ground velocity turned) or "estimate"
+    (the frames-only ``drift.DriftEstimate`` the drift heuristic and the agent's wind planes
+    use, fed the latest frame of every step and the command flown; its (ahead, right) turned
+    into the world by the heading, zero before its first sample) — what knowing the wind, and
+    knowing it only from the frames, is worth to the law
+    (``training/diagnostics/wind_knowledge.py``)."""
 
     name = "vector-field-wind"
+    WIND_SOURCES = ("true", "none", "estimate")
+
+    def __init__(self, seed: int = 0, *, wind: str = "true", **gains):
+        super().__init__(seed, **gains)
+        if wind not in self.WIND_SOURCES:
+            raise ValueError(f"vector-field-wind: wind must be one of {self.WIND_SOURCES}, "
+                             f"got {wind!r}")
+        self.wind_source = wind
+        if wind == "estimate":
+            from .drift import DriftEstimate
+            self.estimate = DriftEstimate()
+
+    def reset(self, env, repeat: int | None = None) -> None:
+        super().reset(env, repeat)
+        if self.wind_source == "estimate":
+            from .base import task_and_period
+            self.estimate.reset(*task_and_period(env, repeat))
+
+    def act(self, obs, env) -> np.ndarray:
+        if self.wind_source != "estimate":
+            return super().act(obs, env)
+        self.estimate.update(np.asarray(obs)[-1])
+        action = super().act(obs, env)
+        self.estimate.record(action)
+        return action
+
+    def wind_now(self, physics) -> np.ndarray:
+        """w [m/s], world (x, y), by ``wind_source`` (class docstring)."""
+        if self.wind_source == "true":
+            return np.asarray(physics.flight.wind_at(physics.confluence_position()), float)[:2]
+        if self.wind_source == "none" or self.estimate.wind is None:
+            return np.zeros(2)
+        hx, hy = physics.heading()
+        ahead, right = self.estimate.wind        # right of the heading: (hy, -hx), z up
+        return np.array([ahead * hx + right * hy, ahead * hy - right * hx])
 
     def glide_direction(self, physics) -> np.ndarray:
         v = physics.confluence_velocity()[:2]
@@ -270,7 +313,7 @@ class WindAwareVectorFieldPolicy(VectorFieldPolicy):
         v = physics.confluence_velocity()[:2]
         if math.hypot(v[0], v[1]) < 0.1:
             return super().turned_touchdowns(physics, position, turns, glide)
-        w = np.asarray(physics.flight.wind_at(physics.confluence_position()), float)[:2]
+        w = self.wind_now(physics)
         air = v - w
         c, s = np.cos(turns), np.sin(turns)
         ground = np.stack([c * air[0] - s * air[1], s * air[0] + c * air[1]], axis=1) + w

@@ -1,0 +1,67 @@
+"""Diagnostic (it chooses nothing): what knowing the wind is worth to the law (session 38).
+
+The vector-field law (``baselines.VectorFieldPolicy``) is blind to the wind: it puts its
+straight-glide touchdown point along the heading.  ``WindAwareVectorFieldPolicy`` glides along
+the ground track and lets its turned candidate glides drift with a wind ``w`` taken from one of
+three sources (its ``wind``): "true" (the flight model's wind at the canopy, turbulence
+included: the registered ``vector-field-wind``), "none" (w = 0: the ground track alone) and
+"estimate" (the frames-only ``DriftEstimate`` that the drift heuristic steers by and that the
+learnt agent sees as its wind planes).  This flies ``--sources`` (and the law itself, "law") on
+the same seeds and prints each against the first, so that what the wind is worth, and what the
+frames' estimate of it keeps of that, can be read off the same episodes.
+
+    python training/diagnostics/wind_knowledge.py --condition windy --set edge_visible=true \\
+        --backend analytic --seed 75100 --episodes 1600 --sources true estimate none law \\
+        --json-prefix DIR/wind_
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from alhat_mj.baselines import VectorFieldPolicy, WindAwareVectorFieldPolicy
+from alhat_mj.cli import _add_task_options, _task_kwargs
+from alhat_mj.evaluation import comparison_text, evaluate, paired_comparison
+
+SOURCES = (*WindAwareVectorFieldPolicy.WIND_SOURCES, "law")
+
+
+def law_for(source: str):
+    """The law of ``source``: "law" the wind-blind law, else the wind-aware one with that
+    ``wind``; an unknown source is a ValueError naming it (``WindAwareVectorFieldPolicy``)."""
+    if source == "law":
+        return VectorFieldPolicy()
+    policy = WindAwareVectorFieldPolicy(wind=source)
+    policy.name = f"vector-field-wind ({source})"
+    return policy
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seed", type=int, default=75100)
+    parser.add_argument("--episodes", type=int, default=400)
+    parser.add_argument("--sources", nargs="+", choices=SOURCES, default=list(SOURCES),
+                        help="wind sources to fly (default all), the first the reference")
+    parser.add_argument("--json-prefix", default=None,
+                        help="write each flight to PREFIX{source}.json (alhat evaluate's format)")
+    _add_task_options(parser)
+    args = parser.parse_args(argv)
+    if args.episodes < 1:
+        parser.error(f"--episodes must be >= 1, got {args.episodes}")
+    env_kwargs = _task_kwargs(args)
+    results = {}
+    for source in args.sources:
+        results[source] = r = evaluate(law_for(source), args.episodes, args.seed,
+                                       env_kwargs=env_kwargs, progress=True)
+        print(f"{r.policy}: {sum(x.outcome == 'safe_landing' for x in r.records)} of "
+              f"{args.episodes} safe")
+        if args.json_prefix:
+            r.save_json(f"{args.json_prefix}{source}.json")
+    first = args.sources[0]
+    for source in args.sources[1:]:
+        print(comparison_text(paired_comparison(results[first], results[source])))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
