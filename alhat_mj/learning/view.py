@@ -33,6 +33,7 @@ import gymnasium as gym
 import numpy as np
 
 from ..baselines.seen_ground import GroundMap
+from ..checks import integer_parameter
 from ..task import ENV_ID
 from ..task.config import TaskConfig
 from ..task.observation import pool_frames
@@ -151,10 +152,7 @@ class AgentView:
         trained at one period can be flown, or trained on, at another (session 37 measured the
         shipped one flown untrained every step: level with its own period, EXPERIMENTS.md).
         Call it between episodes: the wind estimate takes its period at the view's reset."""
-        if isinstance(action_repeat, bool) or int(action_repeat) != action_repeat \
-                or action_repeat < 1:
-            raise ValueError(f"action_repeat must be an integer >= 1, got {action_repeat!r}")
-        self.action_repeat = int(action_repeat)
+        self.action_repeat = integer_parameter("action_repeat", action_repeat, 1)
         if self.wind is not None:
             self.wind.action_repeat = self.action_repeat
 

@@ -25,6 +25,7 @@ import argparse
 import numpy as np
 
 from alhat_mj.baselines import BASELINES
+from alhat_mj.checks import integer_parameter
 from alhat_mj.cli import _add_task_options, _task_kwargs
 from alhat_mj.evaluation import comparison_text, evaluate, paired_comparison
 from alhat_mj.results import policy_named, policy_task
@@ -35,9 +36,7 @@ COUNTS_TIME = ("circle-heuristic",)
 
 def control_steps(hold) -> int:
     """``hold`` as a count of control steps, an integer >= 1; else a ValueError naming it."""
-    if int(hold) != hold or hold < 1:
-        raise ValueError(f"hold must be an integer >= 1, got {hold!r}")
-    return int(hold)
+    return integer_parameter("hold", hold, 1)
 
 
 class HeldPolicy:
