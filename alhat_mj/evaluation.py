@@ -113,11 +113,9 @@ def paired_by_wind(first, second, edges) -> list[dict]:
     for k, (low, high) in enumerate(zip(edges, edges[1:])):
         last = k == len(edges) - 2
         seeds = {s for s, v in speed.items() if low <= v < high or (last and v == high)}
-        if not seeds:
-            continue
         pick = [replace(res, records=[r for r in res.records if r.seed in seeds])
                 for res in (first, second)]
-        if not set(seeds) & {r.seed for r in pick[1].records}:
+        if not pick[1].records:          # no seed of the bin flown by both
             continue
         rows.append({**paired_comparison(*pick), "wind_bin": (low, high)})
     return rows

@@ -257,7 +257,7 @@ class WindAwareVectorFieldPolicy(VectorFieldPolicy):
     wind and v_a = v_g - w the air velocity [m/s, world]: the turned glide drifts with the same
     wind.  Steps 2-4 and 6 are the law's with the unit ground track in place of h (the push
     along it is dropped where forward; the heading error is measured from it).  The law's gains,
-    not tuned for wind.  Where C hardly moves over the ground (< 0.1 m/s) it takes h.
+    not tuned for wind.  Where C hardly moves over the ground (< ``MIN_GROUND_SPEED``) it takes h.
 
     ``wind`` says which w the turned glides drift with: "true" (the registered baseline), "none"
     (w = 0: the ground track alone, the turned glides the ground velocity turned) or "estimate"
@@ -269,6 +269,8 @@ class WindAwareVectorFieldPolicy(VectorFieldPolicy):
 
     name = "vector-field-wind"
     WIND_SOURCES = ("true", "none", "estimate")
+    #: ground speed [m/s] below which the ground track is not defined and the law's h is taken
+    MIN_GROUND_SPEED = 0.1
 
     def __init__(self, seed: int = 0, *, wind: str = "true", **gains):
         super().__init__(seed, **gains)
@@ -307,11 +309,11 @@ class WindAwareVectorFieldPolicy(VectorFieldPolicy):
     def glide_direction(self, physics) -> np.ndarray:
         v = physics.confluence_velocity()[:2]
         speed = math.hypot(v[0], v[1])
-        return v / speed if speed >= 0.1 else super().glide_direction(physics)
+        return v / speed if speed >= self.MIN_GROUND_SPEED else super().glide_direction(physics)
 
     def turned_touchdowns(self, physics, position, turns: np.ndarray, glide: float):
         v = physics.confluence_velocity()[:2]
-        if math.hypot(v[0], v[1]) < 0.1:
+        if math.hypot(v[0], v[1]) < self.MIN_GROUND_SPEED:
             return super().turned_touchdowns(physics, position, turns, glide)
         w = self.wind_now(physics)
         air = v - w
