@@ -91,7 +91,8 @@ def test_wilson_interval_bad_input(k, n, name):
 def test_registry_and_unknown_name():
     assert set(BASELINES) == {"straight", "random", "vector-field", "vector-field-wind",
                               "vector-field-seen", "vector-field-seen-ground", "image-heuristic",
-                              "circle-heuristic", "drift-heuristic", "map-heuristic"}
+                              "circle-heuristic", "drift-heuristic", "map-heuristic",
+                              "touchdown-heuristic"}
     for name in BASELINES:
         policy = make_baseline(name, seed=3)
         assert policy.name == name and isinstance(policy, Policy)

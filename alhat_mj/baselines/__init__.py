@@ -21,6 +21,9 @@ Policies (module)
   they have shown, placed by its own dead reckoning registered on its frames
   (``seen_ground.GroundMap``), and turns its straight-glide touchdown point onto ground seen
   clear.
+* ``TouchdownHeuristicPolicy`` ("touchdown-heuristic"): sees only the frames: the drift
+  heuristic whose hover turns to the heading whose drifting touchdown point the latest frame
+  shows clear.
 * ``WindAwareVectorFieldPolicy`` ("vector-field-wind"): a diagnostic, not a contender: the
   vector-field law also told the true wind, its glides along the ground track.
 * ``SeenMapVectorFieldPolicy`` ("vector-field-seen") and ``SeenGroundVectorFieldPolicy``
@@ -29,7 +32,8 @@ Policies (module)
 
 ``simple`` holds straight and random, ``vector_field`` the vector-field law and its
 diagnostics, ``heuristics`` the image and circle heuristics, ``drift`` the drift heuristic and
-its wind estimate, ``seen_ground`` the map of seen ground, ``map_heuristic`` the map heuristic.
+its wind estimate, ``seen_ground`` the map of seen ground, ``map_heuristic`` the map heuristic,
+``touchdown`` the touchdown heuristic.
 
 ``BASELINES`` maps each name to a factory ``f(seed=0)``; ``make_baseline(name, seed)`` builds
 one.
@@ -44,6 +48,7 @@ from .drift import DriftHeuristicPolicy
 from .heuristics import CircleHeuristicPolicy, ImageHeuristicPolicy
 from .map_heuristic import MapHeuristicPolicy
 from .simple import RandomPolicy, StraightPolicy
+from .touchdown import TouchdownHeuristicPolicy
 from .vector_field import (
     SeenGroundVectorFieldPolicy,
     SeenMapVectorFieldPolicy,
@@ -54,7 +59,8 @@ from .vector_field import (
 __all__ = ["Policy", "StraightPolicy", "RandomPolicy", "VectorFieldPolicy",
            "WindAwareVectorFieldPolicy", "SeenMapVectorFieldPolicy",
            "SeenGroundVectorFieldPolicy", "ImageHeuristicPolicy",
-           "CircleHeuristicPolicy", "DriftHeuristicPolicy", "MapHeuristicPolicy", "BASELINES",
+           "CircleHeuristicPolicy", "DriftHeuristicPolicy", "MapHeuristicPolicy",
+           "TouchdownHeuristicPolicy", "BASELINES",
            "make_baseline", "differential_brakes"]
 
 
@@ -69,6 +75,7 @@ BASELINES: dict[str, Callable[..., Policy]] = {
     CircleHeuristicPolicy.name: CircleHeuristicPolicy,
     DriftHeuristicPolicy.name: DriftHeuristicPolicy,
     MapHeuristicPolicy.name: MapHeuristicPolicy,
+    TouchdownHeuristicPolicy.name: TouchdownHeuristicPolicy,
 }
 
 

@@ -421,26 +421,39 @@ class DriftHeuristicPolicy(ImageHeuristicPolicy):
         self.estimate.reset(cfg, period)
         self.hovering = False
 
-    def act(self, obs, env=None) -> np.ndarray:
-        hazard, h = self.estimate.update(np.asarray(obs)[-1])
+    def _update_mode(self) -> None:
+        """Hover or not, by the estimated wind speed (class docstring's hysteresis), decided
+        only above the estimate's ``min_height``."""
         speed = self.estimate.speed
-        if h >= self.estimate.min_height:
+        if float(self.estimate.height) >= self.estimate.min_height:
             if speed >= self.hover_wind + self.hover_band:
                 self.hovering = True
             elif speed < self.hover_wind - self.hover_band:
                 self.hovering = False
-        if self.hovering:
-            ahead, right = self.estimate.wind
-            u = float(np.clip(self.vane_gain * math.atan2(right, -ahead),
-                              -self.vane_max, self.vane_max))
-            diff = self.side_difference(hazard)
-            if abs(diff) >= self.deadband:
-                u += self.gain * diff
-            u = float(np.clip(u, -1.0, 1.0))
-            s = self.hover_brake
-            action = np.array([s - s * max(-u, 0.0) + (1.0 - s) * max(u, 0.0),
-                               s - s * max(u, 0.0) + (1.0 - s) * max(-u, 0.0)], dtype=np.float32)
-        else:
-            action = super().act(obs, env)
+
+    def hover_brakes(self, u: float) -> np.ndarray:
+        """The brakes (left, right) of turn command u in [-1, 1] on the hover brake s."""
+        s = self.hover_brake
+        return np.array([s - s * max(-u, 0.0) + (1.0 - s) * max(u, 0.0),
+                         s - s * max(u, 0.0) + (1.0 - s) * max(-u, 0.0)], dtype=np.float32)
+
+    def hover_action(self, hazard: np.ndarray) -> np.ndarray:
+        """The hover's brakes: the vane into the wind plus the side difference."""
+        ahead, right = self.estimate.wind
+        u = float(np.clip(self.vane_gain * math.atan2(right, -ahead),
+                          -self.vane_max, self.vane_max))
+        diff = self.side_difference(hazard)
+        if abs(diff) >= self.deadband:
+            u += self.gain * diff
+        return self.hover_brakes(float(np.clip(u, -1.0, 1.0)))
+
+    def calm_action(self, obs, env=None) -> np.ndarray:
+        """Not hovering: the image heuristic's brakes."""
+        return ImageHeuristicPolicy.act(self, obs, env)
+
+    def act(self, obs, env=None) -> np.ndarray:
+        hazard, _ = self.estimate.update(np.asarray(obs)[-1])
+        self._update_mode()
+        action = self.hover_action(hazard) if self.hovering else self.calm_action(obs, env)
         self.estimate.record(action)
         return action
