@@ -60,6 +60,11 @@ class TrainConfig:
                       plane in front of the wind planes (``baselines.seen_ground.GroundMap``:
                       placed by dead reckoning on its wind estimate and its own commands,
                       registered on its frames; needs wind_estimate)
+    critic_wind       asymmetric critics (Pinto et al. 2018): the critics also see the true
+                      wind at the canopy (heading frame), two constant planes in front of all
+                      the others (``view.TrueWindPlanes``), read from the simulator in
+                      training only; the actor's encoder drops them (``networks``) and a
+                      saved policy is fed zeros there, so the policy stays frames-only
     buffer_size       replay buffer transitions
     batch_size        transitions per gradient step
     learning_rate     Adam step size of actor, critics and temperature
@@ -138,6 +143,7 @@ class TrainConfig:
     wind_estimate: bool = False
     wind_estimate_params: dict = field(default_factory=dict)
     ground_map: bool = False
+    critic_wind: bool = False
     buffer_size: int = 100_000
     batch_size: int = 128
     learning_rate: float = 3e-4
@@ -346,6 +352,7 @@ _FIELD_CHECKS: dict[str, Callable] = {
     "wind_estimate": _boolean,
     "wind_estimate_params": _estimate_params,
     "ground_map": _boolean,
+    "critic_wind": _boolean,
     "env": _table,
     "demo_policy": _demo_policy,
     "demo_policy_calm": _demo_policy,
@@ -388,6 +395,9 @@ def _cross_checks(c: TrainConfig):
          f"{seeds.TEST}"),
         (not c.wind_estimate_params or c.wind_estimate,
          f"wind_estimate_params {c.wind_estimate_params!r} needs wind_estimate = true"),
+        (not (c.critic_wind and c.drq),
+         "critic_wind = true needs drq = false (DrQ's actor reads the critic's encoder, which "
+         "sees the true wind)"),
         (not c.ground_map or c.wind_estimate,
          "ground_map = true needs wind_estimate = true (the map is placed by the wind "
          "estimate's dead reckoning)"),

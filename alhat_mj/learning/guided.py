@@ -52,6 +52,10 @@ class CriticGuidedAgent(SACAgent):
         if not isinstance(agent, SACAgent) or not hasattr(agent.model, "critic"):
             raise ValueError(f"critic-guided policy: policy must be a trained SAC policy with "
                              f"its critics, got {getattr(agent, 'name', agent)!r}")
+        if agent.view.truth is not None:
+            raise ValueError("critic-guided policy: policy was trained with critic_wind = true: "
+                             "its critics rate actions by the true wind, which a flying policy "
+                             "does not have")
         super().__init__(agent.model, agent.view, name=name)
         self.samples = int(samples)
         self.seed = int(seed)

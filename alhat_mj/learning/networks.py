@@ -7,6 +7,9 @@ paper's Fig. 4 "convolutions with pooling" made strided for speed, ``docs/platfo
 With ``drq`` (``DrQSACPolicy``) the encoder belongs to the critic and is trained by the critic
 loss only, the actor sees detached features; otherwise (the base recipe) actor and critics
 each train their own encoder (SB3's ``CnnPolicy`` with ``share_features_extractor=False``).
+With ``critic_wind`` (``CriticWindSACPolicy``, asymmetric actor-critic, Pinto et al. 2018) the
+critics' encoders read every input plane and the actor's drops the first two, the true wind
+(``view.TrueWindPlanes``), so the actor acts on what the policy without them sees.
 """
 
 from __future__ import annotations
@@ -16,20 +19,23 @@ import torch as th
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from stable_baselines3.sac.policies import CnnPolicy, SACPolicy
 
-__all__ = ["FrameEncoder", "DrQSACPolicy", "policy_kwargs", "policy_class"]
+__all__ = ["FrameEncoder", "DrQSACPolicy", "CriticWindSACPolicy", "policy_kwargs",
+           "policy_class"]
 
 
 class FrameEncoder(BaseFeaturesExtractor):
     """3 convolutions (the first two strided) -> Linear -> LayerNorm -> tanh.
 
     ``channels``: output channels of the convolutions (3 x 3 kernels; strides 2, 2, 1);
-    ``features_dim``: width of the bottleneck.  Input: uint8 frames (c, h, w), which SB3 has
+    ``features_dim``: width of the bottleneck; ``drop``: how many leading input planes it
+    ignores (the actor's with ``critic_wind``).  Input: uint8 frames (c, h, w), which SB3 has
     scaled to [0, 1]."""
 
     def __init__(self, observation_space: gym.spaces.Box, channels=(16, 32, 32),
-                 features_dim: int = 50):
+                 features_dim: int = 50, drop: int = 0):
         super().__init__(observation_space, features_dim)
-        c = observation_space.shape[0]
+        self.drop = int(drop)
+        c = observation_space.shape[0] - self.drop
         c1, c2, c3 = channels
         self.convs = th.nn.Sequential(
             th.nn.Conv2d(c, c1, 3, stride=2, padding=1), th.nn.ReLU(),
@@ -42,7 +48,7 @@ class FrameEncoder(BaseFeaturesExtractor):
                                      th.nn.Tanh())
 
     def forward(self, obs: th.Tensor) -> th.Tensor:
-        return self.head(self.convs(obs))
+        return self.head(self.convs(obs[:, self.drop:]))
 
 
 class _Detached(th.nn.Module):
@@ -72,6 +78,18 @@ class DrQSACPolicy(SACPolicy):
         self.critic_target.set_training_mode(False)
 
 
+class CriticWindSACPolicy(CnnPolicy):
+    """SAC policy whose actor's encoder drops the leading ``TrueWindPlanes.PLANES`` input
+    planes, which the critics' encoders read (``TrainConfig.critic_wind``)."""
+
+    def make_actor(self, features_extractor=None):
+        if features_extractor is None:
+            from .view import TrueWindPlanes
+            features_extractor = self.features_extractor_class(
+                self.observation_space, drop=TrueWindPlanes.PLANES,
+                **self.features_extractor_kwargs)
+        return super().make_actor(features_extractor)
+
 
 def policy_kwargs(config) -> dict:
     """SB3 ``policy_kwargs`` of a ``TrainConfig``: the encoder and the heads."""
@@ -83,5 +101,8 @@ def policy_kwargs(config) -> dict:
 
 
 def policy_class(config):
-    """The SB3 policy class of a ``TrainConfig``: ``DrQSACPolicy`` or SB3's ``CnnPolicy``."""
-    return DrQSACPolicy if config.drq else CnnPolicy
+    """The SB3 policy class of a ``TrainConfig``: ``DrQSACPolicy``, ``CriticWindSACPolicy``
+    or SB3's ``CnnPolicy``."""
+    if config.drq:
+        return DrQSACPolicy
+    return CriticWindSACPolicy if config.critic_wind else CnnPolicy

@@ -31,7 +31,7 @@ from .gated import is_gated, load_gated
 from .guided import guided_policy, is_guided, load_guided
 from .limited import is_limited, limited_policy, load_limited
 from .policy_file import WEIGHTS_FILE, read_policy, write_policy
-from .view import GroundMap, WindPlanes, agent_view, frame_space
+from .view import GroundMap, TrueWindPlanes, WindPlanes, agent_view, frame_space
 
 __all__ = ["PolicyLoadError", "SHIPPED_POLICY", "DEFAULT_RECIPE", "load_policy", "run_metadata",
            "policy_camera", "trained_camera", "CAMERA_FIELDS",
@@ -287,7 +287,7 @@ def convert_policy(folder: str | Path) -> Path:
 #: period on the same input (``AgentView.set_decision_period``; a run records the period its
 #: start was trained at)
 NETWORK_FIELDS = ("channels", "features_dim", "net_arch", "drq", "history", "pool",
-                  "wind_estimate", "ground_map")
+                  "wind_estimate", "ground_map", "critic_wind")
 
 
 def init_from_policy(model, config: TrainConfig) -> dict:
@@ -297,9 +297,10 @@ def init_from_policy(model, config: TrainConfig) -> dict:
     safetensors format is read (it runs no code).  A folder that is not a policy, a hash or
     header that does not match, or a network or observation layout other than ``config``'s is
     a ValueError naming ``init_policy``.  One difference is bridged: a policy without the wind
-    planes or the seen-ground plane starts a run with them (``wind_estimate``,
-    ``ground_map``) — its first convolutions gain zero weights for the planes
-    (``_widen_for_planes``), so the new network acts exactly as the saved one until training
+    planes, the seen-ground plane or the critics' true-wind planes starts a run with them
+    (``wind_estimate``, ``ground_map``, ``critic_wind``) — the first convolutions that read
+    them gain zero weights for the planes (``_widen_for_planes``; with ``critic_wind`` only
+    the critics'), so the new network acts and rates exactly as the saved one until training
     moves them.  Returns what was loaded (folder, SHA-256, the
     config's training recipe, whether it was widened) for the run's state."""
     name = config.init_policy
@@ -315,7 +316,8 @@ def init_from_policy(model, config: TrainConfig) -> dict:
     except (ValueError, TypeError) as exc:
         raise ValueError(f"{where}: {exc}") from None
     added = {k: n for k, n in (("wind_estimate", WindPlanes.PLANES),
-                               ("ground_map", GroundMap.PLANES))
+                               ("ground_map", GroundMap.PLANES),
+                               ("critic_wind", TrueWindPlanes.PLANES))
              if getattr(config, k) and not getattr(saved, k)}
     differ = [f"{k} {getattr(saved, k)!r} (this run: {getattr(config, k)!r})"
               for k in NETWORK_FIELDS if getattr(saved, k) != getattr(config, k)

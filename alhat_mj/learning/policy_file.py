@@ -69,6 +69,9 @@ def observation_layout(config: TrainConfig, space: gym.spaces.Box) -> dict:
     if config.ground_map:
         layout["ground_map"] = ("1 plane in front of the wind planes "
                                 "(baselines.seen_ground.GroundMap)")
+    if config.critic_wind:
+        layout["critic_wind"] = ("2 planes in front of all, read by the critics only: the true "
+                                 "wind in training, zeros when flown (view.TrueWindPlanes)")
     return layout
 
 

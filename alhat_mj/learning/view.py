@@ -17,7 +17,11 @@ The env gives uint8 frame stacks (n_o, V, U) every 0.1 s control step (eq. 17). 
 5. with ``ground_map`` (which needs ``wind_estimate``), also sees, in front of those, its map of
    the ground its frames have shown, placed by dead reckoning on that estimate and its own
    commands (``baselines.seen_ground.GroundMap``: one plane, heading up, twice the camera's
-   reach).
+   reach);
+6. with ``critic_wind``, the critics (never the actor: ``networks.FrameEncoder``'s ``drop``)
+   also see the true wind at the canopy in front of everything (``TrueWindPlanes``): read from
+   the simulator where a training env's ``AgentObservation`` gives the view its env, zeros
+   where a saved policy flies.
 
 ``make_train_env`` wraps the registered env in ``AgentObservation`` (the view as a Gymnasium
 wrapper); ``agent.SACAgent`` drives the same ``AgentView`` step by step inside evaluation; and
@@ -38,7 +42,7 @@ from ..task import ENV_ID
 from ..task.config import TaskConfig
 from ..task.observation import pool_frames
 
-__all__ = ["pool_frames", "FrameHistory", "WindPlanes", "AgentView", "agent_view",
+__all__ = ["pool_frames", "FrameHistory", "WindPlanes", "TrueWindPlanes", "AgentView", "agent_view",
            "frame_space", "AgentObservation", "make_train_env"]
 
 
@@ -111,19 +115,53 @@ class WindPlanes:
         self.estimate.record(np.clip(np.asarray(action, dtype=float), 0.0, 1.0))
 
 
+class TrueWindPlanes:
+    """The privileged planes of asymmetric critics (``TrainConfig.critic_wind``): the true wind
+    at the canopy's confluence point C now (``FlightModel.wind_at``, shear and turbulence
+    included), w = (ahead, right) [m/s] in the heading frame (``drift.heading_frame``), as two
+    constant planes valued as ``WindPlanes``' (128 + 16 w).  ``source``: the env whose
+    simulator is read (an ``AgentObservation`` sets it); without one (a saved policy flying)
+    the planes are zeros — the actor never reads them, so nothing privileged reaches a
+    policy."""
+
+    PLANES = 2
+
+    def __init__(self):
+        self.source = None
+
+    def wind(self) -> np.ndarray | None:
+        """w (ahead, right) [m/s] of the source's simulator now, or None without one."""
+        if self.source is None:
+            return None
+        from ..baselines.drift import heading_frame
+        physics = self.source.unwrapped.physics
+        w = np.asarray(physics.flight.wind_at(physics.confluence_position()), float)[:2]
+        return heading_frame(w, physics.heading())
+
+    def planes(self, shape) -> np.ndarray:
+        """(2, V, U) uint8 for frames of ``shape`` (V, U)."""
+        wind = self.wind()
+        if wind is None:
+            return np.zeros((self.PLANES, *shape), np.uint8)
+        values = np.clip(np.rint(128.0 + WindPlanes.SCALE * wind), 0, 255).astype(np.uint8)
+        return np.broadcast_to(values[:, None, None], (self.PLANES, *shape)).copy()
+
+
 class AgentView:
     """What the agent sees of env frame stacks from ``frame_space``: ``reset(obs)`` after each
     env reset, ``push(obs)`` after every env step, ``observation(obs)`` at a decision (the
     memory's frames in front of ``obs``, pooled; with ``wind_estimate`` the two planes of
     ``WindPlanes`` in front of those; with ``ground_map`` the plane of ``GroundMap`` in front of
     all), ``record(action)`` with the command the decision flies (read only by the wind
-    estimate and the map).  ``observation_space``: the agent's; ``frame_space``: the
+    estimate and the map); with ``critic_wind`` the two planes of ``TrueWindPlanes`` in front
+    of all (the critics'; ``truth``).  ``observation_space``: the agent's; ``frame_space``: the
     env's it takes.  ``task``: the ``TaskConfig`` whose camera the estimate reads (None: the
     default's; ``set_task`` changes it); ``estimate_params``: the wind estimate's arguments."""
 
     def __init__(self, frame_space: gym.spaces.Box, history=(), pool: int = 1,
                  action_repeat: int = 1, wind_estimate: bool = False, task=None,
-                 estimate_params: dict | None = None, ground_map: bool = False):
+                 estimate_params: dict | None = None, ground_map: bool = False,
+                 critic_wind: bool = False):
         c, h, w = frame_space.shape
         if h % pool or w % pool:
             raise ValueError(f"pool factor {pool} must divide the image size {h} x {w}")
@@ -140,8 +178,10 @@ class AgentView:
                 raise ValueError("ground_map needs wind_estimate (the map is placed by the "
                                  "wind estimate's dead reckoning)")
             self.ground = GroundMap(self.wind.estimate)
+        self.truth = TrueWindPlanes() if critic_wind else None
         extra = ((WindPlanes.PLANES if self.wind else 0)
-                 + (GroundMap.PLANES if self.ground else 0))
+                 + (GroundMap.PLANES if self.ground else 0)
+                 + (TrueWindPlanes.PLANES if self.truth else 0))
         self.observation_space = gym.spaces.Box(
             0, 255, (extra + c + len(self.history.lags), h // pool, w // pool), np.uint8)
 
@@ -177,14 +217,16 @@ class AgentView:
 
     def observation(self, obs: np.ndarray) -> np.ndarray:
         frames = pool_frames(self.history.observation(obs), self.pool)
-        if self.wind is None:
-            return frames
-        planes = [self.wind.planes(frames[-1]), frames]
+        planes = [frames]
+        if self.wind is not None:
+            planes.insert(0, self.wind.planes(frames[-1]))
         if self.ground is not None:
             if self._map is None:           # once per new frame, as the wind planes
                 self._map = self.ground.plane(frames[-1])
             planes.insert(0, self._map)
-        return np.concatenate(planes)
+        if self.truth is not None:
+            planes.insert(0, self.truth.planes(frames.shape[1:]))
+        return planes[0] if len(planes) == 1 else np.concatenate(planes)
 
     def record(self, action) -> None:
         if self.wind is not None:
@@ -206,7 +248,7 @@ def agent_view(config, space: gym.spaces.Box | None = None) -> AgentView:
     task = TaskConfig.from_kwargs(**config.env) if config.wind_estimate else None
     return AgentView(space, config.history, config.pool, config.action_repeat,
                      config.wind_estimate, task, config.wind_estimate_params,
-                     config.ground_map)
+                     config.ground_map, config.critic_wind)
 
 
 class AgentObservation(gym.Wrapper):
@@ -220,6 +262,8 @@ class AgentObservation(gym.Wrapper):
     def __init__(self, env: gym.Env, view: AgentView):
         super().__init__(env)
         self.view = view
+        if view.truth is not None:          # the critics' true wind: this env's simulator
+            view.truth.source = env
         self.repeat = view.action_repeat
         self.observation_space = view.observation_space
 
