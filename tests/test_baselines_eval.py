@@ -775,5 +775,13 @@ def test_wind_knowledge_flies_each_source_on_the_same_seeds(tmp_path, capsys):
     assert law["records"][0]["length"] == alone.records[0].length
     with pytest.raises(SystemExit):
         module.main(["--episodes", "1", "--sources", "gps"])
-    with pytest.raises(ValueError, match="wind must be one of"):
+    with pytest.raises(ValueError, match="'gps' is not one of law's"):
         module.law_for("gps")
+    # the touchdown heuristic's plan by the true wind, and the drift heuristic without a plan
+    assert module.main(["--planner", "touchdown", "--condition", "windy", "--backend",
+                        "analytic", "--seed", "3", "--episodes", "1", "--sources", "true",
+                        "drift", "--json-prefix", str(prefix)]) == 0
+    assert json.loads((tmp_path / "wind_drift.json").read_text())["policy"] == "drift-heuristic"
+    assert "touchdown-heuristic (true): " in capsys.readouterr().out
+    with pytest.raises(SystemExit):                 # the law has no "drift" source
+        module.main(["--episodes", "1", "--sources", "drift"])

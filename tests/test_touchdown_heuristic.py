@@ -46,7 +46,7 @@ def test_clearance_is_the_distance_to_the_nearest_hazard_pixel_or_the_frame_edge
 def test_it_holds_into_the_wind_over_clear_ground_and_turns_off_a_hazard():
     """Step 3: the upwind heading while its touchdown disc is clear; else the nearest clear
     candidate, and None when nothing in the frame is clear."""
-    policy, h = _policy((-3.0, 0.0), margin=5.0), 50.0       # wind from straight ahead
+    policy, h = _policy((-3.0, 0.0), margin=5.0, widest=False), 50.0   # wind from ahead
     hazard = np.zeros((32, 32), bool)
     assert policy.target(hazard, h) == pytest.approx(0.0)
     ahead = policy.touchdowns(np.array([0.0]), h)[0, 0]
@@ -58,6 +58,32 @@ def test_it_holds_into_the_wind_over_clear_ground_and_turns_off_a_hazard():
     room = policy.clearances(policy.touchdowns(np.array([turned]), h), hazard, h)
     assert room[0] >= policy.margin
     assert policy.target(np.ones((32, 32), bool), h) is None
+    widest = _policy((-3.0, 0.0), margin=5.0, widest=True)
+    chosen = widest.target(hazard, h)
+    deltas = policy._offsets                       # upwind is 0 here
+    rooms = widest.clearances(widest.touchdowns(deltas, h), hazard, h)
+    best = widest.clearances(widest.touchdowns(np.array([chosen]), h), hazard, h)[0]
+    assert best == pytest.approx(rooms.max()) and best >= widest.margin
+
+
+def test_the_true_wind_diagnostic_steers_by_the_simulator():
+    import gymnasium as gym
+
+    import alhat_mj  # noqa: F401
+    from alhat_mj.baselines.drift import heading_frame
+    from alhat_mj.task.envs import ENV_ID
+    env = gym.make(ENV_ID, observation_backend="analytic", wind=(0.0, 3.0, 0.0), fovy=120.0)
+    obs, _ = env.reset(seed=1)
+    policy = TouchdownHeuristicPolicy(wind="true")
+    policy.reset(env.unwrapped)
+    policy.act(obs, env.unwrapped)
+    physics = env.unwrapped.physics
+    w = np.asarray(physics.flight.wind_at(physics.confluence_position()), float)[:2]
+    np.testing.assert_allclose(policy.steering_wind(), heading_frame(w, physics.heading()))
+    assert policy.estimate.wind is None or not np.allclose(policy.estimate.wind,
+                                                           policy.steering_wind())
+    with pytest.raises(ValueError, match="wind"):
+        TouchdownHeuristicPolicy(wind="oracle")
 
 
 def test_hovering_it_flies_the_target_and_in_calm_air_the_drift_heuristic():

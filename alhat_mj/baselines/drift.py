@@ -421,10 +421,15 @@ class DriftHeuristicPolicy(ImageHeuristicPolicy):
         self.estimate.reset(cfg, period)
         self.hovering = False
 
+    def steering_wind(self) -> np.ndarray | None:
+        """The wind (ahead, right) [m/s] it steers by: its estimate's (None before a sample)."""
+        return self.estimate.wind
+
     def _update_mode(self) -> None:
-        """Hover or not, by the estimated wind speed (class docstring's hysteresis), decided
+        """Hover or not, by the steering wind's speed (class docstring's hysteresis), decided
         only above the estimate's ``min_height``."""
-        speed = self.estimate.speed
+        wind = self.steering_wind()
+        speed = 0.0 if wind is None else math.hypot(*wind)
         if float(self.estimate.height) >= self.estimate.min_height:
             if speed >= self.hover_wind + self.hover_band:
                 self.hovering = True
@@ -439,7 +444,7 @@ class DriftHeuristicPolicy(ImageHeuristicPolicy):
 
     def hover_action(self, hazard: np.ndarray) -> np.ndarray:
         """The hover's brakes: the vane into the wind plus the side difference."""
-        ahead, right = self.estimate.wind
+        ahead, right = self.steering_wind()
         u = float(np.clip(self.vane_gain * math.atan2(right, -ahead),
                           -self.vane_max, self.vane_max))
         diff = self.side_difference(hazard)

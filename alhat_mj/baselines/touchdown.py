@@ -21,6 +21,7 @@ import numpy as np
 
 from ..checks import finite_parameter
 from ..task.geometry import focal_length
+from .base import unwrapped
 from .drift import DriftHeuristicPolicy
 
 __all__ = ["TouchdownHeuristicPolicy"]
@@ -49,15 +50,28 @@ class TouchdownHeuristicPolicy(DriftHeuristicPolicy):
        drift heuristic flies its turns; no planning below ``low`` [m] (the drift heuristic's
        hover there).
 
-    Arguments (``DriftHeuristicPolicy``'s, and): ``margin`` [m], ``turn_step`` [deg],
-    ``heading_gain`` [1/rad], ``low`` [m].
+    Arguments (``DriftHeuristicPolicy``'s, and; defaults chosen on 200 windy tuning episodes,
+    analytic backend, 120 deg camera, visible edge, seeds 77900-78099, training/EXPERIMENTS.md
+    session 39): ``margin`` [m], ``margin_rate`` [m/s] (the margin grows by it per second of
+    t), ``widest`` (the candidate with the most clearance instead of the first clear one),
+    ``turn_step`` [deg], ``heading_gain`` [1/rad], ``low`` [m].  ``wind``: "estimate" (the
+    baseline: frames only) or "true" — a diagnostic, not a contender: it steers (hover or not,
+    plan, vane) by the simulator's wind at the canopy now instead, its estimate running
+    alongside untouched (``training/diagnostics/wind_knowledge.py``).
     """
 
     name = "touchdown-heuristic"
 
-    def __init__(self, seed: int = 0, *, margin: float = 8.0, turn_step: float = 10.0,
-                 heading_gain: float = 1.0, low: float = 8.0, widest: bool = False,
-                 margin_rate: float = 0.0, **others):
+    WIND_SOURCES = ("estimate", "true")
+
+    def __init__(self, seed: int = 0, *, margin: float = 10.0, turn_step: float = 10.0,
+                 heading_gain: float = 1.0, low: float = 8.0, widest: bool = True,
+                 margin_rate: float = 0.0, wind: str = "estimate", **others):
+        if wind not in self.WIND_SOURCES:
+            raise ValueError(f"touchdown-heuristic: wind must be one of {self.WIND_SOURCES}, "
+                             f"got {wind!r}")
+        self.wind_source = wind
+        self._env = None
         self.margin_rate = finite_parameter("margin_rate", margin_rate)
         self.widest = bool(widest)
         self.margin = finite_parameter("margin", margin)
@@ -74,7 +88,7 @@ class TouchdownHeuristicPolicy(DriftHeuristicPolicy):
         est, s = self.estimate, self.hover_brake
         t = max(0.0, h) / est.sink_rate(np.array([s, s]))
         speed = float(est.air(0.0, s)[0])
-        ahead, right = est.wind
+        ahead, right = self.steering_wind()
         return t * np.stack([speed * np.cos(deltas) + ahead, -speed * np.sin(deltas) + right], 1)
 
     def clearances(self, points: np.ndarray, hazard: np.ndarray, h: float) -> np.ndarray:
@@ -93,7 +107,7 @@ class TouchdownHeuristicPolicy(DriftHeuristicPolicy):
 
     def target(self, hazard: np.ndarray, h: float) -> float | None:
         """Step 3: the heading change [rad] to the chosen clear candidate, or None."""
-        ahead, right = self.estimate.wind
+        ahead, right = self.steering_wind()
         deltas = math.atan2(right, -ahead) + self._offsets
         room = self.clearances(self.touchdowns(deltas, h), hazard, h)
         t = max(0.0, h) / self.estimate.sink_rate(np.full(2, self.hover_brake))
@@ -104,7 +118,19 @@ class TouchdownHeuristicPolicy(DriftHeuristicPolicy):
             idx = idx[np.argmax(room[idx]):][:1]
         return float(deltas[idx[0]])
 
+    def steering_wind(self) -> np.ndarray | None:
+        if self.wind_source == "estimate":
+            return self.estimate.wind
+        if self._env is None:
+            raise ValueError("touchdown-heuristic with wind 'true' needs the env (a diagnostic "
+                             "that reads the simulator)")
+        from .drift import heading_frame
+        physics = self._env.physics
+        w = np.asarray(physics.flight.wind_at(physics.confluence_position()), float)[:2]
+        return heading_frame(w, physics.heading())
+
     def act(self, obs, env=None) -> np.ndarray:
+        self._env = None if env is None else unwrapped(env)
         frame = np.asarray(obs)[-1]
         hazard, h = self.estimate.update(frame)
         self._update_mode()
