@@ -118,12 +118,11 @@ def compare_recipes(recipes: dict[str, tuple[Path, dict]]) -> str:
         rows = _read_curve(curve)
         best = max(rows, key=lambda r: float(r["safe_landing"]))
         last = rows[-1]
-        lines.append(
-            f"| {name} (action repeat {config.get('action_repeat', '?')}"
-            f"{_recipe_label(config)}) "
-            f"| {config.get('eval_episodes', '?')} | {last['env_steps']} "
-            f"| {100 * float(best['safe_landing']):.0f} ({best['env_steps']}) "
-            f"| {_range(rows[1:])} | {100 * float(last['safe_landing']):.0f} |")
+        lines.append(f"| {name} (action repeat {config.get('action_repeat', '?')}"
+                     f"{_recipe_label(config)}) "
+                     f"| {config.get('eval_episodes', '?')} | {last['env_steps']} "
+                     f"| {100 * float(best['safe_landing']):.0f} ({best['env_steps']}) "
+                     f"| {_range(rows[1:])} | {100 * float(last['safe_landing']):.0f} |")
     return "\n".join(lines)
 
 
@@ -162,6 +161,7 @@ def _recipe_label(config: dict) -> str:
                      " (" + ", ".join(f"{k} {v}" for k, v in params.items()) + ")")
     for name, text in (("ground_map", "own map of the ground seen"), ("last_action",
                        "last command seen"), ("critic_state", "critic sees the state"),
+                       ("critic_wind", "critics see the true wind"),
                        ("demo_rescues", "rescue flights added")):
         demo += f", {text}" if config.get(name) else ""
     if config.get("residual"):
