@@ -26,7 +26,8 @@ from .task import ENV_ID, OUTCOMES
 
 __all__ = ["wilson_interval", "mcnemar_exact", "paired_comparison", "pooled_comparison",
            "paired_by_wind", "comparison_text", "SampledPolicy",
-           "EpisodeRecord", "EvaluationResult", "evaluate", "format_table"]
+           "EpisodeRecord", "EvaluationResult", "evaluate", "evaluate_side_by_side",
+           "format_table"]
 
 
 def wilson_interval(successes: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
@@ -331,6 +332,27 @@ def evaluate(policy, episodes: int = 20, seed: int = 0, env=None, env_kwargs: di
         if own:
             env.close()
     return result
+
+
+def evaluate_side_by_side(policies: dict, episodes: int, seed: int, env_kwargs: dict | None,
+                          json_prefix: str | None = None, label=None, head=None) -> dict:
+    """Fly each of ``policies`` (key -> policy) on the same episodes (``evaluate`` with a
+    progress bar), print its safe landings after ``label(key, result)`` (default: its policy
+    name), write it to ``{json_prefix}{key}.json`` where ``json_prefix`` is given, then print
+    every later one against the first (``comparison_text``, headed ``head(first, key)`` where
+    given); returns key -> ``EvaluationResult``.  The diagnostics' variant comparisons."""
+    results = {}
+    for key, policy in policies.items():
+        results[key] = r = evaluate(policy, episodes, seed, env_kwargs=env_kwargs, progress=True)
+        name = r.policy if label is None else label(key, r)
+        print(f"{name}: {sum(x.outcome == 'safe_landing' for x in r.records)} of {episodes} safe")
+        if json_prefix:
+            r.save_json(f"{json_prefix}{key}.json")
+    first, *others = results
+    for key in others:
+        print(comparison_text(paired_comparison(results[first], results[key]),
+                              None if head is None else head(first, key)))
+    return results
 
 
 def _record(seed: int, info: dict, total: float, steps: int, policy_info) -> EpisodeRecord:

@@ -20,7 +20,7 @@ from ..task.geometry import focal_length, nadir_resampling
 from .base import task_and_period
 from .heuristics import ImageHeuristicPolicy, height_ratio
 
-__all__ = ["heading_frame", "ImageMotion", "DriftEstimate", "DriftHeuristicPolicy"]
+__all__ = ["heading_frame", "true_wind", "ImageMotion", "DriftEstimate", "DriftHeuristicPolicy"]
 
 
 def heading_frame(vector, heading) -> np.ndarray:
@@ -29,6 +29,14 @@ def heading_frame(vector, heading) -> np.ndarray:
     ``Physics.heading()``)."""
     hx, hy = heading
     return np.array([vector[0] * hx + vector[1] * hy, vector[0] * hy - vector[1] * hx])
+
+
+def true_wind(physics) -> np.ndarray:
+    """The simulator's wind at the confluence point C now (``FlightModel.wind_at``: shear and
+    turbulence included) in the heading frame (ahead, right) [m/s] — privileged: read by
+    diagnostics and by asymmetric critics in training, never by a frames-only policy."""
+    w = np.asarray(physics.flight.wind_at(physics.confluence_position()), float)[:2]
+    return heading_frame(w, physics.heading())
 
 
 class ImageMotion:

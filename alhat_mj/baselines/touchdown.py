@@ -22,7 +22,7 @@ import numpy as np
 from ..checks import finite_parameter
 from ..task.geometry import focal_length
 from .base import unwrapped
-from .drift import DriftHeuristicPolicy
+from .drift import DriftHeuristicPolicy, true_wind
 
 __all__ = ["TouchdownHeuristicPolicy"]
 
@@ -83,11 +83,14 @@ class TouchdownHeuristicPolicy(DriftHeuristicPolicy):
         super().__init__(seed, **others)
         self.last_target: float | None = None
 
+    def fall_time(self, h: float) -> float:
+        """t = h / v_s [s]: the time to the ground from height ``h`` [m] on the hover brake."""
+        return max(0.0, h) / self.estimate.sink_rate(np.full(2, self.hover_brake))
+
     def touchdowns(self, deltas: np.ndarray, h: float) -> np.ndarray:
         """Step 1: (M, 2) touchdown points (ahead, right) [m] of heading changes ``deltas``."""
-        est, s = self.estimate, self.hover_brake
-        t = max(0.0, h) / est.sink_rate(np.array([s, s]))
-        speed = float(est.air(0.0, s)[0])
+        t = self.fall_time(h)
+        speed = float(self.estimate.air(0.0, self.hover_brake)[0])
         ahead, right = self.steering_wind()
         return t * np.stack([speed * np.cos(deltas) + ahead, -speed * np.sin(deltas) + right], 1)
 
@@ -110,8 +113,7 @@ class TouchdownHeuristicPolicy(DriftHeuristicPolicy):
         ahead, right = self.steering_wind()
         deltas = math.atan2(right, -ahead) + self._offsets
         room = self.clearances(self.touchdowns(deltas, h), hazard, h)
-        t = max(0.0, h) / self.estimate.sink_rate(np.full(2, self.hover_brake))
-        idx = np.flatnonzero(room >= self.margin + self.margin_rate * t)
+        idx = np.flatnonzero(room >= self.margin + self.margin_rate * self.fall_time(h))
         if not idx.size:
             return None
         if self.widest:
@@ -124,10 +126,7 @@ class TouchdownHeuristicPolicy(DriftHeuristicPolicy):
         if self._env is None:
             raise ValueError("touchdown-heuristic with wind 'true' needs the env (a diagnostic "
                              "that reads the simulator)")
-        from .drift import heading_frame
-        physics = self._env.physics
-        w = np.asarray(physics.flight.wind_at(physics.confluence_position()), float)[:2]
-        return heading_frame(w, physics.heading())
+        return true_wind(self._env.physics)
 
     def act(self, obs, env=None) -> np.ndarray:
         self._env = None if env is None else unwrapped(env)

@@ -107,9 +107,15 @@ class WindPlanes:
             self.estimate.update(frame)
             self._fresh = False
         wind = np.zeros(2) if self.estimate.wind is None else self.estimate.wind
-        values = np.clip(np.rint(128.0 + self.SCALE * np.asarray(wind)), 0, 255)
+        return self.encode(wind, frame.shape)
+
+    @classmethod
+    def encode(cls, wind, shape) -> np.ndarray:
+        """(2, V, U) uint8 constant planes of a wind (ahead, right) [m/s] for frames of
+        ``shape`` (V, U): ``clip(128 + SCALE w, 0, 255)`` rounded."""
+        values = np.clip(np.rint(128.0 + cls.SCALE * np.asarray(wind, float)), 0, 255)
         return np.broadcast_to(values.astype(np.uint8)[:, None, None],
-                               (self.PLANES, *frame.shape)).copy()
+                               (cls.PLANES, *shape)).copy()
 
     def record(self, action) -> None:
         self.estimate.record(np.clip(np.asarray(action, dtype=float), 0.0, 1.0))
@@ -129,22 +135,12 @@ class TrueWindPlanes:
     def __init__(self):
         self.source = None
 
-    def wind(self) -> np.ndarray | None:
-        """w (ahead, right) [m/s] of the source's simulator now, or None without one."""
-        if self.source is None:
-            return None
-        from ..baselines.drift import heading_frame
-        physics = self.source.unwrapped.physics
-        w = np.asarray(physics.flight.wind_at(physics.confluence_position()), float)[:2]
-        return heading_frame(w, physics.heading())
-
     def planes(self, shape) -> np.ndarray:
         """(2, V, U) uint8 for frames of ``shape`` (V, U)."""
-        wind = self.wind()
-        if wind is None:
+        if self.source is None:
             return np.zeros((self.PLANES, *shape), np.uint8)
-        values = np.clip(np.rint(128.0 + WindPlanes.SCALE * wind), 0, 255).astype(np.uint8)
-        return np.broadcast_to(values[:, None, None], (self.PLANES, *shape)).copy()
+        from ..baselines.drift import true_wind
+        return WindPlanes.encode(true_wind(self.source.unwrapped.physics), shape)
 
 
 class AgentView:

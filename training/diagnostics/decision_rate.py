@@ -27,7 +27,7 @@ import numpy as np
 from alhat_mj.baselines import BASELINES
 from alhat_mj.checks import integer_parameter
 from alhat_mj.cli import _add_task_options, _task_kwargs
-from alhat_mj.evaluation import comparison_text, evaluate, paired_comparison
+from alhat_mj.evaluation import evaluate_side_by_side
 from alhat_mj.results import policy_named, policy_task
 
 #: baselines whose command depends on how often they are asked (they count decisions)
@@ -93,19 +93,12 @@ def main(argv=None) -> int:
         import torch
         torch.set_num_threads(1)
         env_kwargs = policy_task(None if args.policy == "shipped" else args.policy, env_kwargs)
-    results = {}
-    for hold in args.holds:
-        policy = with_period(args.policy, hold, env_kwargs, args.seed)
-        results[hold] = r = evaluate(policy, args.episodes, args.seed, env_kwargs=env_kwargs,
-                                     progress=True)
-        print(f"hold {hold} ({hold * r.task['control_timestep']:.1f} s): "
-              f"{sum(x.outcome == 'safe_landing' for x in r.records)} of {args.episodes} safe")
-        if args.json_prefix:
-            r.save_json(f"{args.json_prefix}{hold}.json")
-    first = args.holds[0]
-    for hold in args.holds[1:]:
-        print(comparison_text(paired_comparison(results[first], results[hold]),
-                              f"hold {first} against {hold}"))
+    policies = {hold: with_period(args.policy, hold, env_kwargs, args.seed)
+                for hold in args.holds}
+    evaluate_side_by_side(
+        policies, args.episodes, args.seed, env_kwargs, args.json_prefix,
+        label=lambda hold, r: f"hold {hold} ({hold * r.task['control_timestep']:.1f} s)",
+        head=lambda first, hold: f"hold {first} against {hold}")
     return 0
 
 

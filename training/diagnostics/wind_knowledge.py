@@ -35,7 +35,7 @@ from alhat_mj.baselines import (
     WindAwareVectorFieldPolicy,
 )
 from alhat_mj.cli import _add_task_options, _task_kwargs
-from alhat_mj.evaluation import comparison_text, evaluate, paired_comparison
+from alhat_mj.evaluation import evaluate_side_by_side
 
 #: each planner's wind sources, and the controller without the plan
 PLANNERS = {"law": (WindAwareVectorFieldPolicy, "law"),
@@ -77,17 +77,7 @@ def main(argv=None) -> int:
         policies = {source: law_for(source, args.planner) for source in args.sources}
     except ValueError as exc:
         parser.error(str(exc))
-    results = {}
-    for source in args.sources:
-        results[source] = r = evaluate(policies[source], args.episodes, args.seed,
-                                       env_kwargs=env_kwargs, progress=True)
-        print(f"{r.policy}: {sum(x.outcome == 'safe_landing' for x in r.records)} of "
-              f"{args.episodes} safe")
-        if args.json_prefix:
-            r.save_json(f"{args.json_prefix}{source}.json")
-    first = args.sources[0]
-    for source in args.sources[1:]:
-        print(comparison_text(paired_comparison(results[first], results[source])))
+    evaluate_side_by_side(policies, args.episodes, args.seed, env_kwargs, args.json_prefix)
     return 0
 
 
