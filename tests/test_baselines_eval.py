@@ -740,6 +740,9 @@ def test_decision_rate_holds_a_baselines_command(tmp_path, capsys):
     assert float(held.act(None)[0]) == pytest.approx(0.4) and agent.calls == 4
     with pytest.raises(ValueError, match="hold must be"):
         module.HeldPolicy(agent, 0)
+    with pytest.raises(SystemExit):                 # a hold twice would be flown once
+        module.main(["--policy", "straight", "--episodes", "1", "--holds", "2", "2"])
+    assert "--holds must not repeat" in capsys.readouterr().err
     prefix = tmp_path / "straight_hold"
     assert module.main(["--policy", "straight", "--seed", "3", "--episodes", "2", "--holds",
                         "1", "2", "--backend", "analytic", "--json-prefix", str(prefix)]) == 0
@@ -785,3 +788,6 @@ def test_wind_knowledge_flies_each_source_on_the_same_seeds(tmp_path, capsys):
     assert "touchdown-heuristic (true): " in capsys.readouterr().out
     with pytest.raises(SystemExit):                 # the law has no "drift" source
         module.main(["--episodes", "1", "--sources", "drift"])
+    with pytest.raises(SystemExit):                 # a source twice would be flown once
+        module.main(["--episodes", "1", "--sources", "true", "true"])
+    assert "--sources must not repeat" in capsys.readouterr().err

@@ -105,7 +105,8 @@ def test_hovering_it_flies_the_target_and_in_calm_air_the_drift_heuristic():
 @pytest.mark.parametrize("kwargs, name", [(dict(margin=float("nan")), "margin"),
                                           (dict(turn_step=0.0), "turn_step"),
                                           (dict(margin_rate=float("inf")), "margin_rate"),
-                                          (dict(hover_brake=2.0), "hover_brake")])
+                                          (dict(hover_brake=2.0), "hover_brake"),
+                                          (dict(widest="no"), "widest")])
 def test_bad_parameters_name_the_field(kwargs, name):
     with pytest.raises(ValueError, match=name):
         TouchdownHeuristicPolicy(**kwargs)

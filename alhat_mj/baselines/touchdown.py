@@ -73,6 +73,8 @@ class TouchdownHeuristicPolicy(DriftHeuristicPolicy):
         self.wind_source = wind
         self._env = None
         self.margin_rate = finite_parameter("margin_rate", margin_rate)
+        if not isinstance(widest, (bool, np.bool_)):
+            raise ValueError(f"widest must be true or false, got {widest!r}")
         self.widest = bool(widest)
         self.margin = finite_parameter("margin", margin)
         self.turn_step = finite_parameter("turn_step", turn_step, positive=True)

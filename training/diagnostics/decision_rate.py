@@ -88,6 +88,8 @@ def main(argv=None) -> int:
     if any(h < 1 for h in args.holds) or args.episodes < 1:
         parser.error(f"--holds must be >= 1 and --episodes >= 1, got {args.holds} and "
                      f"{args.episodes}")
+    if len(set(args.holds)) != len(args.holds):
+        parser.error(f"--holds must not repeat one, got {args.holds}")
     env_kwargs = _task_kwargs(args)
     if args.policy not in BASELINES:
         import torch

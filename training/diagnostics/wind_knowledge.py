@@ -72,6 +72,8 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     if args.episodes < 1:
         parser.error(f"--episodes must be >= 1, got {args.episodes}")
+    if len(set(args.sources)) != len(args.sources):
+        parser.error(f"--sources must not repeat one, got {args.sources}")
     env_kwargs = _task_kwargs(args)
     try:
         policies = {source: law_for(source, args.planner) for source in args.sources}
