@@ -36,6 +36,7 @@ import collections
 import gymnasium as gym
 import numpy as np
 
+from ..baselines.drift import DriftEstimate, true_wind
 from ..baselines.seen_ground import GroundMap
 from ..checks import integer_parameter
 from ..task import ENV_ID
@@ -85,7 +86,6 @@ class WindPlanes:
     PLANES = 2
 
     def __init__(self, action_repeat: int, task=None, params: dict | None = None):
-        from ..baselines.drift import DriftEstimate
         self.action_repeat = int(action_repeat)
         self.estimate = DriftEstimate(**(params or {}))
         self.task = task
@@ -139,7 +139,6 @@ class TrueWindPlanes:
         """(2, V, U) uint8 for frames of ``shape`` (V, U)."""
         if self.source is None:
             return np.zeros((self.PLANES, *shape), np.uint8)
-        from ..baselines.drift import true_wind
         return WindPlanes.encode(true_wind(self.source.unwrapped.physics), shape)
 
 
