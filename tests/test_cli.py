@@ -1,6 +1,7 @@
 """The `alhat` command line: glide figures as JSON, clear errors on bad input."""
 
 import json
+import re
 
 import pytest
 
@@ -20,6 +21,10 @@ def test_glide_text_with_wind(capsys):
     assert main(["glide", "--duration", "20", "--wind", "2", "0", "0"]) == 0
     out = capsys.readouterr().out
     assert "glide ratio" in out and "turn radius" in out and "straight" in out
+    # a 2 m/s tailwind stretches the glide over the ground, not over the air
+    air, ground = re.search(r"glide ratio +([0-9.]+) +\(over the air; ([0-9.]+) over the ground",
+                            out).groups()
+    assert float(ground) > float(air) + 0.3
 
 
 @pytest.mark.parametrize("argv, message", [
