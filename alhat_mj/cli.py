@@ -83,9 +83,8 @@ def _print_glide(result) -> None:
         f"(airspeed {r.horizontal_airspeed:.3f} m/s)"
     )
     print(f"  sink rate         {r.sink_rate:8.3f} m/s")
-    ground = r.horizontal_speed / r.sink_rate if r.sink_rate > 0 else float("inf")
-    print(f"  glide ratio       {r.glide_ratio:8.3f}       (over the air; {ground:.3f} over the "
-          f"ground)")
+    print(f"  glide ratio       {r.glide_ratio:8.3f}       (over the air; "
+          f"{r.ground_glide_ratio:.3f} over the ground)")
     print(f"  turn rate         {r.turn_rate:8.3f} deg/s (positive = right turn)")
     print(f"  turn radius       {radius}")
     print(f"  angle of attack   {r.angle_of_attack:8.3f} deg")

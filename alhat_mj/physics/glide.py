@@ -7,6 +7,7 @@ Figures (world frame: x, y horizontal, z up; wind given in the same frame,
 * ``horizontal_airspeed``  mean horizontal speed of C relative to the air there [m/s]
 * ``sink_rate``            mean descent rate -v_z [m/s]
 * ``glide_ratio``          horizontal_airspeed / sink_rate (air-relative L/D) [-]
+* ``ground_glide_ratio``   horizontal_speed / sink_rate (over the ground; derived, not stored) [-]
 * ``turn_rate``            slope of the canopy heading (aircraft yaw, unwrapped) [deg/s],
                            positive for a right turn (clockwise seen from above)
 * ``turn_radius``          horizontal_airspeed / |turn_rate| [m], ``None`` when the turn rate is
@@ -72,6 +73,11 @@ class GlideResult:
     angle_of_attack: float
     canopy_roll: float
     final_position: tuple[float, float, float]
+
+    @property
+    def ground_glide_ratio(self) -> float:
+        """Distance over the ground per height lost; in wind it differs from ``glide_ratio``."""
+        return self.horizontal_speed / self.sink_rate if self.sink_rate > 0 else float("inf")
 
     def as_dict(self) -> dict:
         return asdict(self)
